@@ -1,0 +1,46 @@
+# The README's two commands: `make lab` and `make test`. Both build .venv on first use.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-stamp
+SAMPLE := datasets/sample/manifest.json
+
+.PHONY: lab test setup data checkpoint lessons benchmarks clean-venv
+
+# Re-install whenever the pinned requirements or the package metadata change.
+$(STAMP): environment.txt pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r environment.txt
+	$(PY) -m pip install -q --no-deps -e .
+	$(PY) -m ipykernel install --sys-prefix --name python3 --display-name "Python 3 (interfuser_lite)" >/dev/null
+	touch $(STAMP)
+
+# The committed sample is regenerated only when it is missing (same seed, same bytes).
+$(SAMPLE): | $(STAMP)
+	$(PY) -m interfuser_lite sample --out datasets/sample
+
+setup: $(STAMP) $(SAMPLE)
+
+lab: setup
+	$(VENV)/bin/jupyter lab --notebook-dir=lessons
+
+test: setup
+	INTERFUSER_FAST=1 $(PY) -m pytest -q -ra
+
+# The full training and validation sets (about 15 minutes on 2 cores).
+data: setup
+	$(PY) -m interfuser_lite generate --towns town01,town02,town03,town04 --weathers train \
+	    --frames 20000 --out datasets/minitown --seed 0 --workers 2 --resume
+	$(PY) -m interfuser_lite generate --towns town05 --weathers test \
+	    --frames 2000 --out datasets/minitown-val --seed 1 --workers 2 --resume
+
+# Regenerate lessons/ from solutions/ (the single source).
+lessons: setup
+	$(PY) -m interfuser_lite course build
+
+benchmarks: setup
+	for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b; done
+
+clean-venv:
+	rm -rf $(VENV)

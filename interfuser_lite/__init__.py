@@ -1,0 +1,22 @@
+"""interfuser_lite: the InterFuser driving system (Shao et al., CoRL 2022), CPU-sized.
+
+Data flows one way: world -> sensors -> bev/preprocess -> model -> decode -> tracker
+-> safety -> safety_lp -> control -> agent -> evaluate. See SPEC.md in the course.
+"""
+from __future__ import annotations
+
+import os
+
+__version__ = "0.1.0"
+
+
+def fast_mode() -> bool:
+    """True when INTERFUSER_FAST=1: notebooks and CLIs shrink data and epochs for CI."""
+    return os.environ.get("INTERFUSER_FAST", "0") not in ("", "0", "false", "False")
+
+
+def load_pretrained(*args, **kwargs):
+    """Load the committed pretrained InterFuserLite checkpoint (see `interfuser_lite.train`)."""
+    from interfuser_lite.train import load_pretrained as _load
+
+    return _load(*args, **kwargs)
