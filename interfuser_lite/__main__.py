@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import sys
 
 _COMMAND_MODULES = (
@@ -21,6 +22,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m interfuser_lite", description=__doc__)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _COMMAND_MODULES:
+        if importlib.util.find_spec(name) is None:  # a module not written yet offers no command
+            continue
         module = importlib.import_module(name)
         module.add_commands(sub)
     return parser
