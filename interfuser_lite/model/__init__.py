@@ -1,0 +1,23 @@
+"""InterFuserLite, the paper's model (section 3.2), read in this order:
+
+config.py (sizes, presets, ablation switches) -> backbone.py (ResNets) -> fusion.py
+(position encoding, attention, encoder, decoder) -> heads.py (GRU waypoints, density MLP,
+traffic) -> interfuser.py (the whole model).
+"""
+from __future__ import annotations
+
+from .config import ALL_SENSORS, CAMERA_VIEWS, PRESETS, SENSOR_SUBSETS, ModelConfig
+from .interfuser import InterFuserLite, count_parameters
+
+PAPER_PARAMETERS = 52_935_567  # the reference implementation's count (InterFuser, CoRL 2022)
+
+__all__ = [
+    "ALL_SENSORS",
+    "CAMERA_VIEWS",
+    "PAPER_PARAMETERS",
+    "PRESETS",
+    "SENSOR_SUBSETS",
+    "InterFuserLite",
+    "ModelConfig",
+    "count_parameters",
+]

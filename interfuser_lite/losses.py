@@ -1,0 +1,112 @@
+"""The training loss of InterFuser, one function per term (paper appendix A).
+
+    L     = 0.4 L_pt + 0.4 L_map + 1.0 L_tf                          (appendix A, table 6)
+    L_pt  = sum_l || w_l - w_l^p ||_1                                 (A.1)
+    L_map = L_prob + L_meta                                           (A.2)
+    L_prob = (L_prob^0 + L_prob^1) / 2    mean |error| over negative and over positive cells
+    L_meta = 1/C_1 sum_{positive cells} sum_{k=1..6} |M_k - M^_k|
+    L_tf  = 0.2 L_light + 0.01 L_stop + 0.1 L_junction, each a binary cross-entropy (A.3)
+
+Batch conventions (the appendix writes every term for one sample):
+- L_pt is summed over the L waypoints and both coordinates, then averaged over the batch,
+  exactly as A.1 is written. (The reference implementation uses nn.L1Loss, a mean over
+  all 2L numbers, i.e. 1/(2L) of this.)
+- L_prob and L_meta pool the cells of every map in the batch before dividing by C_0 and
+  C_1, so every positive cell weighs the same and a map with no object needs no special
+  case (this is what the reference does).
+- Positive cells: the paper's indicator [M^_ij0 = 1] assumes 0/1 labels; our labels are
+  soft (SPEC.md section 3: sqrt(0.5 / max(0.5, d)) on every covered cell, 0 elsewhere), so
+  a cell is positive when its target probability is > POSITIVE_THRESHOLD = 0, i.e. when
+  an actor covers it, and negative when its target is exactly 0.
+
+Inputs are the model's output dict and a target dict (`interfuser_lite.data` items):
+`waypoints` (B, L, 2) [m] ego frame; `density` (B, R, R, 7): channel 0 probability in
+[0, 1] (the model's is already through a sigmoid), channels 1-6 normalised meta;
+`traffic` (B, 3): the model's logits, the target's {0, 1} labels
+[light not green, stop sign ahead, in junction].
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+POSITIVE_THRESHOLD = 0.0  # a density cell is positive when its target probability is > this
+LAMBDA_PT = 0.4  # waypoint loss weight (paper table 6)
+LAMBDA_MAP = 0.4  # density map loss weight
+LAMBDA_TF = 1.0  # traffic information loss weight
+LAMBDA_LIGHT = 0.2  # traffic light (not green) weight inside L_tf
+LAMBDA_STOP = 0.01  # stop sign weight inside L_tf
+LAMBDA_JUNCTION = 0.1  # junction weight inside L_tf
+
+
+def waypoint_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """L_pt: sum over the L waypoints of the L1 norm of the error, mean over the batch.
+
+    pred, target: (B, L, 2) [m]. Returns a scalar [m].
+    """
+    return (pred - target).abs().sum(dim=(1, 2)).mean()
+
+
+def positive_cells(target_density: torch.Tensor) -> torch.Tensor:
+    """(B, R, R, 7) -> (B, R, R) bool: cells whose target probability is > POSITIVE_THRESHOLD."""
+    return target_density[..., 0] > POSITIVE_THRESHOLD
+
+
+def probability_loss(pred_density: torch.Tensor, target_density: torch.Tensor) -> torch.Tensor:
+    """L_prob: balanced L1 of channel 0 = (mean over negative cells + mean over positive cells) / 2.
+
+    A mean over an empty set contributes 0 (a batch without objects has no positive term).
+    """
+    err = (pred_density[..., 0] - target_density[..., 0]).abs()  # (B, R, R)
+    pos = positive_cells(target_density)
+    neg = ~pos
+    loss_neg = err[neg].sum() / neg.sum().clamp(min=1)
+    loss_pos = err[pos].sum() / pos.sum().clamp(min=1)
+    return 0.5 * (loss_neg + loss_pos)
+
+
+def meta_loss(pred_density: torch.Tensor, target_density: torch.Tensor) -> torch.Tensor:
+    """L_meta: L1 of channels 1-6, summed over the channels, averaged over positive cells only."""
+    pos = positive_cells(target_density)  # (B, R, R)
+    err = (pred_density[..., 1:] - target_density[..., 1:]).abs().sum(dim=-1)  # (B, R, R)
+    return err[pos].sum() / pos.sum().clamp(min=1)
+
+
+def density_loss(pred_density: torch.Tensor, target_density: torch.Tensor) -> torch.Tensor:
+    """L_map = L_prob + L_meta."""
+    return probability_loss(pred_density, target_density) + meta_loss(pred_density, target_density)
+
+
+def traffic_losses(pred_logits: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Binary cross-entropy per traffic output. pred_logits, target: (B, 3). Returns light/stop/junction."""
+    bce = F.binary_cross_entropy_with_logits(pred_logits, target.float(), reduction="none").mean(dim=0)  # (3,)
+    return {"light": bce[0], "stop": bce[1], "junction": bce[2]}
+
+
+def traffic_loss(pred_logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """L_tf = 0.2 L_light + 0.01 L_stop + 0.1 L_junction."""
+    t = traffic_losses(pred_logits, target)
+    return LAMBDA_LIGHT * t["light"] + LAMBDA_STOP * t["stop"] + LAMBDA_JUNCTION * t["junction"]
+
+
+def total_loss(pred: dict, target: dict) -> tuple[torch.Tensor, dict[str, float]]:
+    """L = 0.4 L_pt + 0.4 L_map + 1.0 L_tf. Returns (loss, parts) with parts as floats for logging.
+
+    parts: total, pt, map, prob, meta, tf, light, stop, junction (unweighted terms).
+    """
+    for key in ("waypoints", "density", "traffic"):
+        if key not in pred or key not in target:
+            raise ValueError(f"total_loss needs '{key}' in both pred and target; "
+                             f"pred has {sorted(pred)}, target has {sorted(target)}")
+        if pred[key].shape != target[key].shape:
+            raise ValueError(f"'{key}': prediction shape {tuple(pred[key].shape)} "
+                             f"!= target shape {tuple(target[key].shape)}")
+    l_pt = waypoint_loss(pred["waypoints"], target["waypoints"])
+    l_prob = probability_loss(pred["density"], target["density"])
+    l_meta = meta_loss(pred["density"], target["density"])
+    l_map = l_prob + l_meta
+    t = traffic_losses(pred["traffic"], target["traffic"])
+    l_tf = LAMBDA_LIGHT * t["light"] + LAMBDA_STOP * t["stop"] + LAMBDA_JUNCTION * t["junction"]
+    loss = LAMBDA_PT * l_pt + LAMBDA_MAP * l_map + LAMBDA_TF * l_tf
+    parts = {"total": loss, "pt": l_pt, "map": l_map, "prob": l_prob, "meta": l_meta, "tf": l_tf, **t}
+    return loss, {k: float(v.detach()) for k, v in parts.items()}

@@ -1,0 +1,103 @@
+"""Each loss term on hand-made tensors against a hand computation (paper appendix A)."""
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from interfuser_lite import losses
+
+
+def density(B=1, R=4):
+    return torch.zeros(B, R, R, 7)
+
+
+def test_waypoint_loss_sums_l1_over_waypoints_and_averages_over_batch():
+    pred = torch.zeros(2, 3, 2)
+    target = torch.zeros(2, 3, 2)
+    target[0, 0] = torch.tensor([1.0, -2.0])  # |1| + |-2| = 3
+    target[0, 2] = torch.tensor([0.5, 0.0])  # 0.5
+    target[1, 1] = torch.tensor([0.0, 4.0])  # 4
+    # sample 0: 3.5, sample 1: 4 -> mean 3.75
+    assert losses.waypoint_loss(pred, target).item() == pytest.approx(3.75)
+
+
+def test_probability_loss_weighs_positives_and_negatives_equally():
+    target = density()
+    pred = density()
+    target[0, 0, 0, 0] = 1.0  # one positive cell, predicted 0.2 -> error 0.8
+    pred[0, 0, 0, 0] = 0.2
+    pred[0, 1:, :, 0] = 0.1  # 12 of the 15 negatives predicted 0.1 -> negative mean 12 * 0.1 / 15
+    expected = 0.5 * (12 * 0.1 / 15 + 0.8)
+    assert losses.probability_loss(pred, target).item() == pytest.approx(expected)
+    # Balanced: adding many more (correct) negative cells leaves the positive half at 0.4.
+    big_t, big_p = density(R=20), density(R=20)
+    big_t[0, 0, 0, 0], big_p[0, 0, 0, 0] = 1.0, 0.2
+    assert losses.probability_loss(big_p, big_t).item() == pytest.approx(0.4)
+
+
+def test_probability_loss_soft_labels_are_positive_and_empty_sets_are_zero():
+    target, pred = density(), density()
+    target[0, 2, 3, 0] = 0.5  # a soft label (sqrt(0.5 / d) at d = 2 m) is a positive cell
+    assert losses.positive_cells(target).sum() == 1
+    assert losses.probability_loss(pred, target).item() == pytest.approx(0.5 * 0.5)
+    # No object anywhere: only the negative half, the positive mean of an empty set is 0.
+    pred[..., 0] = 0.3
+    assert losses.probability_loss(pred, density()).item() == pytest.approx(0.5 * 0.3)
+
+
+def test_meta_loss_ignores_negative_cells():
+    target, pred = density(B=2), density(B=2)
+    target[0, 1, 1, 0] = 1.0
+    target[0, 1, 1, 1:] = torch.tensor([0.5, -0.5, 0.1, 1.0, 0.4, 0.0])  # sum |.| = 2.5
+    target[1, 3, 0, 0] = 0.6
+    target[1, 3, 0, 3] = 1.5  # sum |.| = 1.5
+    pred[0, 0, 0, 1:] = 100.0  # a wild meta prediction on a negative cell: ignored
+    pred[1, 2, 2, 1:] = -7.0
+    assert losses.meta_loss(pred, target).item() == pytest.approx((2.5 + 1.5) / 2)
+    assert losses.meta_loss(pred, density(B=2)).item() == 0.0  # no positives -> 0
+    assert losses.density_loss(pred, target).item() == pytest.approx(
+        losses.probability_loss(pred, target).item() + 2.0
+    )
+
+
+def test_traffic_loss_is_weighted_bce():
+    logits = torch.tensor([[0.0, 2.0, -1.0], [1.0, 0.0, 3.0]])
+    target = torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 1.0]])
+
+    def bce(z, y):
+        p = 1 / (1 + math.exp(-z))
+        return -(y * math.log(p) + (1 - y) * math.log(1 - p))
+
+    per = [sum(bce(logits[b, k].item(), target[b, k].item()) for b in range(2)) / 2 for k in range(3)]
+    parts = losses.traffic_losses(logits, target)
+    assert parts["light"].item() == pytest.approx(per[0])
+    assert parts["stop"].item() == pytest.approx(per[1])
+    assert parts["junction"].item() == pytest.approx(per[2])
+    assert losses.traffic_loss(logits, target).item() == pytest.approx(0.2 * per[0] + 0.01 * per[1] + 0.1 * per[2])
+
+
+def test_total_loss_combines_with_paper_weights():
+    torch.manual_seed(0)
+    pred = {"waypoints": torch.randn(2, 10, 2), "density": torch.rand(2, 20, 20, 7), "traffic": torch.randn(2, 3)}
+    target = {"waypoints": torch.randn(2, 10, 2), "density": torch.zeros(2, 20, 20, 7),
+              "traffic": torch.tensor([[1.0, 0, 1], [0, 0, 1]])}
+    target["density"][:, 5:8, 9:11] = torch.rand(2, 3, 2, 7) + 0.1
+    loss, parts = losses.total_loss(pred, target)
+    l_pt = losses.waypoint_loss(pred["waypoints"], target["waypoints"])
+    l_map = losses.density_loss(pred["density"], target["density"])
+    l_tf = losses.traffic_loss(pred["traffic"], target["traffic"])
+    assert loss.item() == pytest.approx((0.4 * l_pt + 0.4 * l_map + 1.0 * l_tf).item(), rel=1e-6)
+    assert parts["total"] == pytest.approx(loss.item())
+    assert parts["map"] == pytest.approx(parts["prob"] + parts["meta"], rel=1e-6)
+    assert set(parts) == {"total", "pt", "map", "prob", "meta", "tf", "light", "stop", "junction"}
+
+
+def test_total_loss_rejects_mismatched_shapes():
+    pred = {"waypoints": torch.zeros(2, 10, 2), "density": torch.zeros(2, 20, 20, 7), "traffic": torch.zeros(2, 3)}
+    target = dict(pred, waypoints=torch.zeros(2, 8, 2))
+    with pytest.raises(ValueError, match="waypoints"):
+        losses.total_loss(pred, target)
+    with pytest.raises(ValueError, match="traffic"):
+        losses.total_loss({k: v for k, v in pred.items() if k != "traffic"}, pred)
