@@ -1,0 +1,758 @@
+"""The minitown data set: shards, manifest, generation, the torch Dataset, contact sheets.
+
+SPEC.md section 3; the data card is `datasets/README.md`.
+
+Generation. The expert drives training routes (random traffic and adversarial events
+come with each route); every 10th step of the 20 Hz simulation (2 Hz) is saved. Work is
+cut into *chunks*: chunk k is one route run = one shard `shard-{k:05d}.npz`, with its
+town/route/weather chosen by cycling and its seed derived from (seed, k) only, so the
+bytes of a data set do not depend on the number of worker processes. Chunks are taken in
+order until `frames` are saved (the last shard is cut to make the total exact).
+
+Shard format (a `.npz`: a zip of `.npy` members, written with a fixed zip date so the
+same seed gives the same bytes). N frames, per-frame arrays with a leading N:
+
+    front (N, 3, 112, 112) uint8      left, right, focus (N, 3, 64, 64) uint8
+    lidar_counts (N, 2, 112, 112) uint8  LiDAR points per BEV cell [below, above the
+                                      split height], saturated at 255; the model's
+                                      3-channel histogram is `bev.counts_to_histogram`
+    waypoints (N, 10, 2) float32 [m]  goal (N, 2) float32 [m]  speed (N,) float32 [m/s]
+    density_map (N, 20, 20, 7) float32 SI units     traffic (N, 3) float32 {0, 1}
+    ego_pose (N, 3) float64 [x m, y m, yaw rad] world   t_s (N,) float64 [s]
+    actors (A,) structured ACTOR_DTYPE: every actor of every frame (`frame` says which)
+    town, route, weather: () str     chunk, seed: () int64
+  with --raw also:
+    rgb_front, rgb_left, rgb_right (N, 300, 400, 3) uint8
+    lidar_points (P, 4) float32 (float16 in the sample) ego frame [m]; frame i is rows
+    lidar_offsets[i]:lidar_offsets[i+1] of lidar_offsets (N + 1,) int64
+
+`manifest.json` records the generation config, the per-frame fields' shapes and dtypes,
+and each shard's file name, sha256 and frame count.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import time
+import zipfile
+from collections import OrderedDict
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from itertools import count
+from pathlib import Path
+
+import numpy as np
+
+from interfuser_lite import fast_mode, labels
+from interfuser_lite.world.geometry import wrap_angle, world_to_ego
+from interfuser_lite.world.scene import ACTOR_KINDS, Scene
+from interfuser_lite.world.weather import WEATHER_SPLITS, WEATHERS
+
+FORMAT = "interfuser_lite.minitown"
+FORMAT_VERSION = 1
+SIM_HZ = 20                     # [Hz] world step rate
+SAVE_EVERY_STEPS = 10           # 20 Hz simulation -> frames at 2 Hz (SPEC.md section 3)
+MAX_CHUNK_FRAMES = 200          # [frames] per route run (100 s of driving): many short
+                                # drives give more towns/weathers/events per 1000 frames
+COUNT_SATURATION = 255          # LiDAR counts per cell stored as uint8
+ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # fixed member timestamp: same arrays -> same shard bytes
+COMPRESS_LEVEL = 1              # zlib level: 1 is ~3x faster than 6 at ~10 % more bytes
+MANIFEST = "manifest.json"
+SHARD_PATTERN = "shard-{:05d}.npz"
+
+ACTOR_DTYPE = np.dtype([
+    ("frame", "<i4"), ("actor_id", "<i4"),
+    ("kind", "u1"),               # index into world.scene.ACTOR_KINDS
+    ("parked", "?"),
+    ("x", "<f4"), ("y", "<f4"), ("yaw", "<f4"),              # world frame [m, rad]
+    ("x_ego", "<f4"), ("y_ego", "<f4"), ("yaw_ego", "<f4"),  # ego frame [m, rad]
+    ("speed", "<f4"), ("length", "<f4"), ("width", "<f4"), ("height", "<f4"),  # [m/s, m]
+])
+SHARD_SCALARS = ("town", "route", "weather", "chunk", "seed")
+VARIABLE_FIELDS = ("actors", "lidar_points", "lidar_offsets")
+
+
+def frame_fields(preset: str = "lite", raw: bool = False) -> dict[str, tuple[tuple[int, ...], str]]:
+    """Per-frame arrays of a shard: {name: (shape without the leading N, dtype)}."""
+    from interfuser_lite.preprocess import get_preset
+
+    p = get_preset(preset)
+    sf, ss, sc = p.front_crop, p.side_crop, p.focus_crop
+    H, W = p.bev_grid.shape
+    R, C = labels.GRID_SIZE, labels.DENSITY_CHANNELS
+    fields = {
+        "front": ((3, sf, sf), "uint8"), "left": ((3, ss, ss), "uint8"),
+        "right": ((3, ss, ss), "uint8"), "focus": ((3, sc, sc), "uint8"),
+        "lidar_counts": ((2, H, W), "uint8"),
+        "waypoints": ((labels.NUM_WAYPOINTS, 2), "float32"), "goal": ((2,), "float32"),
+        "speed": ((), "float32"), "density_map": ((R, R, C), "float32"),
+        "traffic": ((len(labels.TRAFFIC_NAMES),), "float32"),
+        "ego_pose": ((3,), "float64"), "t_s": ((), "float64"),
+    }
+    if raw:
+        ch, cw = p.camera_hw
+        for key in ("rgb_front", "rgb_left", "rgb_right"):
+            fields[key] = ((ch, cw, 3), "uint8")
+    return fields
+
+
+# ----------------------------------------------------------------------------- shard files
+def sha256_file(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def write_shard(path: str | Path, arrays: dict[str, np.ndarray], compress_level: int = COMPRESS_LEVEL) -> str:
+    """Write `arrays` as an .npz at `path` atomically and deterministically; returns its sha256.
+
+    np.savez stamps each member with the current time, so two identical data sets would
+    differ in bytes; here every member gets ZIP_DATE and members go in sorted order.
+    """
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+        for name in sorted(arrays):
+            info = zipfile.ZipInfo(name + ".npy", date_time=ZIP_DATE)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            # The member's zlib level: `_compresslevel` up to Python 3.12, `compress_level` after.
+            setattr(info, "compress_level" if hasattr(info, "compress_level") else "_compresslevel", compress_level)
+            info.external_attr = 0o644 << 16
+            with zf.open(info, "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asarray(arrays[name]), allow_pickle=False)
+    os.replace(tmp, path)
+    return sha256_file(path)
+
+
+def read_shard(path: str | Path, keys: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+    """Arrays of a shard (all, or only `keys`), decompressed into memory."""
+    with np.load(path, allow_pickle=False) as npz:
+        return {k: npz[k] for k in (keys if keys is not None else npz.files)}
+
+
+def truncate_frames(arrays: dict[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
+    """The first n frames of a shard's arrays (per-frame, actors and point clouds cut too)."""
+    out = {}
+    for k, v in arrays.items():
+        if k in SHARD_SCALARS:
+            out[k] = v
+        elif k == "actors":
+            out[k] = v[v["frame"] < n]
+        elif k == "lidar_offsets":
+            out[k] = v[: n + 1]
+        elif k == "lidar_points":
+            out[k] = v[: int(arrays["lidar_offsets"][n])]
+        else:
+            out[k] = v[:n]
+    return out
+
+
+def actor_records(scene: Scene, frame: int) -> np.ndarray:
+    """Every actor of `scene` (not the ego) as ACTOR_DTYPE records tagged with `frame`."""
+    rec = np.zeros(len(scene.actors), dtype=ACTOR_DTYPE)
+    if not scene.actors:
+        return rec
+    ego = scene.ego
+    xy = np.array([[a.x, a.y] for a in scene.actors])
+    yaw = np.array([a.yaw_rad for a in scene.actors])
+    ego_xy = world_to_ego(xy, ego.xy, ego.yaw_rad)
+    rec["frame"] = frame
+    rec["actor_id"] = [a.actor_id for a in scene.actors]
+    rec["kind"] = [ACTOR_KINDS.index(a.kind) for a in scene.actors]
+    rec["parked"] = [a.parked for a in scene.actors]
+    rec["x"], rec["y"], rec["yaw"] = xy[:, 0], xy[:, 1], yaw
+    rec["x_ego"], rec["y_ego"] = ego_xy[:, 0], ego_xy[:, 1]
+    rec["yaw_ego"] = wrap_angle(yaw - ego.yaw_rad)
+    rec["speed"] = [a.speed_mps for a in scene.actors]
+    rec["length"] = [a.length for a in scene.actors]
+    rec["width"] = [a.width for a in scene.actors]
+    rec["height"] = [a.height for a in scene.actors]
+    return rec
+
+
+# ----------------------------------------------------------------------------- manifest
+def write_json_atomic(path: str | Path, obj: dict) -> None:
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def _fix_hint(root: Path, config: dict | None = None) -> str:
+    if config:
+        cmd = (f"python -m interfuser_lite generate --towns {','.join(config['towns'])} "
+               f"--weathers {','.join(config['weathers'])} --frames {config['frames']} "
+               f"--seed {config['seed']}{' --raw' if config.get('raw') else ''} --out {root} --resume")
+    else:
+        cmd = f"python -m interfuser_lite generate ... --out {root}"
+    if root.name == "sample":
+        cmd = f"python -m interfuser_lite sample --out {root}"
+    return f"regenerate it with: {cmd}"
+
+
+def load_manifest(root: str | Path) -> dict:
+    """The manifest of data set `root`, checked for format and fields."""
+    root = Path(root)
+    path = root / MANIFEST
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"no {MANIFEST} in {root}: not a generated data set (or generation never finished a "
+            f"shard); {_fix_hint(root)}")
+    try:
+        manifest = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path} is not valid JSON ({err}); {_fix_hint(root)}") from None
+    if manifest.get("format") != FORMAT or manifest.get("version") != FORMAT_VERSION:
+        raise ValueError(f"{path} is format {manifest.get('format')!r} version {manifest.get('version')!r}; "
+                         f"this code reads {FORMAT!r} version {FORMAT_VERSION}; {_fix_hint(root)}")
+    return manifest
+
+
+def check_shard(root: Path, entry: dict, manifest: dict, arrays: dict[str, np.ndarray] | None = None) -> None:
+    """Raise ValueError/FileNotFoundError naming the shard and the problem; else return.
+
+    Checks the file's sha256 against the manifest, then (if `arrays` are given) that every
+    per-frame field has the manifest's shape and dtype and the shard's frame count.
+    """
+    path = root / entry["file"]
+    hint = _fix_hint(root, manifest.get("config"))
+    if not path.is_file():
+        raise FileNotFoundError(f"shard {entry['file']} listed in {root / MANIFEST} is missing; {hint}")
+    digest = sha256_file(path)
+    if digest != entry["sha256"]:
+        raise ValueError(f"shard {path} is corrupt or truncated: its sha256 is {digest[:12]}..., the "
+                         f"manifest says {entry['sha256'][:12]}...; {hint}")
+    if arrays is None:
+        return
+    n = entry["frames"]
+    for name, spec in manifest["fields"].items():
+        if name not in arrays:
+            raise ValueError(f"shard {path} has no array {name!r} (it has {sorted(arrays)}); {hint}")
+        want_shape, want_dtype = (n, *spec["shape"]), spec["dtype"]
+        a = arrays[name]
+        if a.shape != want_shape or a.dtype != np.dtype(want_dtype):
+            raise ValueError(f"shard {path}: {name} is {a.dtype}{list(a.shape)}, the manifest says "
+                             f"{want_dtype}{list(want_shape)}; {hint}")
+
+
+# ----------------------------------------------------------------------------- generation
+@dataclass
+class GenerateConfig:
+    """Everything that decides the bytes of a data set (the worker count does not)."""
+
+    towns: list[str]                    # town names, e.g. ["town01", "town02"]
+    weathers: list[str]                 # weather preset names
+    frames: int                         # frames to save in total
+    seed: int = 0                       # base seed; chunk k uses SeedSequence([seed, k])
+    raw: bool = False                   # also keep raw 400x300 images and point clouds
+    raw_points_dtype: str = "float32"   # float16 halves raw point clouds (the sample)
+    route_kinds: list[str] = field(default_factory=lambda: ["short", "long"])  # world.routes sets
+    preset: str = "lite"                # preprocess preset: crop sizes and BEV cells
+    save_every_steps: int = SAVE_EVERY_STEPS
+    max_chunk_frames: int = MAX_CHUNK_FRAMES
+    split_height_m: float = 0.2         # LiDAR BEV split height [m] (bev.SPLIT_HEIGHT_M)
+    compress_level: int = COMPRESS_LEVEL
+    format: str = FORMAT
+    version: int = FORMAT_VERSION
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """One route run of the expert = one shard."""
+
+    index: int
+    town: str
+    route: str
+    weather: str
+    seed: int
+
+
+def chunk_seed(seed: int, index: int) -> int:
+    """Seed of chunk `index`: a function of (seed, index) only (not of the worker count)."""
+    return int(np.random.SeedSequence([seed, index]).generate_state(1, dtype=np.uint32)[0])
+
+
+def chunk_plan(cfg: GenerateConfig, index: int, routes: list[tuple[str, str]]) -> Chunk:
+    """Chunk `index`: routes cycle fastest, the weather shifts by one every pass over them,
+    so consecutive passes drive each route in another weather."""
+    P, W = len(routes), len(cfg.weathers)
+    town, route = routes[index % P]
+    weather = cfg.weathers[(index + index // P) % W]
+    return Chunk(index, town, route, weather, chunk_seed(cfg.seed, index))
+
+
+def route_list(cfg: GenerateConfig) -> list[tuple[str, str]]:
+    """(town, route name) pairs, interleaved across towns and route kinds so early chunks see all."""
+    from interfuser_lite.world import routes
+
+    per_town = [_round_robin([[(t, r) for r in routes.route_names(t, kind)] for kind in cfg.route_kinds])
+                for t in cfg.towns]
+    for t, names in zip(cfg.towns, per_town):
+        if not names:
+            raise ValueError(f"town {t} has no {cfg.route_kinds} routes")
+    return _round_robin(per_town)
+
+
+def _round_robin(lists: list[list]) -> list:
+    """[a0, b0, c0, a1, b1, ...] of lists of any lengths."""
+    out = []
+    for i in range(max(len(x) for x in lists)):
+        out += [x[i] for x in lists if i < len(x)]
+    return out
+
+
+class _ChunkFull(Exception):
+    """Raised from on_step to stop a route run once the chunk holds enough frames."""
+
+
+def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
+    """Run the expert over one route and collect a shard's arrays (see the module docstring)."""
+    from interfuser_lite.preprocess import crop_views
+    from interfuser_lite.bev import BevGrid, bev_counts
+    from interfuser_lite.preprocess import get_preset
+    from interfuser_lite.sensors import SensorRig
+    from interfuser_lite.world import runner
+    from interfuser_lite.world.expert import ExpertAgent
+
+    grid = get_preset(cfg.preset).bev_grid
+    rig = SensorRig(seed=chunk.seed)
+    frames: dict[str, list] = {k: [] for k in frame_fields(cfg.preset, cfg.raw)}
+    actors, points = [], []
+    limit = cfg.max_chunk_frames
+
+    def on_step(step: int, scene: Scene) -> None:
+        if step % cfg.save_every_steps:
+            return
+        i = len(frames["t_s"])
+        raw = rig(scene)
+        for k, v in crop_views(raw, cfg.preset).items():
+            frames[k].append(v)
+        counts = bev_counts(raw["lidar"], grid, cfg.split_height_m)
+        frames["lidar_counts"].append(np.minimum(counts, COUNT_SATURATION).astype(np.uint8))
+        lab = labels.make_labels(scene)
+        frames["waypoints"].append(lab["waypoints"])
+        frames["goal"].append(lab["goal"])
+        frames["speed"].append(lab["speed"])
+        frames["density_map"].append(lab["density_map"])
+        frames["traffic"].append(lab["traffic"])
+        frames["ego_pose"].append(np.array([scene.ego.x, scene.ego.y, scene.ego.yaw_rad]))
+        frames["t_s"].append(scene.t_s)
+        actors.append(actor_records(scene, i))
+        if cfg.raw:
+            for key in ("rgb_front", "rgb_left", "rgb_right"):
+                frames[key].append(raw[key])
+            points.append(raw["lidar"].astype(cfg.raw_points_dtype))
+        if i + 1 >= limit:
+            raise _ChunkFull
+
+    try:
+        runner.run_route(chunk.town, chunk.route, ExpertAgent(), seed=chunk.seed,
+                         weather=chunk.weather, on_step=on_step)
+    except _ChunkFull:
+        pass
+    specs = frame_fields(cfg.preset, cfg.raw)
+    out = {k: np.asarray(v, dtype=specs[k][1]).reshape(len(v), *specs[k][0]) for k, v in frames.items()}
+    out["actors"] = np.concatenate(actors) if actors else np.zeros(0, ACTOR_DTYPE)
+    if cfg.raw:
+        out["lidar_points"] = (np.concatenate(points) if points else np.zeros((0, 4))).astype(cfg.raw_points_dtype)
+        out["lidar_offsets"] = np.concatenate([[0], np.cumsum([len(p) for p in points])]).astype(np.int64)
+    out.update(town=np.array(chunk.town), route=np.array(chunk.route), weather=np.array(chunk.weather),
+               chunk=np.array(chunk.index, dtype=np.int64), seed=np.array(chunk.seed, dtype=np.int64))
+    return out
+
+
+def _run_chunk(cfg: GenerateConfig, chunk: Chunk, out_dir: str, driver=None) -> tuple[int, str, int]:
+    """Worker: drive one chunk, write it to a tmp file; (index, tmp path, frames)."""
+    arrays = (driver or drive_chunk)(cfg, chunk)
+    tmp = Path(out_dir) / (SHARD_PATTERN.format(chunk.index) + ".part")
+    write_shard(tmp, arrays, cfg.compress_level)
+    return chunk.index, str(tmp), int(len(arrays["t_s"]))
+
+
+def _new_manifest(cfg: GenerateConfig) -> dict:
+    fields = {k: {"shape": list(s), "dtype": d} for k, (s, d) in frame_fields(cfg.preset, cfg.raw).items()}
+    return {"format": FORMAT, "version": FORMAT_VERSION, "config": asdict(cfg), "fields": fields,
+            "actor_dtype": [list(x) for x in ACTOR_DTYPE.descr], "shards": [], "total_frames": 0,
+            "complete": False}
+
+
+def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, resume: bool = False,
+             progress: bool = True, driver=None) -> dict:
+    """Generate (or, with resume, finish) the data set `out`; returns its manifest.
+
+    Chunks are consumed in index order whatever finishes first, so shard k and the
+    manifest are the same for any worker count. Each shard is written to a `.part` file
+    and renamed when accepted; the manifest is rewritten (atomically) after every shard,
+    so a killed run leaves whole shards only, and `resume` verifies their sha256 and
+    carries on (a shard that fails verification is generated again).
+    `driver(cfg, chunk) -> arrays` replaces `drive_chunk` (tests; a module-level function).
+    """
+    from tqdm import tqdm
+
+    from interfuser_lite.world.towns import TOWNS
+
+    for t in cfg.towns:
+        if t not in TOWNS:
+            raise ValueError(f"unknown town {t!r}; choose from {', '.join(TOWNS)}")
+    for w in cfg.weathers:
+        if w not in WEATHERS:
+            raise ValueError(f"unknown weather {w!r}; choose from {', '.join(WEATHERS)} or train/test/all")
+    if cfg.frames < 1:
+        raise ValueError(f"--frames must be >= 1, got {cfg.frames}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for stray in list(out.glob("*.part")) + list(out.glob("*.tmp")):
+        stray.unlink()   # leftovers of a killed run: never part of the data set
+
+    manifest = _new_manifest(cfg)
+    done: dict[int, dict] = {}
+    if (out / MANIFEST).exists():
+        if not resume:
+            raise ValueError(f"{out} already holds a data set; pass --resume to continue it, or "
+                             f"choose another --out / delete the folder to start over")
+        old = load_manifest(out)
+        if old["config"] != manifest["config"]:
+            diff = {k: (old["config"].get(k), v) for k, v in manifest["config"].items() if old["config"].get(k) != v}
+            raise ValueError(f"--resume: {out} was generated with another config (old, new): {diff}; "
+                             f"use the same options or another --out")
+        for entry in old["shards"]:
+            try:
+                check_shard(out, entry, old)
+                done[entry["chunk"]] = entry
+            except (ValueError, FileNotFoundError):
+                pass   # missing or corrupt: generated again below
+
+    routes = route_list(cfg)
+    entries: list[dict] = []
+    total = 0
+    bar = tqdm(total=cfg.frames, unit="frame", desc=f"generate {out.name}", disable=not progress)
+    pool = ProcessPoolExecutor(workers) if workers > 1 else None
+    futures: dict[int, object] = {}
+    empty_runs = 0
+    try:
+        next_submit = 0
+
+        def submit_ahead(k: int) -> None:
+            nonlocal next_submit
+            next_submit = max(next_submit, k)
+            # Keep every worker busy with the next chunks not yet on disk (speculatively:
+            # the ones past the frame target are thrown away).
+            while pool is not None and len(futures) < 2 * workers:
+                if next_submit not in done and next_submit not in futures:
+                    futures[next_submit] = pool.submit(_run_chunk, cfg, chunk_plan(cfg, next_submit, routes),
+                                                       str(out), driver)
+                next_submit += 1
+
+        for k in count():
+            if total >= cfg.frames:
+                break
+            submit_ahead(k)
+            if k in done:
+                entry = done[k]
+            else:
+                if pool is not None:
+                    _, tmp, n = futures.pop(k).result()
+                else:
+                    _, tmp, n = _run_chunk(cfg, chunk_plan(cfg, k, routes), str(out), driver)
+                tmp = Path(tmp)
+                final = out / SHARD_PATTERN.format(k)
+                if total + n > cfg.frames:   # the last shard: cut to the exact total
+                    n = cfg.frames - total
+                    write_shard(tmp, truncate_frames(read_shard(tmp), n), cfg.compress_level)
+                os.replace(tmp, final)
+                c = chunk_plan(cfg, k, routes)
+                entry = {"file": final.name, "chunk": k, "sha256": sha256_file(final), "frames": n,
+                         "town": c.town, "route": c.route, "weather": c.weather, "seed": c.seed,
+                         "bytes": final.stat().st_size}
+            entries.append(entry)
+            total += entry["frames"]
+            manifest["shards"] = entries
+            manifest["total_frames"] = total
+            write_json_atomic(out / MANIFEST, manifest)
+            bar.update(entry["frames"])
+            empty_runs = 0 if entry["frames"] else empty_runs + 1
+            if empty_runs > 50:
+                raise RuntimeError("generation is not producing frames: 50 route runs in a row came back empty")
+    finally:
+        bar.close()
+        if pool is not None:
+            for f in futures.values():
+                f.cancel()
+            pool.shutdown(wait=True, cancel_futures=True)
+        for stray in out.glob("*.part"):
+            stray.unlink()
+    manifest["complete"] = True
+    write_json_atomic(out / MANIFEST, manifest)
+    return manifest
+
+
+# ----------------------------------------------------------------------------- the Dataset
+try:
+    import torch
+    from torch.utils.data import Dataset, Sampler
+except ImportError:  # pragma: no cover - torch is in environment.txt
+    torch = None
+    Dataset, Sampler = object, object
+
+_ITEM_KEYS = ("front", "left", "right", "focus", "lidar_counts", "goal", "speed", "waypoints",
+              "density_map", "traffic")
+SCALE_RANGE = (0.9, 1.1)        # random scaling of the camera crops (SPEC.md section 5)
+BRIGHTNESS, CONTRAST, SATURATION = 0.2, 0.2, 0.2   # colour jitter: factors in [1 - x, 1 + x]
+
+
+class MinitownDataset(Dataset):
+    """Frames of a generated data set as dicts of tensors for the model.
+
+    root: a folder with manifest.json and shards. split: "train" turns on augmentation
+    (random scaling 0.9-1.1 of each camera crop about its centre, colour jitter),
+    anything else ("val", "test", "eval") leaves the images as recorded; `augment`
+    overrides. Augmentation is seeded by (seed, epoch, index): call `set_epoch`.
+    Shards are opened lazily and kept in an LRU of `max_open_shards`; each shard's sha256,
+    shapes and dtypes are checked when it is first opened. Random access over many
+    shards thrashes the LRU: use `ShardShuffleSampler` (shard by shard, shuffled).
+
+    Item: {"front": (3, 112, 112), "left", "right", "focus": (3, 64, 64) float32 ImageNet-
+    normalised, "lidar": (3, 112, 112) float32 BEV histogram, "goal": (2,) [m] ego,
+    "speed": () [m/s], "waypoints": (10, 2) [m] ego, "density": (20, 20, 7) normalised
+    (labels.normalize_density), "traffic": (3,) {0, 1}}.
+    """
+
+    def __init__(self, root: str | Path, split: str = "train", augment: bool | None = None,
+                 seed: int = 0, max_open_shards: int = 4, clip: float | None = None) -> None:
+        self.root = Path(root)
+        self.manifest = load_manifest(self.root)
+        self.shards = [s for s in self.manifest["shards"] if s["frames"] > 0]
+        if not self.shards:
+            raise ValueError(f"{self.root} has no frames; {_fix_hint(self.root, self.manifest.get('config'))}")
+        for key in _ITEM_KEYS:
+            if key not in self.manifest["fields"]:
+                raise ValueError(f"{self.root / MANIFEST} lists no field {key!r}; "
+                                 f"{_fix_hint(self.root, self.manifest.get('config'))}")
+        self.augment = (split == "train") if augment is None else augment
+        self.seed, self.epoch = seed, 0
+        self.max_open_shards = max_open_shards
+        from interfuser_lite.bev import CLIP
+
+        self.clip = CLIP if clip is None else clip
+        self.offsets = np.concatenate([[0], np.cumsum([s["frames"] for s in self.shards])])
+        self._open: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
+        self._verified: set[int] = set()
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def locate(self, index: int) -> tuple[int, int]:
+        """(shard number, frame within it) of a data-set index."""
+        if not 0 <= index < len(self):
+            raise IndexError(f"index {index} out of range for {len(self)} frames")
+        s = int(np.searchsorted(self.offsets, index, side="right") - 1)
+        return s, index - int(self.offsets[s])
+
+    def shard_arrays(self, s: int) -> dict[str, np.ndarray]:
+        """The model arrays of shard s (verified on first open, cached in the LRU)."""
+        if s in self._open:
+            self._open.move_to_end(s)
+            return self._open[s]
+        entry = self.shards[s]
+        path = self.root / entry["file"]
+        if s not in self._verified:   # existence and sha256, once per shard
+            check_shard(self.root, entry, self.manifest)
+            self._verified.add(s)
+        try:
+            arrays = read_shard(path, _ITEM_KEYS)
+        except (zipfile.BadZipFile, KeyError, ValueError, OSError, EOFError) as err:
+            raise ValueError(f"shard {path} cannot be read ({type(err).__name__}: {err}); "
+                             f"{_fix_hint(self.root, self.manifest.get('config'))}") from None
+        fields = {k: v for k, v in self.manifest["fields"].items() if k in _ITEM_KEYS}
+        _check_fields(self.root, path, entry, fields, arrays, self.manifest.get("config"))
+        self._open[s] = arrays
+        while len(self._open) > self.max_open_shards:
+            self._open.popitem(last=False)
+        return arrays
+
+    def __getitem__(self, index: int) -> dict:
+        from interfuser_lite.bev import counts_to_histogram
+        from interfuser_lite.preprocess import to_model_input
+
+        s, j = self.locate(int(index))
+        a = self.shard_arrays(s)
+        views = {v: torch.from_numpy(a[v][j].astype(np.float32)) for v in ("front", "left", "right", "focus")}
+        if self.augment:
+            rng = np.random.default_rng([self.seed, self.epoch, int(index)])
+            views = {v: augment_image(img, rng) for v, img in views.items()}
+        item = to_model_input(views)
+        item["lidar"] = torch.from_numpy(counts_to_histogram(a["lidar_counts"][j], clip=self.clip))
+        item["goal"] = torch.from_numpy(a["goal"][j].copy())
+        item["speed"] = torch.tensor(float(a["speed"][j]), dtype=torch.float32)
+        item["waypoints"] = torch.from_numpy(a["waypoints"][j].copy())
+        item["density"] = torch.from_numpy(labels.normalize_density(a["density_map"][j]))
+        item["traffic"] = torch.from_numpy(a["traffic"][j].copy())
+        return item
+
+
+def _check_fields(root: Path, path: Path, entry: dict, fields: dict, arrays: dict, config: dict | None) -> None:
+    n = entry["frames"]
+    hint = _fix_hint(root, config)
+    for name, spec in fields.items():
+        if name not in arrays:
+            raise ValueError(f"shard {path} has no array {name!r}; {hint}")
+        want = (n, *spec["shape"])
+        if arrays[name].shape != want or arrays[name].dtype != np.dtype(spec["dtype"]):
+            raise ValueError(f"shard {path}: {name} is {arrays[name].dtype}{list(arrays[name].shape)}, "
+                             f"the manifest says {spec['dtype']}{list(want)}; {hint}")
+
+
+def augment_image(img: "torch.Tensor", rng: np.random.Generator) -> "torch.Tensor":
+    """Training augmentation of one view (3, H, W) float in [0, 255] (SPEC.md section 5).
+
+    Random scale s in [0.9, 1.1] about the centre (resize to round(s*H), then centre crop
+    or zero-pad back to H x W), then colour jitter: brightness, contrast (about the mean
+    grey), saturation (about each pixel's grey), each a factor in [1 - 0.2, 1 + 0.2].
+    """
+    import torch.nn.functional as F
+
+    C, H, W = img.shape
+    s = rng.uniform(*SCALE_RANGE)
+    h, w = max(1, round(H * s)), max(1, round(W * s))
+    x = F.interpolate(img[None], size=(h, w), mode="bilinear", align_corners=False)[0]
+    if h >= H:   # zoom in: centre crop
+        top, left = (h - H) // 2, (w - W) // 2
+        x = x[:, top:top + H, left:left + W]
+    else:        # zoom out: centre pad with black
+        top, left = (H - h) // 2, (W - w) // 2
+        x = F.pad(x, (left, W - w - left, top, H - h - top))
+    b, c, sat = (rng.uniform(1 - j, 1 + j) for j in (BRIGHTNESS, CONTRAST, SATURATION))
+    grey_w = torch.tensor([0.299, 0.587, 0.114])[:, None, None]   # ITU-R 601 luma
+    x = x * b
+    x = (x - (x * grey_w).sum(0).mean()) * c + (x * grey_w).sum(0).mean()
+    grey = (x * grey_w).sum(0, keepdim=True)
+    x = grey + (x - grey) * sat
+    return x.clamp(0.0, 255.0)
+
+
+class ShardShuffleSampler(Sampler):
+    """Indices shard by shard: shards in a random order, frames shuffled within each.
+
+    Keeps `MinitownDataset`'s LRU warm (one shard open at a time per DataLoader worker
+    stream) while still visiting the data set in a different order every epoch.
+    """
+
+    def __init__(self, dataset: MinitownDataset, seed: int = 0) -> None:
+        self.offsets = dataset.offsets
+        self.seed, self.epoch = seed, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def __iter__(self):
+        rng = np.random.default_rng([self.seed, self.epoch])
+        for s in rng.permutation(len(self.offsets) - 1):
+            lo, hi = int(self.offsets[s]), int(self.offsets[s + 1])
+            yield from (lo + rng.permutation(hi - lo)).tolist()
+
+
+def load_frame(root: str | Path, index: int) -> dict[str, np.ndarray]:
+    """Every stored array of frame `index` of data set `root` (raw images and the point
+    cloud when the set has them, the actor list of that frame), numpy, unnormalised."""
+    ds = MinitownDataset(root, split="eval")
+    s, j = ds.locate(index)
+    path = ds.root / ds.shards[s]["file"]
+    check_shard(ds.root, ds.shards[s], ds.manifest)
+    a = read_shard(path)
+    frame = {}
+    for k, v in a.items():
+        if k in SHARD_SCALARS:
+            frame[k] = v.item()
+        elif k == "actors":
+            frame[k] = v[v["frame"] == j]
+        elif k == "lidar_points":
+            frame[k] = v[int(a["lidar_offsets"][j]):int(a["lidar_offsets"][j + 1])].astype(np.float32)
+        elif k != "lidar_offsets":
+            frame[k] = v[j]
+    return frame
+
+
+# ----------------------------------------------------------------------------- CLI
+def parse_towns(text: str) -> list[str]:
+    from interfuser_lite.world.towns import TOWNS
+
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [t for t in names if t not in TOWNS]
+    if bad or not names:
+        raise ValueError(f"unknown town(s) {bad or text!r}; choose from {', '.join(TOWNS)}")
+    return names
+
+
+def parse_weathers(text: str) -> list[str]:
+    """'train' / 'test' (the held-out presets) / 'all', or a comma list of preset names."""
+    if text in WEATHER_SPLITS:
+        return list(WEATHER_SPLITS[text])
+    if text == "all":
+        return list(WEATHERS)
+    names = [w.strip() for w in text.split(",") if w.strip()]
+    bad = [w for w in names if w not in WEATHERS]
+    if bad or not names:
+        raise ValueError(f"unknown weather(s) {bad or text!r}; choose train, test, all or from {', '.join(WEATHERS)}")
+    return names
+
+
+SAMPLE_FRAMES = 100
+SAMPLE_CHUNK_FRAMES = 25        # 4 routes of 12.5 s: four towns, four weathers
+
+
+def sample_config() -> GenerateConfig:
+    """The committed sample: 100 frames over the four train towns, raw sensors kept."""
+    from interfuser_lite.world.towns import TRAIN_TOWNS
+
+    return GenerateConfig(towns=list(TRAIN_TOWNS), weathers=list(WEATHER_SPLITS["train"]),
+                          frames=SAMPLE_FRAMES, seed=0, raw=True, raw_points_dtype="float16",
+                          max_chunk_frames=SAMPLE_CHUNK_FRAMES, compress_level=9)
+
+
+def _cmd_generate(args: argparse.Namespace) -> int:
+    cfg = GenerateConfig(towns=parse_towns(args.towns), weathers=parse_weathers(args.weathers),
+                         frames=args.frames, seed=args.seed, raw=args.raw)
+    if fast_mode():
+        cfg.frames = min(cfg.frames, 40)
+    t0 = time.perf_counter()
+    m = generate(cfg, args.out, workers=args.workers, resume=args.resume)
+    dt = time.perf_counter() - t0
+    print(json.dumps({"out": str(args.out), "frames": m["total_frames"], "shards": len(m["shards"]),
+                      "seconds": round(dt, 1), "frames_per_s": round(m["total_frames"] / max(dt, 1e-9), 2)}))
+    return 0
+
+
+def _cmd_sample(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    m = generate(sample_config(), out, workers=args.workers, resume=(out / MANIFEST).exists())
+    size = sum((out / s["file"]).stat().st_size for s in m["shards"])
+    print(json.dumps({"out": str(out), "frames": m["total_frames"], "megabytes": round(size / 1e6, 2)}))
+    return 0
+
+
+def add_commands(subparsers) -> None:
+    """Register `generate` and `sample` on the CLI (see interfuser_lite/__main__.py)."""
+    g = subparsers.add_parser("generate", help="drive the expert and write a data set of shards")
+    g.add_argument("--towns", default="town01,town02,town03,town04", help="comma list of towns")
+    g.add_argument("--weathers", default="train", help="train, test, all, or a comma list of presets")
+    g.add_argument("--frames", type=int, default=20000, help="frames to save (2 Hz)")
+    g.add_argument("--out", default="datasets/minitown", help="output folder")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--workers", type=int, default=2, help="worker processes (does not change the bytes)")
+    g.add_argument("--resume", action="store_true", help="continue a killed run in --out")
+    g.add_argument("--raw", action="store_true", help="also keep raw 400x300 images and point clouds")
+    g.set_defaults(func=_cmd_generate)
+    s = subparsers.add_parser("sample", help="make the small committed sample (100 frames, raw sensors)")
+    s.add_argument("--out", default="datasets/sample")
+    s.add_argument("--workers", type=int, default=2)
+    s.set_defaults(func=_cmd_sample)

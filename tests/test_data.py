@@ -1,0 +1,235 @@
+"""The data set: shard format, manifest, determinism, resume, the Dataset, corrupt shards.
+
+Most tests drive generation with `synthetic_driver` (random arrays of the right shapes,
+seeded by the chunk) so the bookkeeping is tested in milliseconds; `test_real_*` run
+the actual expert, sensors and labels on a few frames.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from interfuser_lite import data, labels
+
+torch.set_num_threads(1)
+
+
+def synthetic_driver(cfg: data.GenerateConfig, chunk: data.Chunk) -> dict[str, np.ndarray]:
+    """A stand-in for `drive_chunk`: 2-6 frames of seeded random arrays of the right shapes."""
+    rng = np.random.default_rng(chunk.seed)
+    n = min(int(rng.integers(2, 7)), cfg.max_chunk_frames)
+    out = {}
+    for k, (shape, dtype) in data.frame_fields(cfg.preset, cfg.raw).items():
+        if np.dtype(dtype) == np.uint8:
+            out[k] = rng.integers(0, 256, (n, *shape), dtype=np.uint8)
+        else:
+            out[k] = rng.normal(size=(n, *shape)).astype(dtype)
+    out["lidar_counts"] = rng.integers(0, 8, out["lidar_counts"].shape, dtype=np.uint8)
+    out["density_map"][..., 0] = rng.uniform(0, 1, out["density_map"].shape[:-1])
+    actors = np.zeros(3 * n, data.ACTOR_DTYPE)
+    actors["frame"] = np.repeat(np.arange(n), 3)
+    actors["x"] = rng.normal(size=3 * n)
+    out["actors"] = actors
+    if cfg.raw:
+        sizes = rng.integers(5, 20, n)
+        out["lidar_points"] = rng.normal(size=(int(sizes.sum()), 4)).astype(cfg.raw_points_dtype)
+        out["lidar_offsets"] = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    out.update(town=np.array(chunk.town), route=np.array(chunk.route), weather=np.array(chunk.weather),
+               chunk=np.array(chunk.index, dtype=np.int64), seed=np.array(chunk.seed, dtype=np.int64))
+    return out
+
+
+def cfg(frames=15, **kw) -> data.GenerateConfig:
+    return data.GenerateConfig(towns=["town01", "town02"], weathers=["clear_noon", "rain"], frames=frames, **kw)
+
+
+def shas(manifest):
+    return [(s["file"], s["sha256"], s["frames"]) for s in manifest["shards"]]
+
+
+# ----------------------------------------------------------------------------- format
+def test_write_shard_is_deterministic_and_round_trips(tmp_path):
+    arrays = {"a": np.arange(12, dtype=np.float32).reshape(3, 4), "town": np.array("town01"),
+              "actors": np.zeros(2, data.ACTOR_DTYPE)}
+    h1 = data.write_shard(tmp_path / "x.npz", arrays)
+    import time
+    time.sleep(1.1)   # np.savez would stamp a new time here
+    h2 = data.write_shard(tmp_path / "y.npz", arrays)
+    assert h1 == h2 == data.sha256_file(tmp_path / "x.npz")
+    back = data.read_shard(tmp_path / "x.npz")
+    np.testing.assert_array_equal(back["a"], arrays["a"])
+    assert back["town"].item() == "town01" and back["actors"].dtype == data.ACTOR_DTYPE
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_chunk_plan_cycles_routes_and_weathers():
+    c = cfg()
+    routes = data.route_list(c)
+    assert routes[0][0] == "town01" and routes[1][0] == "town02"          # towns interleaved
+    assert {r.split("-")[0] for _, r in routes[:4]} == {"short", "long"}  # kinds interleaved
+    P = len(routes)
+    plans = [data.chunk_plan(c, k, routes) for k in range(2 * P)]
+    assert plans[0].weather != plans[P].weather                           # next pass, next weather
+    assert plans[0].route == plans[P].route and plans[0].seed != plans[P].seed
+    assert data.chunk_seed(0, 5) == data.chunk_seed(0, 5) != data.chunk_seed(1, 5)
+
+
+def test_generate_manifest_and_exact_frame_count(tmp_path):
+    m = data.generate(cfg(), tmp_path / "ds", driver=synthetic_driver, progress=False)
+    assert m["total_frames"] == 15 and sum(s["frames"] for s in m["shards"]) == 15
+    assert m["complete"] and m["config"]["frames"] == 15
+    on_disk = json.loads((tmp_path / "ds" / "manifest.json").read_text())
+    assert on_disk == json.loads(json.dumps(m))
+    for s in m["shards"]:
+        assert data.sha256_file(tmp_path / "ds" / s["file"]) == s["sha256"]
+    assert sorted(p.name for p in (tmp_path / "ds").iterdir()) == sorted(
+        ["manifest.json"] + [s["file"] for s in m["shards"]])   # no leftovers
+
+
+def test_generate_same_bytes_for_any_worker_count(tmp_path):
+    m1 = data.generate(cfg(), tmp_path / "w1", workers=1, driver=synthetic_driver, progress=False)
+    m2 = data.generate(cfg(), tmp_path / "w2", workers=2, driver=synthetic_driver, progress=False)
+    assert shas(m1) == shas(m2)
+    m3 = data.generate(cfg(seed=1), tmp_path / "s1", driver=synthetic_driver, progress=False)
+    assert shas(m3) != shas(m1)
+
+
+def test_resume_after_kill_gives_identical_manifest(tmp_path):
+    ref = data.generate(cfg(), tmp_path / "ref", driver=synthetic_driver, progress=False)
+    out = tmp_path / "ds"
+    shutil.copytree(tmp_path / "ref", out)
+    # Simulate a kill: one shard lost, another corrupted, a half-written tmp left behind.
+    (out / ref["shards"][1]["file"]).unlink()
+    with open(out / ref["shards"][0]["file"], "r+b") as f:
+        f.seek(100)
+        f.write(b"garbage")
+    (out / "shard-00003.npz.part").write_bytes(b"half a shard")
+    with pytest.raises(ValueError, match="--resume"):
+        data.generate(cfg(), out, driver=synthetic_driver, progress=False)
+    m = data.generate(cfg(), out, resume=True, driver=synthetic_driver, progress=False)
+    assert shas(m) == shas(ref)
+    assert not list(out.glob("*.part")) and not list(out.glob("*.tmp"))
+    with pytest.raises(ValueError, match="another config"):
+        data.generate(cfg(frames=30), out, resume=True, driver=synthetic_driver, progress=False)
+
+
+def test_bad_generation_options(tmp_path):
+    with pytest.raises(ValueError, match="unknown town"):
+        data.parse_towns("town01,townXX")
+    with pytest.raises(ValueError, match="unknown weather"):
+        data.parse_weathers("sunny")
+    assert data.parse_weathers("test") == ["dusk", "night"]
+    with pytest.raises(ValueError, match="frames"):
+        data.generate(cfg(frames=0), tmp_path / "x", driver=synthetic_driver, progress=False)
+
+
+# ----------------------------------------------------------------------------- Dataset
+@pytest.fixture(scope="module")
+def synthetic_set(tmp_path_factory):
+    root = tmp_path_factory.mktemp("set") / "ds"
+    data.generate(cfg(frames=12, raw=True), root, driver=synthetic_driver, progress=False)
+    return root
+
+
+def test_dataset_items_shapes_and_dtypes(synthetic_set):
+    ds = data.MinitownDataset(synthetic_set, split="val")
+    assert len(ds) == 12
+    item = ds[5]
+    expect = {"front": (3, 112, 112), "left": (3, 64, 64), "right": (3, 64, 64), "focus": (3, 64, 64),
+              "lidar": (3, 112, 112), "goal": (2,), "speed": (), "waypoints": (10, 2),
+              "density": (20, 20, 7), "traffic": (3,)}
+    assert {k: tuple(v.shape) for k, v in item.items()} == expect
+    assert all(v.dtype == torch.float32 for v in item.values())
+    # Values: normalised images, BEV from counts, density normalised.
+    s, j = ds.locate(5)
+    raw = data.read_shard(synthetic_set / ds.shards[s]["file"])
+    from interfuser_lite.preprocess import normalize_image
+    np.testing.assert_allclose(item["front"].numpy(), normalize_image(raw["front"][j]), atol=1e-5)
+    np.testing.assert_allclose(item["density"].numpy(), labels.normalize_density(raw["density_map"][j]), atol=1e-6)
+    counts = raw["lidar_counts"][j].astype(np.float32)
+    np.testing.assert_allclose(item["lidar"][2].numpy(), np.minimum(counts, 5).sum(0) / 5, atol=1e-6)
+    # Evaluation items are the same every time.
+    torch.testing.assert_close(ds[5]["front"], item["front"])
+
+
+def test_dataset_augmentation_seeded_and_bounded(synthetic_set):
+    ds = data.MinitownDataset(synthetic_set, split="train", seed=3)
+    ev = data.MinitownDataset(synthetic_set, split="val")
+    a, b = ds[4], ds[4]
+    torch.testing.assert_close(a["front"], b["front"])            # seeded per item
+    assert not torch.allclose(a["front"], ev[4]["front"])         # but augmented
+    torch.testing.assert_close(a["waypoints"], ev[4]["waypoints"])  # labels untouched
+    torch.testing.assert_close(a["lidar"], ev[4]["lidar"])
+    ds.set_epoch(1)
+    assert not torch.allclose(ds[4]["front"], a["front"])         # another epoch, another draw
+
+
+def test_augment_image_identity_at_unit_factors():
+    img = torch.rand(3, 16, 16) * 255
+
+    class Fixed:
+        def uniform(self, lo, hi):
+            return 1.0
+    torch.testing.assert_close(data.augment_image(img, Fixed()), img)
+
+
+def test_dataset_dataloader_and_sampler(synthetic_set):
+    ds = data.MinitownDataset(synthetic_set, split="val", max_open_shards=1)
+    sampler = data.ShardShuffleSampler(ds, seed=0)
+    order = list(sampler)
+    assert sorted(order) == list(range(len(ds)))
+    shard_of = [ds.locate(i)[0] for i in order]
+    changes = sum(a != b for a, b in zip(shard_of, shard_of[1:]))
+    assert changes == len(ds.shards) - 1                          # one visit per shard
+    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=4, sampler=sampler)))
+    assert batch["front"].shape == (4, 3, 112, 112) and batch["speed"].shape == (4,)
+
+
+def test_load_frame_has_raw_sensors(synthetic_set):
+    f = data.load_frame(synthetic_set, 3)
+    assert f["rgb_front"].shape == (300, 400, 3) and f["lidar_points"].shape[1] == 4
+    assert (f["actors"]["frame"] == data.MinitownDataset(synthetic_set).locate(3)[1]).all()
+    assert isinstance(f["town"], str)
+
+
+def test_missing_manifest_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no manifest.json.*generate"):
+        data.MinitownDataset(tmp_path)
+
+
+def test_corrupt_truncated_and_mismatched_shards_named(synthetic_set, tmp_path):
+    root = tmp_path / "ds"
+    shutil.copytree(synthetic_set, root)
+    m = json.loads((root / "manifest.json").read_text())
+    bad = root / m["shards"][1]["file"]
+    bad.write_bytes(bad.read_bytes()[: bad.stat().st_size // 2])   # truncated
+    ds = data.MinitownDataset(root, split="val")
+    ds[0]                                                          # shard 0 is fine
+    first_of_bad = int(ds.offsets[1])
+    with pytest.raises(ValueError, match=rf"{bad.name}.*corrupt or truncated.*--resume"):
+        ds[first_of_bad]
+    bad.unlink()
+    with pytest.raises(FileNotFoundError, match=rf"{bad.name}.*missing"):
+        data.MinitownDataset(root, split="val")[first_of_bad]
+    # A shard whose arrays disagree with the manifest (sha recomputed so only shapes differ).
+    good = data.read_shard(root / m["shards"][0]["file"])
+    good["front"] = good["front"][:, :, :, :100]
+    m["shards"][0]["sha256"] = data.write_shard(root / m["shards"][0]["file"], good)
+    (root / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ValueError, match=r"front is uint8\[.*100\], the manifest says uint8\[.*112\]"):
+        data.MinitownDataset(root, split="val")[0]
+
+
+def test_cli_registers_commands():
+    from interfuser_lite.__main__ import build_parser
+
+    args = build_parser().parse_args(["generate", "--towns", "town05", "--weathers", "test", "--frames", "7",
+                                      "--out", "x", "--workers", "1", "--resume", "--raw"])
+    assert args.func is data._cmd_generate and args.frames == 7 and args.resume and args.raw
+    args = build_parser().parse_args(["sample", "--out", "y"])
+    assert args.func is data._cmd_sample
