@@ -1,0 +1,103 @@
+"""The safety controller (control.py) driving the world's bicycle model (world/vehicle.py)."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from interfuser_lite.control import (
+    PID, STOP_HOLD_S, SafetyController, TrafficRules, heading_error, route_speed,
+)
+from interfuser_lite.labels import density_map, waypoints_ego
+from interfuser_lite.world.scene import ActorState
+from interfuser_lite.world.vehicle import DT_S, BicycleState, Control, bicycle_step
+
+LANE = np.stack([np.arange(-10.0, 400.0, 0.5), np.zeros(820)], axis=1)  # straight lane along +x at y = 0
+NO_TRAFFIC = np.zeros(3)
+
+
+def drive(ctl, state, steps, traffic=lambda k, s: NO_TRAFFIC, actors=(), t0=0.0):
+    """Closed loop for `steps` world steps; perception every step. Returns the states."""
+    out = []
+    for k in range(steps):
+        ego = ActorState(0, "car", state.x, state.y, state.yaw_rad, state.speed_mps, 4.5, 1.9, 1.5)
+        dens = density_map(SimpleNamespace(ego=ego, actors=list(actors)))
+        wp = waypoints_ego(LANE[LANE[:, 0] > state.x - 5.0], ego.xy, ego.yaw_rad)  # the route ahead
+        c = ctl.step(dens, traffic(k, state), wp, ego.xy, ego.yaw_rad, state.speed_mps, t0 + k * DT_S, DT_S)
+        state = bicycle_step(state, Control(c.steer, c.throttle, c.brake))
+        out.append(state)
+    return out
+
+
+def test_pid_settles_on_the_lane_and_the_speed():
+    ctl = SafetyController("none")
+    states = drive(ctl, BicycleState(0.0, 1.0, 0.15, 0.0), steps=300)
+    last = states[-40:]
+    assert max(abs(s.y) for s in last) < 0.05
+    assert max(abs(s.yaw_rad) for s in last) < 0.01
+    assert max(abs(s.speed_mps - 6.5) for s in last) < 0.15
+    assert max(abs(s.y) for s in states) < 1.3  # no big overshoot
+
+
+def test_stop_on_red_go_on_green():
+    ctl = SafetyController("lp")
+    red = lambda k, s: np.array([1.0, 0.0, 0.0]) if 100 <= k < 200 else NO_TRAFFIC
+    states = drive(ctl, BicycleState(0.0, 0.0, 0.0, 6.0), steps=300, traffic=red)
+    v = np.array([s.speed_mps for s in states])
+    assert v[99] > 5.0
+    assert v[140:200].max() == 0.0          # stopped well within 2 s and stays
+    assert v[299] > 3.0                     # going again on green
+    x_stop = states[199].x - states[99].x
+    assert x_stop < 6.0 ** 2 / (2 * 8.0) + 1.0  # full brake (8 m/s^2) after the jerk limit
+
+
+def test_stop_sign_stop_then_go_once():
+    """The stop-sign output is on within 10 m before the line at x = 40 m, served or not
+    (a model cannot tell a served sign): stop once, then go."""
+    ctl = SafetyController("lp")
+    sign = lambda k, s: np.array([0.0, 1.0, 0.0]) if 30.0 <= s.x + 2.25 <= 40.0 else NO_TRAFFIC
+    states = drive(ctl, BicycleState(0.0, 0.0, 0.0, 5.0), steps=360, traffic=sign)
+    v = np.array([s.speed_mps for s in states])
+    stopped = np.flatnonzero(v < 0.1)
+    assert stopped.size and 30.0 <= states[stopped[0]].x + 2.25 <= 40.0
+    # it stands still at least STOP_HOLD_S, then leaves and does not stop again
+    run = np.split(stopped, np.flatnonzero(np.diff(stopped) > 1) + 1)
+    assert len(run) == 1 and len(run[0]) * DT_S >= STOP_HOLD_S - DT_S
+    assert v[-1] > 3.0
+
+
+def test_traffic_rules_release_rearms_for_a_new_sign():
+    rules = TrafficRules()
+    assert rules.step(0.0, 1.0, 3.0, 0.05) == "stop_sign"
+    for _ in range(int(STOP_HOLD_S / 0.05) + 1):
+        rules.step(0.0, 1.0, 0.0, 0.05)
+    assert rules.step(0.0, 1.0, 0.0, 0.05) is None and rules.state == "released"
+    for _ in range(40):  # the sign output goes off for 2 s: the sign is behind
+        rules.step(0.0, 0.0, 3.0, 0.05)
+    assert rules.state == "drive"
+    assert rules.step(0.0, 1.0, 3.0, 0.05) == "stop_sign"  # the next sign stops it again
+
+
+@pytest.mark.parametrize("rule", ["lp", "reference"])
+def test_halts_behind_a_stopped_car_and_none_hits_it(rule):
+    parked = ActorState(7, "car", 45.0, 0.0, 0.0, 0.0, 4.5, 1.9, 1.5)
+    states = drive(SafetyController(rule), BicycleState(0.0, 0.0, 0.0, 6.0), steps=400, actors=[parked])
+    gap = parked.x - 2.25 - (states[-1].x + 2.25)
+    assert states[-1].speed_mps < 0.05 and 0.0 < gap < 6.0
+    states = drive(SafetyController("none"), BicycleState(0.0, 0.0, 0.0, 6.0), steps=400, actors=[parked])
+    assert max(s.x for s in states) + 2.25 > parked.x - 2.25  # without the safety controller it drives into it
+
+
+def test_helpers():
+    assert heading_error(np.array([[2.0, 2.0], [4.0, 4.0]])) == pytest.approx(np.pi / 4)
+    assert route_speed(np.stack([np.arange(2.0, 21, 2), np.zeros(10)], 1), 6.5, lat_acc=2.0) == 6.5
+    theta = np.linspace(0.2, 2.0, 10)
+    arc = np.stack([8 * np.sin(theta), 8 * (1 - np.cos(theta))], 1)  # radius 8 m
+    assert route_speed(arc, 6.5, lat_acc=2.0) == pytest.approx(4.0, rel=0.1)
+    pid = PID(1.0, 1.0, 0.0, i_limit=0.5)
+    for _ in range(100):
+        pid.step(1.0, 0.1)
+    assert pid.integral == 0.5  # anti-windup
+    with pytest.raises(ValueError, match="speed_rule"):
+        SafetyController("fast")
