@@ -38,7 +38,7 @@ import os
 import time
 import zipfile
 from collections import OrderedDict
-from concurrent.futures import ProcessPoolExecutor
+import multiprocessing
 from dataclasses import asdict, dataclass, field
 from itertools import count
 from pathlib import Path
@@ -430,23 +430,24 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, resume: boo
     entries: list[dict] = []
     total = 0
     bar = tqdm(total=cfg.frames, unit="frame", desc=f"generate {out.name}", disable=not progress)
-    pool = ProcessPoolExecutor(workers) if workers > 1 else None
-    futures: dict[int, object] = {}
+    # Workers are forked (they inherit the imported world); terminate() at the end stops
+    # speculative chunks past the target at once instead of waiting for their routes.
+    pool = multiprocessing.get_context("fork").Pool(workers) if workers > 1 else None
+    pending: dict[int, multiprocessing.pool.AsyncResult] = {}
     empty_runs = 0
+    next_submit = 0
+
+    def submit_ahead(k: int) -> None:
+        nonlocal next_submit
+        next_submit = max(next_submit, k)
+        # Keep every worker busy with the next chunks not yet on disk.
+        while pool is not None and len(pending) < 2 * workers:
+            if next_submit not in done and next_submit not in pending:
+                pending[next_submit] = pool.apply_async(
+                    _run_chunk, (cfg, chunk_plan(cfg, next_submit, routes), str(out), driver))
+            next_submit += 1
+
     try:
-        next_submit = 0
-
-        def submit_ahead(k: int) -> None:
-            nonlocal next_submit
-            next_submit = max(next_submit, k)
-            # Keep every worker busy with the next chunks not yet on disk (speculatively:
-            # the ones past the frame target are thrown away).
-            while pool is not None and len(futures) < 2 * workers:
-                if next_submit not in done and next_submit not in futures:
-                    futures[next_submit] = pool.submit(_run_chunk, cfg, chunk_plan(cfg, next_submit, routes),
-                                                       str(out), driver)
-                next_submit += 1
-
         for k in count():
             if total >= cfg.frames:
                 break
@@ -455,7 +456,7 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, resume: boo
                 entry = done[k]
             else:
                 if pool is not None:
-                    _, tmp, n = futures.pop(k).result()
+                    _, tmp, n = pending.pop(k).get()
                 else:
                     _, tmp, n = _run_chunk(cfg, chunk_plan(cfg, k, routes), str(out), driver)
                 tmp = Path(tmp)
@@ -480,10 +481,9 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, resume: boo
     finally:
         bar.close()
         if pool is not None:
-            for f in futures.values():
-                f.cancel()
-            pool.shutdown(wait=True, cancel_futures=True)
-        for stray in out.glob("*.part"):
+            pool.terminate()
+            pool.join()
+        for stray in list(out.glob("*.part")) + list(out.glob("*.part.tmp")):
             stray.unlink()
     manifest["complete"] = True
     write_json_atomic(out / MANIFEST, manifest)
@@ -756,3 +756,105 @@ def add_commands(subparsers) -> None:
     s.add_argument("--out", default="datasets/sample")
     s.add_argument("--workers", type=int, default=2)
     s.set_defaults(func=_cmd_sample)
+
+
+# ----------------------------------------------------------------------------- contact sheets
+def density_objects(density_si: np.ndarray, min_prob: float = 0.0) -> list[dict]:
+    """The distinct objects a ground-truth density map (20, 20, 7) SI describes, ego frame:
+    [{"x", "y", "heading", "half_length", "half_width", "speed"}] (cells + offsets, merged)."""
+    centres = labels.cell_centres()
+    occ = density_si[..., 0] > min_prob
+    seen: dict[tuple[float, float], dict] = {}
+    for (x, y), m in zip(centres[occ] + density_si[occ][:, 1:3], density_si[occ]):
+        key = (round(float(x), 2), round(float(y), 2))
+        seen.setdefault(key, {"x": float(x), "y": float(y), "heading": float(m[3]),
+                              "half_length": float(m[4]), "half_width": float(m[5]), "speed": float(m[6])})
+    return list(seen.values())
+
+
+def contact_sheet(frame: dict[str, np.ndarray], path: str | Path | None = None, title: str | None = None):
+    """Draw one frame: the three cameras, the focus view, the LiDAR BEV with the density
+    map and waypoints over it. `frame`: a dict as `load_frame` returns (raw images when
+    the set has them, else the model crops). Saves a PNG at `path` (atomically) when
+    given; returns the matplotlib figure.
+    """
+    import matplotlib
+
+    if path is not None:
+        matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon
+
+    from interfuser_lite.bev import BevGrid, counts_to_histogram
+
+    def image(key_raw: str, key_crop: str) -> np.ndarray:
+        return frame[key_raw] if key_raw in frame else np.transpose(frame[key_crop], (1, 2, 0))
+
+    fig = plt.figure(figsize=(13, 7.2), dpi=80)
+    gs = fig.add_gridspec(2, 4, height_ratios=[1, 1.35])
+    for col, (raw_key, crop_key, name) in enumerate(
+            [("rgb_left", "left", "left (yaw +60)"), ("rgb_front", "front", "front"),
+             ("rgb_right", "right", "right (yaw -60)")]):
+        ax = fig.add_subplot(gs[0, col])
+        ax.imshow(image(raw_key, crop_key))
+        ax.set_title(name, fontsize=9)
+        ax.axis("off")
+    ax = fig.add_subplot(gs[0, 3])
+    ax.imshow(np.transpose(frame["focus"], (1, 2, 0)))
+    ax.set_title("focus (centre 64 px of front)", fontsize=9)
+    ax.axis("off")
+
+    # BEV: below/above the split as red/green, x forward up, metres to the right across.
+    grid = BevGrid(cell_m=28.0 / frame["lidar_counts"].shape[-1])
+    hist = counts_to_histogram(frame["lidar_counts"])
+    rgb = np.stack([hist[1], hist[0] * 0.6, np.zeros_like(hist[0])], axis=-1).clip(0, 1)
+    ax = fig.add_subplot(gs[1, :2])
+    ax.imshow(rgb, extent=grid.extent, interpolation="nearest")
+    dm = frame["density_map"]
+    half = labels.GRID_HALF_WIDTH_M
+    near = labels.GRID_AHEAD_M - labels.GRID_SIZE * labels.CELL_M
+    ax.imshow(dm[..., 0], extent=(-half, half, near, labels.GRID_AHEAD_M), cmap="Blues", vmin=0, vmax=1,
+              alpha=0.45 * (dm[..., 0] > 0), interpolation="nearest")
+    ax.add_patch(plt.Rectangle((-half, near), 2 * half, labels.GRID_SIZE * labels.CELL_M, fill=False,
+                               ec="cyan", lw=0.8, ls="--"))
+    from interfuser_lite.world.geometry import box_corners
+
+    for o in density_objects(dm):
+        c = box_corners(o["x"], o["y"], o["heading"], 2 * o["half_length"], 2 * o["half_width"])
+        ax.add_patch(Polygon(np.stack([-c[:, 1], c[:, 0]], 1), closed=True, fill=False, ec="white", lw=1.2))
+    ego = box_corners(0.0, 0.0, 0.0, 4.5, 2.0)
+    ax.add_patch(Polygon(np.stack([-ego[:, 1], ego[:, 0]], 1), closed=True, fc="gold", ec="k", lw=0.5))
+    wp = frame["waypoints"]
+    ax.plot(-wp[:, 1], wp[:, 0], "o-", color="dodgerblue", ms=3, lw=1)
+    g = frame["goal"]
+    if abs(g[1]) <= grid.half_width_m and -2 <= g[0] <= grid.ahead_m:
+        ax.plot(-g[1], g[0], "*", color="magenta", ms=10)
+    ax.set_xlim(-grid.half_width_m, grid.half_width_m)
+    ax.set_ylim(-2.5, grid.ahead_m)
+    ax.set_facecolor("black")
+    ax.set_xlabel("metres to the right")
+    ax.set_ylabel("metres ahead")
+    ax.set_title("LiDAR BEV (red: above split, green: below) + density map, objects, waypoints", fontsize=9)
+
+    ax = fig.add_subplot(gs[1, 2:])
+    ax.axis("off")
+    t = frame["traffic"]
+    lines = [title or "",
+             f"town {frame.get('town', '?')}  route {frame.get('route', '?')}  weather {frame.get('weather', '?')}",
+             f"t = {float(frame['t_s']):.1f} s   speed = {float(frame['speed']):.2f} m/s",
+             f"goal (ego) = ({g[0]:.1f}, {g[1]:.1f}) m",
+             "traffic: " + ", ".join(f"{n}={int(v)}" for n, v in zip(labels.TRAFFIC_NAMES, t)),
+             f"density map: {int((dm[..., 0] > 0).sum())} occupied cells, {len(density_objects(dm))} objects",
+             "objects (ego frame): x, y [m], heading [deg], speed [m/s]"]
+    for o in density_objects(dm)[:10]:
+        lines.append(f"   ({o['x']:5.1f}, {o['y']:5.1f})  {np.degrees(o['heading']):6.0f}  {o['speed']:4.1f}")
+    ax.text(0.0, 1.0, "\n".join(lines), va="top", family="monospace", fontsize=9, transform=ax.transAxes)
+    fig.tight_layout()
+    if path is not None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.stem + ".tmp.png")
+        fig.savefig(tmp, metadata={"Software": None})
+        os.replace(tmp, path)
+        plt.close(fig)
+    return fig

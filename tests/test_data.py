@@ -233,3 +233,14 @@ def test_cli_registers_commands():
     assert args.func is data._cmd_generate and args.frames == 7 and args.resume and args.raw
     args = build_parser().parse_args(["sample", "--out", "y"])
     assert args.func is data._cmd_sample
+
+
+def test_contact_sheet_png(synthetic_set, tmp_path):
+    f = data.load_frame(synthetic_set, 2)
+    f["density_map"] = np.zeros_like(f["density_map"])
+    f["density_map"][5, 7] = [1.0, 0.0, 0.0, 0.3, 2.3, 0.9, 4.0]
+    objs = data.density_objects(f["density_map"])
+    assert len(objs) == 1 and objs[0]["x"] == pytest.approx(12.5) and objs[0]["y"] == pytest.approx(2.5)
+    out = tmp_path / "sheet.png"
+    data.contact_sheet(f, out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
