@@ -35,8 +35,10 @@ half-width 1 m, speed 5 m/s - so every meta channel of a typical actor is O(1).
 
 Traffic labels (3,) float32 in {0, 1}:
 - light_not_green: the light controlling the ego's lane is red or yellow AND its stop
-  line is within LIGHT_LABEL_RANGE_M = 20 m along the route (farther lights do not yet
-  ask the car to stop, and the label would otherwise fire a whole block early);
+  line is within LIGHT_LABEL_RANGE_M = 15 m along the route. The controller brakes as
+  soon as this label fires (control.TrafficRules), so the range decides where the car
+  comes to rest: 15 m leaves room to stop from 6.5 m/s at a comfortable 2 m/s^2 (10.6 m)
+  without halting half a block early;
 - stop_sign_ahead: a stop sign ahead on the route not yet served, its stop line within
   STOP_SIGN_LABEL_RANGE_M = 10 m along the route;
 - in_junction: the ego's centre is inside a junction area.
@@ -75,7 +77,7 @@ DENSITY_CHANNEL_NAMES = ("probability", "offset_x_m", "offset_y_m", "heading_rad
 
 # Traffic labels.
 TRAFFIC_NAMES = ("light_not_green", "stop_sign_ahead", "in_junction")
-LIGHT_LABEL_RANGE_M = 20.0         # [m] a red/yellow light counts when its stop line is this near
+LIGHT_LABEL_RANGE_M = 15.0         # [m] a red/yellow light counts when its stop line is this near
 STOP_SIGN_LABEL_RANGE_M = 10.0     # [m] an unserved stop sign counts when its stop line is this near
 
 

@@ -206,7 +206,8 @@ def test_goal_and_speed_and_make_labels():
 
 @pytest.mark.parametrize("traffic, expect", [
     (EgoTraffic(RED, 12.0, False, math.inf, False), [1, 0, 0]),
-    (EgoTraffic(YELLOW, 19.0, False, math.inf, False), [1, 0, 0]),
+    (EgoTraffic(YELLOW, 14.0, False, math.inf, False), [1, 0, 0]),
+    (EgoTraffic(YELLOW, 16.0, False, math.inf, False), [0, 0, 0]),
     (EgoTraffic(RED, 35.0, False, math.inf, False), [0, 0, 0]),        # too far yet
     (EgoTraffic(GREEN, 5.0, False, math.inf, False), [0, 0, 0]),
     (EgoTraffic(None, math.inf, True, 6.0, False), [0, 1, 0]),
