@@ -1,0 +1,138 @@
+"""Pedestrians: walkers looping around block sidewalks, and crossers using crosswalks.
+
+Sidewalk walkers move along the closed sidewalk centre line of a block at their own
+pace (vectorised). Crossers wait at a kerb, then walk across a crosswalk when no
+vehicle is close, wait, and walk back. A crosser on the road registers itself on
+every lane its crosswalk crosses (`register`), so vehicles stop for it.
+Scripted pedestrians (adversarial events) are `Crosser`s with their own crossing.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from interfuser_lite.world.road import LANE_WIDTH_M, resample_polyline
+from interfuser_lite.world.scene import BICYCLE, PEDESTRIAN, ActorState
+from interfuser_lite.world.traffic import Obstacle
+
+PED_DIMS = (0.6, 0.6, 1.75)       # [m] length, width, height
+BIKE_DIMS = (1.8, 0.7, 1.6)
+CLEAR_RADIUS_M = 16.0             # [m] a crosser waits while a moving vehicle is this close
+WAIT_S = (3.0, 12.0)              # [s] kerb wait range
+
+
+@dataclass
+class Crosser:
+    """Walks a -> b across lanes; `lane_hits` (lane, s, u) say where each lane is crossed."""
+
+    actor_id: int
+    a: np.ndarray
+    b: np.ndarray
+    speed_mps: float
+    lane_hits: list[tuple[int, float, float]]
+    kind: str = PEDESTRIAN
+    u: float = 0.0                    # [m] progress from a towards b
+    state: str = "waiting"            # waiting | crossing | done
+    wait_s: float = 0.0
+    back_and_forth: bool = True
+    color: tuple[int, int, int] = (60, 90, 160)
+    scripted: bool = False            # adversarial: starts when told, never yields
+
+    @property
+    def length(self) -> float:
+        return float(np.linalg.norm(self.b - self.a))
+
+    def xy_yaw(self) -> tuple[np.ndarray, float]:
+        d = (self.b - self.a) / max(self.length, 1e-9)
+        return self.a + d * self.u, float(np.arctan2(d[1], d[0]))
+
+
+class Pedestrians:
+    def __init__(self, rings: list[np.ndarray], rng: np.random.Generator):
+        self.rng = rng
+        self.ring_pts = [resample_polyline(r, 0.5) for r in rings]
+        self.ring_len = np.array([np.linalg.norm(np.diff(p, axis=0), axis=1).sum() for p in self.ring_pts])
+        self.w_ids: list[int] = []
+        self.w_ring = np.zeros(0, dtype=np.int64)
+        self.w_u = np.zeros(0)
+        self.w_v = np.zeros(0)          # signed speed along the ring [m/s]
+        self.w_colors: list[tuple[int, int, int]] = []
+        self.crossers: list[Crosser] = []
+
+    def add_walker(self, actor_id: int) -> None:
+        ring = int(self.rng.integers(len(self.ring_pts)))
+        self.w_ids.append(actor_id)
+        self.w_ring = np.append(self.w_ring, ring)
+        self.w_u = np.append(self.w_u, self.rng.uniform(0, self.ring_len[ring]))
+        self.w_v = np.append(self.w_v, self.rng.uniform(0.9, 1.6) * self.rng.choice([-1.0, 1.0]))
+        self.w_colors.append(tuple(int(c) for c in self.rng.integers(30, 230, size=3)))
+
+    def walker_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """(K, 2) [m] positions and (K,) [rad] headings of the sidewalk walkers."""
+        xy = np.zeros((len(self.w_ids), 2))
+        yaw = np.zeros(len(self.w_ids))
+        for k in range(len(self.w_ids)):
+            pts = self.ring_pts[self.w_ring[k]]
+            ds = self.ring_len[self.w_ring[k]] / (len(pts) - 1)
+            f = (self.w_u[k] % self.ring_len[self.w_ring[k]]) / ds
+            i0 = min(int(f), len(pts) - 2)
+            t = f - i0
+            xy[k] = pts[i0] * (1 - t) + pts[i0 + 1] * t
+            d = (pts[i0 + 1] - pts[i0]) * np.sign(self.w_v[k])
+            yaw[k] = np.arctan2(d[1], d[0])
+        return xy, yaw
+
+    def step(self, dt_s: float, movers_xy: np.ndarray, movers_v: np.ndarray) -> None:
+        """Advance everyone by dt_s [s]. movers_xy (K, 2) [m], movers_v (K,) [m/s]: vehicles and ego."""
+        self.w_u = (self.w_u + self.w_v * dt_s) % self.ring_len[self.w_ring] if len(self.w_ids) else self.w_u
+        for c in self.crossers:
+            if c.state == "done":
+                continue
+            if c.state == "waiting":
+                if c.scripted:
+                    continue
+                c.wait_s -= dt_s
+                if c.wait_s <= 0.0:
+                    xy, _ = c.xy_yaw()
+                    mid = 0.5 * (c.a + c.b)
+                    near = np.linalg.norm(movers_xy - mid, axis=1) < CLEAR_RADIUS_M if len(movers_xy) else []
+                    if not np.any(near & (movers_v > 0.5)) if len(movers_xy) else True:
+                        c.state = "crossing"
+            elif c.state == "crossing":
+                c.u += c.speed_mps * dt_s
+                if c.u >= c.length:
+                    c.u = c.length
+                    if c.back_and_forth:
+                        c.a, c.b = c.b.copy(), c.a.copy()
+                        c.u = 0.0
+                        c.lane_hits = [(lane, s, c.length - u) for lane, s, u in c.lane_hits]
+                        c.state = "waiting"
+                        c.wait_s = float(self.rng.uniform(*WAIT_S))
+                    else:
+                        c.state = "done"
+
+    def register(self, occ: dict[int, list[Obstacle]]) -> None:
+        """Crossers on the road block each lane they are in or about to step into."""
+        for c in self.crossers:
+            if c.state != "crossing":
+                continue
+            half = 0.5 * (BIKE_DIMS[0] if c.kind == BICYCLE else PED_DIMS[0])
+            for lane, s, u in c.lane_hits:
+                # ahead of the pedestrian: the lane it is about to enter counts, behind it not
+                if -0.5 * LANE_WIDTH_M - 0.5 < u - c.u < 0.5 * LANE_WIDTH_M + 1.5:
+                    occ.setdefault(lane, []).append(Obstacle(s, 0.0, half, -2))
+
+    def actor_states(self) -> list[ActorState]:
+        out = []
+        xy, yaw = self.walker_poses()
+        L, W, H = PED_DIMS
+        for k, aid in enumerate(self.w_ids):
+            out.append(ActorState(aid, PEDESTRIAN, float(xy[k, 0]), float(xy[k, 1]), float(yaw[k]),
+                                  float(abs(self.w_v[k])), L, W, H, color=self.w_colors[k]))
+        for c in self.crossers:
+            p, h = c.xy_yaw()
+            L, W, H = BIKE_DIMS if c.kind == BICYCLE else PED_DIMS
+            v = c.speed_mps if c.state == "crossing" else 0.0
+            out.append(ActorState(c.actor_id, c.kind, float(p[0]), float(p[1]), h, v, L, W, H, color=c.color))
+        return out

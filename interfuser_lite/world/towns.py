@@ -1,0 +1,403 @@
+"""Towns built from configs: a grid of junctions joined by straight roads.
+
+A town is a `nx` x `ny` grid of junction nodes `block_m` apart. East-west roads carry
+`lanes_ew` lanes per direction, north-south roads `lanes_ns` (right-hand traffic).
+Each road has a 2.2 m shoulder on both sides for parked cars, then a 3 m sidewalk.
+Border nodes are T junctions, corners are bends, the rest are 4-way junctions; each
+junction with three or more arms is controlled by traffic lights, an all-way stop or
+nothing, drawn from the config's `control_mix`. Between the roads, each block holds a
+ring of sidewalk around buildings on lots. Everything is deterministic from the config.
+
+Junction geometry along one arm, from the junction centre outwards:
+    core (the other road's half width) | 0.5 m | crosswalk 3 m | 0.5 m | stop line = lane end
+"""
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from interfuser_lite.world.geometry import wrap_angle
+from interfuser_lite.world.road import (CONNECTOR, LANE_WIDTH_M, LEFT, RIGHT, ROAD, STRAIGHT, Lane,
+                                        RoadNetwork, bezier)
+from interfuser_lite.world.scene import CAR, TRUCK, ActorState, Building, StaticMap
+
+SHOULDER_M = 2.2          # [m] parking strip beyond the outer lane
+SIDEWALK_M = 3.0          # [m]
+CROSSWALK_M = 3.0         # [m] along the road
+JUNCTION_MARGIN_M = 4.0   # [m] from the core edge to the stop line (crosswalk + gaps)
+STOP_LINE_M = 0.4         # [m] painted width
+DIRS = {"E": 0.0, "N": np.pi / 2, "W": np.pi, "S": -np.pi / 2}
+OPPOSITE = {"E": "W", "W": "E", "N": "S", "S": "N"}
+LIGHTS, STOP, NONE = "lights", "stop", "none"
+
+
+@dataclass(frozen=True)
+class TownConfig:
+    """The parameters of one town. Densities are per 100 m of road side."""
+
+    name: str
+    nx: int                        # junction columns
+    ny: int                        # junction rows
+    block_m: float                 # [m] junction spacing
+    lanes_ew: int                  # lanes per direction on east-west roads (1 or 2)
+    lanes_ns: int                  # lanes per direction on north-south roads (1 or 2)
+    control_mix: tuple[float, float, float]  # weights of (lights, stop, none) junctions
+    building_density: float        # probability a lot holds a building
+    parked_per_100m: float         # parked cars per 100 m of road side
+    npc_vehicles: int              # moving NPC vehicles (cars, trucks, bicycles)
+    npc_pedestrians: int           # pedestrians (a quarter of them use crosswalks)
+    seed: int
+
+
+TOWN_CONFIGS: dict[str, TownConfig] = {
+    c.name: c
+    for c in (
+        TownConfig("town01", 4, 4, 90.0, 1, 1, (0.5, 0.3, 0.2), 0.8, 1.2, 14, 16, 101),
+        TownConfig("town02", 5, 3, 80.0, 1, 1, (0.3, 0.4, 0.3), 0.9, 1.8, 12, 18, 102),
+        TownConfig("town03", 4, 4, 110.0, 2, 1, (0.6, 0.2, 0.2), 0.7, 0.8, 18, 14, 103),
+        TownConfig("town04", 5, 4, 100.0, 2, 2, (0.5, 0.2, 0.3), 0.6, 1.0, 20, 14, 104),
+        TownConfig("town05", 5, 5, 110.0, 2, 1, (0.45, 0.25, 0.3), 0.8, 1.2, 18, 16, 105),
+    )
+}
+TOWNS: tuple[str, ...] = tuple(TOWN_CONFIGS)
+TRAIN_TOWNS: tuple[str, ...] = ("town01", "town02", "town03", "town04")
+TEST_TOWNS: tuple[str, ...] = ("town05",)
+
+
+@dataclass
+class Approach:
+    """One incoming arm of a junction: its lanes end at the stop line."""
+
+    arm: str                       # "E", "N", "W", "S": the side of the junction it comes from
+    lanes: list[int]               # incoming road lanes (their end is the stop line)
+    stop_line: np.ndarray          # (2, 2) [m] world, across the incoming lanes
+    heading_rad: float             # travel direction of the approaching traffic
+    head_xy: np.ndarray            # light / stop sign pole position (2,) [m]
+
+
+@dataclass
+class Junction:
+    junction_id: int
+    center: np.ndarray             # (2,) [m]
+    half_x: float                  # [m] stop-line distance from the centre along x (E/W arms)
+    half_y: float                  # [m] along y (N/S arms)
+    core_half: tuple[float, float] # [m] half extents of the core (inside the crosswalks)
+    arms: list[str]
+    control: str                   # LIGHTS | STOP | NONE
+    approaches: list[Approach] = field(default_factory=list)
+    connectors: list[int] = field(default_factory=list)
+    conflicts: dict[int, set[int]] = field(default_factory=dict)  # connector -> conflicting ones
+    light_offset_s: float = 0.0    # phase offset of its light cycle [s]
+
+    def contains(self, xy: np.ndarray, margin: float = 0.0) -> bool:
+        """True when xy (2,) lies in the core box (grown by margin [m])."""
+        d = np.abs(np.asarray(xy) - self.center)
+        return bool(d[0] <= self.core_half[0] + margin and d[1] <= self.core_half[1] + margin)
+
+
+@dataclass
+class Crosswalk:
+    """A zebra crossing across one arm. `a`, `b`: (2,) [m] its two kerb ends (walk a -> b)."""
+
+    junction_id: int
+    a: np.ndarray
+    b: np.ndarray
+    polygon: np.ndarray            # (4, 2) [m]
+    lane_hits: list[tuple[int, float, float]] = field(default_factory=list)  # (lane, s, u along a->b)
+
+
+@dataclass
+class Town:
+    """A built town: lanes and graph, junctions, static map, parked cars, walkways."""
+
+    config: TownConfig
+    network: RoadNetwork
+    junctions: list[Junction]
+    static: StaticMap
+    parked: list[ActorState]
+    crosswalks: list[Crosswalk]
+    walk_rings: list[np.ndarray]   # closed sidewalk centre lines, each (N, 2) [m]
+    lane_approach: dict[int, tuple[int, int]]  # road lane -> (junction id, approach index) at its end
+    road_lanes: list[int]
+    half_widths: dict[str, float]  # road half width incl. shoulder [m] for "ew" and "ns"
+
+    @property
+    def name(self) -> str:
+        return self.config.name
+
+
+def _rng(*keys: object) -> np.random.Generator:
+    """A Generator seeded by a stable hash of keys (Python's hash() is salted per process)."""
+    return np.random.default_rng(zlib.crc32(repr(keys).encode()))
+
+
+def _rect(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
+    """Axis-aligned rectangle (4, 2) counter-clockwise."""
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64)
+
+
+def _quad_along(p: np.ndarray, q: np.ndarray, width: float) -> np.ndarray:
+    """A thin quad (4, 2) of `width` [m] centred on the segment p -> q."""
+    d = q - p
+    n = np.array([-d[1], d[0]]) / max(np.linalg.norm(d), 1e-9) * width / 2
+    return np.array([p - n, q - n, q + n, p + n])
+
+
+def _build(cfg: TownConfig) -> Town:
+    rng = _rng("town", cfg.name, cfg.seed)
+    L = cfg.block_m
+    hw_ew = cfg.lanes_ew * LANE_WIDTH_M + SHOULDER_M   # half width of east-west roads
+    hw_ns = cfg.lanes_ns * LANE_WIDTH_M + SHOULDER_M
+    jx, jy = hw_ns + JUNCTION_MARGIN_M, hw_ew + JUNCTION_MARGIN_M   # stop-line distances
+    node_xy = {(i, j): np.array([i * L, j * L]) for i in range(cfg.nx) for j in range(cfg.ny)}
+    node_id = {k: n for n, k in enumerate(sorted(node_xy, key=lambda k: (k[1], k[0])))}
+
+    lanes: list[Lane] = []
+    # lane ids ending / starting at each (node, arm): incoming[(node, arm)] = [lane ids by index]
+    incoming: dict[tuple, list[int]] = {}
+    outgoing: dict[tuple, list[int]] = {}
+    road_id = 0
+    markings: list[np.ndarray] = []
+    road_polys: list[np.ndarray] = []
+    segments = []   # (a, b, axis) for parked cars
+    for (i, j), a in node_xy.items():
+        for axis, nb in (("ew", (i + 1, j)), ("ns", (i, j + 1))):
+            if nb not in node_xy:
+                continue
+            b = node_xy[nb]
+            n_lanes = cfg.lanes_ew if axis == "ew" else cfg.lanes_ns
+            hw = hw_ew if axis == "ew" else hw_ns
+            along = jx if axis == "ew" else jy
+            fwd_dir, back_dir = ("E", "W") if axis == "ew" else ("N", "S")
+            u = (b - a) / np.linalg.norm(b - a)
+            right = np.array([u[1], -u[0]])
+            p0, p1 = a + u * along, b - u * along
+            for direction, (start, end), side in ((fwd_dir, (p0, p1), 1.0), (back_dir, (p1, p0), -1.0)):
+                ids = []
+                for k in range(n_lanes):
+                    off = right * side * (k + 0.5) * LANE_WIDTH_M
+                    lane = Lane(len(lanes), np.array([start + off, end + off]), ROAD, road_id=road_id,
+                                direction=direction, index=k)
+                    lanes.append(lane)
+                    ids.append(lane.lane_id)
+                start_node, end_node = ((i, j), nb) if side > 0 else (nb, (i, j))
+                # arm names: traffic leaving node (i,j) eastwards uses arm "E" of it.
+                outgoing[(start_node, direction)] = ids
+                incoming[(end_node, OPPOSITE[direction])] = ids
+            road_polys.append(np.array([p0 - right * hw, p1 - right * hw, p1 + right * hw, p0 + right * hw]))
+            # markings: centre line, lane dividers (dashed), edge lines
+            markings.append(_quad_along(p0, p1, 0.15))
+            for side in (1.0, -1.0):
+                edge = right * side * n_lanes * LANE_WIDTH_M
+                markings.append(_quad_along(p0 + edge, p1 + edge, 0.12))
+                for k in range(1, n_lanes):
+                    off = right * side * k * LANE_WIDTH_M
+                    length = np.linalg.norm(p1 - p0)
+                    for t0 in np.arange(1.0, length - 3.0, 6.0):
+                        markings.append(_quad_along(p0 + off + u * t0, p0 + off + u * (t0 + 3.0), 0.12))
+            segments.append((p0, p1, u, right, n_lanes))
+            road_id += 1
+
+    # Junctions: arms, connectors, control, approaches.
+    junctions: list[Junction] = []
+    mix = np.asarray(cfg.control_mix, float) / np.sum(cfg.control_mix)
+    lane_approach: dict[int, tuple[int, int]] = {}
+    crosswalks: list[Crosswalk] = []
+    for key, c in sorted(node_xy.items(), key=lambda kv: node_id[kv[0]]):
+        arms = [arm for arm in ("E", "N", "W", "S") if (key, arm) in incoming]
+        control = NONE if len(arms) < 3 else (LIGHTS, STOP, NONE)[int(rng.choice(3, p=mix))]
+        jn = Junction(node_id[key], c.astype(float), jx, jy, (hw_ns, hw_ew), arms, control,
+                      light_offset_s=float(rng.uniform(0.0, 60.0)))
+        for arm in arms:
+            h_in = DIRS[OPPOSITE[arm]]
+            for arm_out in arms:
+                if arm_out == arm:
+                    continue
+                h_out = DIRS[arm_out]
+                delta = float(wrap_angle(h_out - h_in))
+                turn = STRAIGHT if abs(delta) < 0.1 else (LEFT if delta > 0 else RIGHT)
+                ins, outs = incoming[(key, arm)], outgoing[(key, arm_out)]
+                for k, lin in enumerate(ins):
+                    lout = outs[min(k, len(outs) - 1)]
+                    p0, p3 = lanes[lin].points[-1], lanes[lout].points[0]
+                    pts = np.array([p0, p3]) if turn == STRAIGHT else bezier(p0, h_in, p3, h_out)
+                    con = Lane(len(lanes), pts, CONNECTOR, junction_id=jn.junction_id, turn=turn)
+                    lanes.append(con)
+                    jn.connectors.append(con.lane_id)
+            # approach: stop line across the incoming lanes at their end
+            ins = incoming[(key, arm)]
+            right = np.array([np.cos(h_in - np.pi / 2), np.sin(h_in - np.pi / 2)])
+            end = lanes[ins[0]].points[-1]
+            inner = end - right * 0.5 * LANE_WIDTH_M
+            outer = end + right * (len(ins) - 0.5) * LANE_WIDTH_M
+            head = outer + right * (0.5 * LANE_WIDTH_M + SHOULDER_M + 0.8)
+            jn.approaches.append(Approach(arm, list(ins), np.array([inner, outer]), h_in, head))
+            for lin in ins:
+                lane_approach[lin] = (jn.junction_id, len(jn.approaches) - 1)
+            if len(arms) >= 3:
+                markings.append(_quad_along(inner, outer, STOP_LINE_M))
+        junctions.append(jn)
+        # road surface of the junction: core plus one rectangle per arm
+        hx, hy = hw_ns, hw_ew
+        road_polys.append(_rect(c[0] - hx, c[1] - hy, c[0] + hx, c[1] + hy))
+        for arm in arms:
+            if arm == "E":
+                road_polys.append(_rect(c[0] + hx, c[1] - hy, c[0] + jx, c[1] + hy))
+            elif arm == "W":
+                road_polys.append(_rect(c[0] - jx, c[1] - hy, c[0] - hx, c[1] + hy))
+            elif arm == "N":
+                road_polys.append(_rect(c[0] - hx, c[1] + hy, c[0] + hx, c[1] + jy))
+            else:
+                road_polys.append(_rect(c[0] - hx, c[1] - jy, c[0] + hx, c[1] - hy))
+        if len(arms) >= 3:
+            for arm in arms:
+                d = np.array([np.cos(DIRS[arm]), np.sin(DIRS[arm])])
+                side = np.array([-d[1], d[0]])
+                core = hx if arm in ("E", "W") else hy
+                half_road = hy if arm in ("E", "W") else hx
+                mid = c + d * (core + 0.5 + CROSSWALK_M / 2)
+                a_pt, b_pt = mid - side * (half_road + 1.0), mid + side * (half_road + 1.0)
+                poly = np.array([mid - side * half_road - d * CROSSWALK_M / 2, mid - side * half_road + d * CROSSWALK_M / 2,
+                                 mid + side * half_road + d * CROSSWALK_M / 2, mid + side * half_road - d * CROSSWALK_M / 2])
+                crosswalks.append(Crosswalk(jn.junction_id, a_pt, b_pt, poly))
+
+    # The lane graph: a connector starts at an incoming lane's end, ends at an outgoing lane's start.
+    network = RoadNetwork(lanes)
+    start_of: dict[tuple, list[int]] = {}
+    end_of: dict[tuple, list[int]] = {}
+    for lane in lanes:
+        if lane.kind == ROAD:
+            start_of.setdefault(tuple(np.round(lane.points[0], 3)), []).append(lane.lane_id)
+            end_of.setdefault(tuple(np.round(lane.points[-1], 3)), []).append(lane.lane_id)
+    for lane in lanes:
+        if lane.kind != CONNECTOR:
+            continue
+        for lin in end_of.get(tuple(np.round(lane.points[0], 3)), []):
+            network.connect(lin, lane.lane_id)
+        for lout in start_of.get(tuple(np.round(lane.points[-1], 3)), []):
+            network.connect(lane.lane_id, lout)
+
+    # Connector conflicts: paths that cross or merge, from different incoming lanes.
+    for jn in junctions:
+        cons = jn.connectors
+        jn.conflicts = {c: set() for c in cons}
+        for ia, ca in enumerate(cons):
+            for cb in cons[ia + 1:]:
+                la, lb = network.lanes[ca], network.lanes[cb]
+                if network.predecessors(ca) == network.predecessors(cb):
+                    continue   # same queue: handled by car following
+                d = np.linalg.norm(la.points[::2, None, :] - lb.points[None, ::2, :], axis=-1)
+                if d.min() < 2.6:
+                    jn.conflicts[ca].add(cb)
+                    jn.conflicts[cb].add(ca)
+    # Crosswalk hits: where each connector crosses the crosswalks of its junction.
+    for cw in crosswalks:
+        jn = junctions[cw.junction_id]
+        axis = (cw.b - cw.a) / np.linalg.norm(cw.b - cw.a)
+        normal = np.array([-axis[1], axis[0]])
+        for cid in jn.connectors:
+            lane = network.lanes[cid]
+            rel = lane.points - cw.a
+            u, w = rel @ axis, rel @ normal
+            inside = (np.abs(w) <= CROSSWALK_M / 2 + 0.3) & (u >= 0) & (u <= np.linalg.norm(cw.b - cw.a))
+            if inside.any():
+                cw.lane_hits.append((cid, float(lane.s[inside].mean()), float(u[inside].mean())))
+
+    # Blocks: sidewalk rings, buildings on lots, walk rings.
+    sidewalks: list[np.ndarray] = []
+    buildings: list[Building] = []
+    walk_rings: list[np.ndarray] = []
+    xs, ys = [i * L for i in range(cfg.nx)], [j * L for j in range(cfg.ny)]
+    blocks = [(xs[i] + hw_ns, ys[j] + hw_ew, xs[i + 1] - hw_ns, ys[j + 1] - hw_ew)
+              for j in range(cfg.ny - 1) for i in range(cfg.nx - 1)]
+    sw = SIDEWALK_M
+    for (x0, y0, x1, y1) in blocks:
+        sidewalks += [_rect(x0, y0, x1, y0 + sw), _rect(x0, y1 - sw, x1, y1),
+                      _rect(x0, y0 + sw, x0 + sw, y1 - sw), _rect(x1 - sw, y0 + sw, x1, y1 - sw)]
+        m = sw / 2
+        walk_rings.append(np.array([[x0 + m, y0 + m], [x1 - m, y0 + m], [x1 - m, y1 - m],
+                                    [x0 + m, y1 - m], [x0 + m, y0 + m]]))
+        buildings += _lots(rng, x0 + sw + 1.0, y0 + sw + 1.0, x1 - sw - 1.0, y1 - sw - 1.0, cfg.building_density)
+    # the outer ring of the town: sidewalk and one row of buildings beyond the border roads
+    X0, Y0, X1, Y1 = xs[0] - hw_ns, ys[0] - hw_ew, xs[-1] + hw_ns, ys[-1] + hw_ew
+    sidewalks += [_rect(X0 - sw, Y0 - sw, X1 + sw, Y0), _rect(X0 - sw, Y1, X1 + sw, Y1 + sw),
+                  _rect(X0 - sw, Y0, X0, Y1), _rect(X1, Y0, X1 + sw, Y1)]
+    depth = 14.0
+    for (bx0, by0, bx1, by1) in ((X0 - sw, Y0 - sw - 1 - depth, X1 + sw, Y0 - sw - 1),
+                                 (X0 - sw, Y1 + sw + 1, X1 + sw, Y1 + sw + 1 + depth),
+                                 (X0 - sw - 1 - depth, Y0 - sw, X0 - sw - 1, Y1 + sw),
+                                 (X1 + sw + 1, Y0 - sw, X1 + sw + 1 + depth, Y1 + sw)):
+        buildings += _lots(rng, bx0, by0, bx1, by1, cfg.building_density, ring_only=False)
+    stripes: list[np.ndarray] = []
+    for cw in crosswalks:
+        # zebra stripes: 0.5 m bars every 1 m across the road
+        axis = (cw.b - cw.a) / np.linalg.norm(cw.b - cw.a)
+        normal = np.array([-axis[1], axis[0]])
+        length = np.linalg.norm(cw.b - cw.a)
+        for t in np.arange(1.25, length - 1.0, 1.0):
+            p = cw.a + axis * t
+            stripes.append(np.array([p - normal * CROSSWALK_M / 2, p + axis * 0.5 - normal * CROSSWALK_M / 2,
+                                     p + axis * 0.5 + normal * CROSSWALK_M / 2, p + normal * CROSSWALK_M / 2]))
+
+    # Parked cars on the shoulders, away from junctions.
+    parked: list[ActorState] = []
+    pid = 100_000
+    for (p0, p1, u, right, n_lanes) in segments:
+        length = float(np.linalg.norm(p1 - p0))
+        for side in (1.0, -1.0):
+            n = rng.poisson(cfg.parked_per_100m * length / 100.0)
+            spots = np.sort(rng.uniform(10.0, length - 10.0, size=n)) if length > 25 else np.zeros(0)
+            last = -1e9
+            heading = np.arctan2(u[1], u[0]) if side > 0 else np.arctan2(-u[1], -u[0])
+            for t in spots:
+                if t - last < 7.5:
+                    continue
+                last = t
+                xy = p0 + u * t + right * side * (n_lanes * LANE_WIDTH_M + SHOULDER_M / 2)
+                truck = rng.random() < 0.15
+                dims = (6.5, 2.3, 2.8) if truck else (4.5, 1.9, 1.5)
+                col = tuple(int(v) for v in rng.integers(40, 230, size=3))
+                parked.append(ActorState(pid, TRUCK if truck else CAR, float(xy[0]), float(xy[1]), float(heading),
+                                         0.0, *dims, color=col, parked=True))
+                pid += 1
+
+    margin = sw + depth + 3.0
+    bounds = (X0 - margin, Y0 - margin, X1 + margin, Y1 + margin)
+    static = StaticMap(road_polys, sidewalks, stripes, markings, buildings, bounds)
+    road_lanes = [lane.lane_id for lane in lanes if lane.kind == ROAD]
+    return Town(cfg, network, junctions, static, parked, crosswalks, walk_rings, lane_approach, road_lanes,
+                {"ew": hw_ew, "ns": hw_ns})
+
+
+def _lots(rng: np.random.Generator, x0: float, y0: float, x1: float, y1: float, density: float,
+          ring_only: bool = True) -> list[Building]:
+    """Buildings on a grid of lots ~18-28 m inside the rectangle; lots touching its edge only
+    (when ring_only), since inner lots are hidden anyway."""
+    out = []
+    if x1 - x0 < 6 or y1 - y0 < 6:
+        return out
+    nx = max(1, int((x1 - x0) // 22))
+    ny = max(1, int((y1 - y0) // 22))
+    wx, wy = (x1 - x0) / nx, (y1 - y0) / ny
+    gap = 1.5
+    for i in range(nx):
+        for j in range(ny):
+            edge = i in (0, nx - 1) or j in (0, ny - 1)
+            if (ring_only and not edge) or rng.random() > density:
+                continue
+            fp = _rect(x0 + i * wx + gap, y0 + j * wy + gap, x0 + (i + 1) * wx - gap, y0 + (j + 1) * wy - gap)
+            grey = int(rng.integers(110, 200))
+            col = (grey, int(grey * rng.uniform(0.85, 1.0)), int(grey * rng.uniform(0.75, 0.95)))
+            out.append(Building(fp, float(rng.uniform(6.0, 24.0)), col))
+    return out
+
+
+@lru_cache(maxsize=None)
+def load_town(name: str) -> Town:
+    """The town called `name` (built once per process and cached; treat it as read-only)."""
+    if name not in TOWN_CONFIGS:
+        raise ValueError(f"unknown town {name!r}; choose one of {', '.join(TOWNS)}")
+    return _build(TOWN_CONFIGS[name])
