@@ -305,14 +305,10 @@ def _round_robin(lists: list[list]) -> list:
     return out
 
 
-class _ChunkFull(Exception):
-    """Raised from on_step to stop a route run once the chunk holds enough frames."""
-
-
 def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
     """Run the expert over one route and collect a shard's arrays (see the module docstring)."""
     from interfuser_lite.preprocess import crop_views
-    from interfuser_lite.bev import BevGrid, bev_counts
+    from interfuser_lite.bev import bev_counts
     from interfuser_lite.preprocess import get_preset
     from interfuser_lite.sensors import SensorRig
     from interfuser_lite.world import runner
@@ -322,11 +318,11 @@ def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
     rig = SensorRig(seed=chunk.seed)
     frames: dict[str, list] = {k: [] for k in frame_fields(cfg.preset, cfg.raw)}
     actors, points = [], []
-    limit = cfg.max_chunk_frames
 
-    def on_step(step: int, scene: Scene) -> None:
-        if step % cfg.save_every_steps:
+    def on_step(world, obs, control) -> None:
+        if world.steps % cfg.save_every_steps:
             return
+        scene = obs.scene
         i = len(frames["t_s"])
         raw = rig(scene)
         for k, v in crop_views(raw, cfg.preset).items():
@@ -334,11 +330,8 @@ def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
         counts = bev_counts(raw["lidar"], grid, cfg.split_height_m)
         frames["lidar_counts"].append(np.minimum(counts, COUNT_SATURATION).astype(np.uint8))
         lab = labels.make_labels(scene)
-        frames["waypoints"].append(lab["waypoints"])
-        frames["goal"].append(lab["goal"])
-        frames["speed"].append(lab["speed"])
-        frames["density_map"].append(lab["density_map"])
-        frames["traffic"].append(lab["traffic"])
+        for k in ("waypoints", "goal", "speed", "density_map", "traffic"):
+            frames[k].append(lab[k])
         frames["ego_pose"].append(np.array([scene.ego.x, scene.ego.y, scene.ego.yaw_rad]))
         frames["t_s"].append(scene.t_s)
         actors.append(actor_records(scene, i))
@@ -346,14 +339,13 @@ def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
             for key in ("rgb_front", "rgb_left", "rgb_right"):
                 frames[key].append(raw[key])
             points.append(raw["lidar"].astype(cfg.raw_points_dtype))
-        if i + 1 >= limit:
-            raise _ChunkFull
 
-    try:
-        runner.run_route(chunk.town, chunk.route, ExpertAgent(), seed=chunk.seed,
-                         weather=chunk.weather, on_step=on_step)
-    except _ChunkFull:
-        pass
+    # max_steps ends the run right after the last frame this chunk may hold (a data set of
+    # fewer frames than a chunk never needs more: the world is deterministic, so a shorter
+    # run is the start of the longer one).
+    limit = min(cfg.max_chunk_frames, cfg.frames)
+    runner.run_route(chunk.town, chunk.route, ExpertAgent(), seed=chunk.seed, weather=chunk.weather,
+                     on_step=on_step, max_steps=(limit - 1) * cfg.save_every_steps + 1)
     specs = frame_fields(cfg.preset, cfg.raw)
     out = {k: np.asarray(v, dtype=specs[k][1]).reshape(len(v), *specs[k][0]) for k, v in frames.items()}
     out["actors"] = np.concatenate(actors) if actors else np.zeros(0, ACTOR_DTYPE)

@@ -244,3 +244,59 @@ def test_contact_sheet_png(synthetic_set, tmp_path):
     out = tmp_path / "sheet.png"
     data.contact_sheet(f, out)
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
+
+
+# ----------------------------------------------------------------------------- the real pipeline
+def _real_cfg(**kw) -> data.GenerateConfig:
+    # Two towns, two frames per route run: seconds, yet every stage (world, expert, sensors,
+    # crops, BEV, labels, shards) is the real one.
+    return data.GenerateConfig(towns=["town01", "town03"], weathers=["clear_noon", "night"], frames=5,
+                               max_chunk_frames=2, seed=7, **kw)
+
+
+def _needs_rig():
+    import interfuser_lite.sensors as sensors
+    if not hasattr(sensors, "SensorRig"):
+        pytest.skip("interfuser_lite.sensors.SensorRig not written yet")
+
+
+def test_real_generation_round_trip(tmp_path):
+    _needs_rig()
+    m = data.generate(_real_cfg(raw=True), tmp_path / "real", workers=1, progress=False)
+    assert m["total_frames"] == 5 and [s["frames"] for s in m["shards"]] == [2, 2, 1]
+    assert [s["town"] for s in m["shards"]] == ["town01", "town03", "town01"]
+    ds = data.MinitownDataset(tmp_path / "real", split="train")
+    assert len(ds) == 5
+    for i in range(len(ds)):
+        item = ds[i]
+        assert item["front"].shape == (3, 112, 112) and item["lidar"].shape == (3, 112, 112)
+        assert torch.isfinite(item["front"]).all() and item["lidar"].max() > 0   # the LiDAR sees the ground
+        assert item["speed"] >= 0 and item["waypoints"][-1, 0] > 5.0             # route runs ahead
+    f = data.load_frame(tmp_path / "real", 1)
+    assert f["rgb_front"].shape == (300, 400, 3) and f["rgb_front"].std() > 5    # a real picture
+    assert len(f["lidar_points"]) > 1000 and len(f["actors"]) > 0
+    # The stored crops are the preprocessing of the stored raw images.
+    from interfuser_lite.preprocess import crop_views
+    views = crop_views(f)
+    for v in ("front", "left", "right", "focus"):
+        np.testing.assert_array_equal(views[v], f[v])
+
+
+def test_real_generation_deterministic_across_workers(tmp_path):
+    _needs_rig()
+    m1 = data.generate(_real_cfg(), tmp_path / "a", workers=1, progress=False)
+    m2 = data.generate(_real_cfg(), tmp_path / "b", workers=2, progress=False)
+    assert shas(m1) == shas(m2)
+
+
+def test_real_cli_generate(tmp_path, capsys):
+    _needs_rig()
+    from interfuser_lite.__main__ import main
+
+    out = tmp_path / "cli"
+    assert main(["generate", "--towns", "town02", "--weathers", "wet", "--frames", "2", "--out", str(out),
+                 "--workers", "1"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["frames"] == 2
+    assert main(["generate", "--towns", "town02", "--weathers", "wet", "--frames", "2", "--out", str(out),
+                 "--workers", "1"]) == 2                                  # exists: needs --resume
+    assert main(["generate", "--towns", "townXX", "--out", str(out)]) == 2   # clear one-line error
