@@ -115,3 +115,228 @@ RIG: dict[str, Camera] = make_rig()
 def focus_fov_deg(camera: Camera, crop_px: int) -> float:
     """Horizontal angle [deg] covered by a centre crop of `crop_px` pixels (no scaling)."""
     return math.degrees(2.0 * math.atan(0.5 * crop_px / camera.fx))
+
+
+# ------------------------------------------------------------------------------------------
+# The renderer: convex polygons, near-plane clipping, painter's order, OpenCV fills.
+# ------------------------------------------------------------------------------------------
+import functools  # noqa: E402  (kept beside the renderer that uses it)
+
+import cv2  # noqa: E402
+
+from interfuser_lite.sensors.mesh import GRASS_RGB, SceneMesh, build_mesh  # noqa: E402
+from interfuser_lite.world.scene import Scene  # noqa: E402
+from interfuser_lite.world.weather import Weather, get_weather  # noqa: E402
+
+SHIFT = 4                    # fractional bits of cv2 polygon vertices: 1/16 px accuracy
+NEAR_GROUND_M = 1.0          # [m] ground is invisible closer than ~2.6 m (below the image): clip early
+RAIN_STREAKS = 220           # streaks per frame at rain = 1
+RAIN_ALPHA = 0.35            # streak opacity
+WET_ROAD_DARKEN = 0.3        # road colour x (1 - this * rain)
+BEAM_GAIN = 1.1              # ego headlight strength on lit surfaces (added to the ambient light)
+BEAM_HALF_ANGLE_RAD = 0.38   # 1/e half-width of the beam pattern
+BEAM_NEAR_M = 12.0           # [m] beyond this ahead of the bumper the beam falls off as 1/d^2
+EGO_BUMPER_X_M = 2.3         # [m] ego frame: where the beams start
+
+
+def beam_gain(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Extra light [0..BEAM_GAIN] from the ego's headlights at ego-frame ground points (x, y) [m]."""
+    d = np.asarray(x, dtype=np.float64) - EGO_BUMPER_X_M
+    ang = np.arctan2(np.abs(y), np.maximum(d, 1e-3))
+    fall = np.minimum(1.0, (BEAM_NEAR_M / np.maximum(d, 1e-3)) ** 2)
+    return np.where(d > 0, BEAM_GAIN * np.exp(-(ang / BEAM_HALF_ANGLE_RAD) ** 2) * fall, 0.0)
+
+
+@dataclass
+class _Look:
+    """Per (camera, weather) images that never change: the background and the ground's light/fog."""
+
+    background: np.ndarray          # (H, W, 3) uint8: sky gradient above the horizon, grass below
+    ground_gain: np.ndarray | None  # (H, W, 3) uint8: light x fog transmittance x 255 (None: identity)
+    ground_fog: np.ndarray | None   # (H, W, 3) uint8: fog colour x (1 - transmittance)
+
+
+@functools.lru_cache(maxsize=64)
+def _look(camera: Camera, weather: Weather) -> _Look:
+    H, W = camera.height, camera.width
+    v = np.arange(H, dtype=np.float64)[:, None]
+    u = np.arange(W, dtype=np.float64)[None, :]
+    tint = np.array(weather.tint_rgb)
+    sky = np.array(weather.sky_rgb, dtype=np.float64)
+    zenith = sky * np.array([0.72, 0.8, 0.95])
+    # Sky: zenith colour at the top row blending to the horizon colour at the horizon.
+    w = np.clip(v / max(camera.cy, 1.0), 0.0, 1.0)[..., None]          # (H, 1, 1)
+    bg = np.broadcast_to(zenith * (1 - w) + sky * w, (H, W, 3)).copy()
+    below = (v > camera.cy)[..., 0]
+    bg[below] = np.array(GRASS_RGB) * tint
+    background = np.clip(np.rint(bg), 0, 255).astype(np.uint8)
+    if weather.fog_density <= 0 and weather.light == 1.0 and not weather.headlights:
+        return _Look(background, None, None)
+    # Where each pixel's ray meets the ground (rows below the horizon only).
+    dv = np.maximum(v - camera.cy, 1e-6)                                   # (H, 1)
+    t = camera.z_m * camera.fx / dv                                        # forward distance [m]
+    left = -(u - camera.cx) / camera.fx * t                                # (H, W)
+    dist = np.sqrt(t ** 2 + left ** 2 + camera.z_m ** 2)
+    c, s = math.cos(camera.yaw_rad), math.sin(camera.yaw_rad)
+    x, y = camera.x_m + c * t - s * left, camera.y_m + s * t + c * left
+    gain = np.full((H, W), weather.light)
+    if weather.headlights:
+        gain = gain + beam_gain(x, y)
+    trans = np.exp(-weather.fog_density * dist)
+    g = np.where(v > camera.cy, np.minimum(gain, 1.0) * trans, 1.0)
+    f = np.where(v > camera.cy, 1.0 - trans, 0.0)
+    ground_gain = np.clip(np.rint(np.repeat(g[..., None], 3, 2) * 255), 0, 255).astype(np.uint8)
+    ground_fog = np.clip(np.rint(f[..., None] * np.array(weather.fog_rgb)), 0, 255).astype(np.uint8)
+    return _Look(background, ground_gain, ground_fog)
+
+
+def _clip_near(poly: np.ndarray, near: float) -> np.ndarray:
+    """Sutherland-Hodgman against the plane forward = near. poly: (K, 3) camera frame."""
+    out = []
+    k = len(poly)
+    for i in range(k):
+        a, b = poly[i], poly[(i + 1) % k]
+        ina, inb = a[0] >= near, b[0] >= near
+        if ina:
+            out.append(a)
+        if ina != inb:
+            out.append(a + (near - a[0]) / (b[0] - a[0]) * (b - a))
+    return np.array(out).reshape(-1, 3)
+
+
+def _to_pixels(camera: Camera, cam: np.ndarray) -> np.ndarray:
+    """(..., 3) camera-frame points with forward > 0 -> (..., 2) int32 pixels scaled by 2**SHIFT."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        inv = camera.fx / cam[..., 0]
+        uv = np.stack([camera.cx - cam[..., 1] * inv, camera.cy - cam[..., 2] * inv], -1)
+    return np.clip(np.nan_to_num(uv * (1 << SHIFT)), -2**28, 2**28).round().astype(np.int32)
+
+
+def _draw_ground(img: np.ndarray, camera: Camera, verts: np.ndarray, starts: np.ndarray,
+                 rgb: tuple[int, int, int]) -> None:
+    """Fill flat ground polygons (z = 0). verts (M, 2) ego frame, polygon p = verts[starts[p]:starts[p+1]]."""
+    c, s = math.cos(camera.yaw_rad), math.sin(camera.yaw_rad)
+    dx, dy = verts[:, 0] - camera.x_m, verts[:, 1] - camera.y_m
+    fwd = c * dx + s * dy
+    left = -s * dx + c * dy
+    tan_half = math.tan(math.radians(0.5 * camera.fov_deg))
+    first = starts[:-1]
+    fmax = np.maximum.reduceat(fwd, first)
+    fmin = np.minimum.reduceat(fwd, first)
+    out_left = np.minimum.reduceat(left - tan_half * fwd, first) > 0
+    out_right = np.minimum.reduceat(-left - tan_half * fwd, first) > 0
+    keep = np.flatnonzero((fmax > NEAR_GROUND_M) & ~out_left & ~out_right)
+    if not len(keep):
+        return
+    cam = np.stack([fwd, left, np.full_like(fwd, -camera.z_m)], 1)
+    pix = _to_pixels(camera, cam)
+    for p in keep:
+        a, b = starts[p], starts[p + 1]
+        if fmin[p] >= NEAR_GROUND_M:
+            cv2.fillConvexPoly(img, pix[a:b], rgb, cv2.LINE_8, SHIFT)
+        else:
+            poly = _clip_near(cam[a:b], NEAR_GROUND_M)
+            if len(poly) >= 3:
+                cv2.fillConvexPoly(img, _to_pixels(camera, poly), rgb, cv2.LINE_8, SHIFT)
+
+
+def face_colours(mesh: SceneMesh, weather: Weather, eye: np.ndarray) -> list:
+    """(Q,) list of RGB int tuples: base colour x tint x light (+ headlights), blended to fog
+    with the face's distance from the eye; lamps (emissive) skip tint and light."""
+    if len(mesh.quads) == 0:
+        return []
+    centre = mesh.quads.mean(axis=1)                                     # (Q, 3)
+    dist = np.linalg.norm(centre - eye, axis=1)
+    gain = np.full(len(centre), weather.light)
+    if weather.headlights:
+        gain = np.minimum(gain + beam_gain(centre[:, 0], centre[:, 1]), 1.0)
+    lit = mesh.rgb * np.array(weather.tint_rgb)[None] * gain[:, None]
+    rgb = np.where(mesh.emissive[:, None], mesh.rgb, lit)
+    trans = np.exp(-weather.fog_density * dist)[:, None]
+    rgb = rgb * trans + np.array(weather.fog_rgb)[None] * (1 - trans)
+    return np.clip(np.rint(rgb), 0, 255).astype(np.int32).tolist()
+
+
+def _draw_quads(img: np.ndarray, camera: Camera, mesh: SceneMesh, colours: list) -> None:
+    """Painter's fill of the mesh's faces (already sorted far to near) seen by `camera`."""
+    if len(mesh.quads) == 0:
+        return
+    eye = np.array([camera.x_m, camera.y_m, camera.z_m])
+    facing = np.einsum("qd,qd->q", mesh.normals, eye - mesh.quads[:, 0]) > 0   # back faces culled
+    q = mesh.quads[facing]
+    idx = np.flatnonzero(facing)
+    c, s = math.cos(camera.yaw_rad), math.sin(camera.yaw_rad)
+    dx, dy, dz = q[..., 0] - camera.x_m, q[..., 1] - camera.y_m, q[..., 2] - camera.z_m
+    fwd = c * dx + s * dy
+    left = -s * dx + c * dy
+    th = math.tan(math.radians(0.5 * camera.fov_deg))
+    tv = th * camera.height / camera.width
+    outside = (((left - th * fwd).min(1) > 0) | ((-left - th * fwd).min(1) > 0)
+               | ((dz - tv * fwd).min(1) > 0) | ((-dz - tv * fwd).min(1) > 0))
+    keep = (fwd.max(1) > NEAR_M) & ~outside
+    cam = np.stack([fwd, left, dz], -1)                                    # (Q', 4, 3)
+    pix = _to_pixels(camera, cam)
+    direct = fwd.min(1) >= NEAR_M
+    for j in np.flatnonzero(keep):
+        colour = colours[idx[j]]
+        if direct[j]:
+            cv2.fillConvexPoly(img, pix[j], colour, cv2.LINE_8, SHIFT)
+        else:
+            poly = _clip_near(cam[j], NEAR_M)
+            if len(poly) >= 3:
+                cv2.fillConvexPoly(img, _to_pixels(camera, poly), colour, cv2.LINE_8, SHIFT)
+
+
+def _draw_rain(img: np.ndarray, rain: float, rng: np.random.Generator) -> None:
+    """Semi-transparent streaks, slanted a little (wind), random per frame."""
+    n = int(RAIN_STREAKS * rain)
+    if n <= 0:
+        return
+    H, W = img.shape[:2]
+    x0 = rng.uniform(0, W, n)
+    y0 = rng.uniform(0, H, n)
+    length = rng.uniform(0.04, 0.09, n) * H
+    seg = np.stack([np.stack([x0, y0], 1), np.stack([x0 + 0.22 * length, y0 + length], 1)], 1)
+    overlay = img.copy()
+    cv2.polylines(overlay, list(np.rint(seg).astype(np.int32)), False, (205, 208, 215), 1, cv2.LINE_AA)
+    cv2.addWeighted(overlay, RAIN_ALPHA, img, 1.0 - RAIN_ALPHA, 0.0, dst=img)
+
+
+def ground_colours(weather: Weather) -> dict[str, tuple[int, int, int]]:
+    """Ground layer colours under a weather's tint (light and fog are applied per pixel later)."""
+    from interfuser_lite.sensors.mesh import CROSSWALK_RGB, MARKING_RGB, ROAD_RGB, SIDEWALK_RGB
+
+    tint = np.array(weather.tint_rgb)
+    wet = 1.0 - WET_ROAD_DARKEN * weather.rain
+    base = {"road": np.array(ROAD_RGB) * wet, "sidewalk": np.array(SIDEWALK_RGB) * (0.5 + 0.5 * wet),
+            "crosswalk": np.array(CROSSWALK_RGB) * (0.6 + 0.4 * wet), "marking": np.array(MARKING_RGB) * (0.6 + 0.4 * wet)}
+    return {k: tuple(int(x) for x in np.clip(np.rint(v * tint), 0, 255)) for k, v in base.items()}
+
+
+def render(scene: Scene, camera: Camera, mesh: SceneMesh | None = None,
+           rng: np.random.Generator | None = None, colours: list | None = None) -> np.ndarray:
+    """Draw what `camera` sees of `scene`. Returns (H, W, 3) uint8 RGB.
+
+    mesh: the frame's `build_mesh(scene, weather)` when several cameras share it;
+    rng: random source of the rain streaks (default: seeded from the scene time, so a
+    frame renders the same twice); colours: `face_colours(...)` for the mesh, shared too.
+    """
+    weather = get_weather(scene.weather)
+    if mesh is None:
+        mesh = build_mesh(scene, weather)
+    if colours is None:
+        colours = face_colours(mesh, weather, np.array([camera.x_m, camera.y_m, camera.z_m]))
+    look = _look(camera, weather)
+    img = look.background.copy()
+    ground_rgb = ground_colours(weather)
+    for name, verts, starts, _ in mesh.ground:
+        _draw_ground(img, camera, verts, starts, ground_rgb[name])
+    if look.ground_gain is not None:
+        cv2.multiply(img, look.ground_gain, dst=img, scale=1.0 / 255.0)
+        cv2.add(img, look.ground_fog, dst=img)
+    _draw_quads(img, camera, mesh, colours)
+    if weather.rain > 0:
+        if rng is None:
+            rng = np.random.default_rng(int(round(scene.t_s * 1000)) & 0xFFFFFFFF)
+        _draw_rain(img, weather.rain, rng)
+    return img

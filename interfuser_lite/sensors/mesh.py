@@ -1,0 +1,458 @@
+"""A Scene turned into ego-frame geometry that cameras and the LiDAR share.
+
+`build_mesh(scene)` runs once per frame; the three cameras and the LiDAR then read the
+same arrays. It produces
+- ground layers: flat polygons at z = 0 (road, sidewalks, crosswalks, lane markings),
+  in the order they are painted;
+- quads: every visible-able 3D face (box faces of actors, poles, lamp housings;
+  building walls and roofs; decals such as lamps, headlights, sign faces), each with an
+  outward normal, a base colour, a shading factor and a draw-order key;
+- boxes and building footprints for the LiDAR's ray casting.
+
+Frames: everything here is in the ego frame of `world/geometry.py` (x forward, y left,
+z up, origin on the ground under the ego's centre), metres.
+
+Draw order (painter's algorithm, far to near). The three cameras share one optical
+centre, so the order is computed once per frame:
+- faces of one convex box never overlap once back faces are culled, so within a box
+  any order works; boxes of one actor go far to near by their centre's distance;
+- items (actors, lights, signs) go far to near by distance;
+- buildings are big, so distance alone gets them wrong (a car parked along a long wall
+  is nearer than the wall's centre, yet in front of it). Instead an item is drawn just
+  before the farthest building it is *behind*: behind all of that building's camera-facing
+  walls (for a convex footprint a point the building can hide lies behind every wall
+  the camera sees, and a point in front of any of them can't be hidden by it).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from interfuser_lite.world.scene import BICYCLE, PEDESTRIAN, RED, TRUCK, YELLOW, GREEN, Scene, StaticMap
+from interfuser_lite.world.weather import Weather
+
+MAX_RANGE_M = 80.0            # [m] geometry farther than this from the ego is not drawn
+EYE_X_M, EYE_Z_M = 1.3, 2.3   # [m] the cameras' shared optical centre, ego frame
+SUN_DIR_WORLD = np.array([0.45, 0.3, 0.84]) / np.linalg.norm([0.45, 0.3, 0.84])  # towards the sun
+
+# Traffic light geometry (oversized against real ones, so a light 40 m away still covers
+# a few pixels of the 400x300 camera: the focus view's job is to make it readable).
+POLE_SIDE_M = 0.15            # [m] square pole section
+HOUSING_W_M = 0.70            # [m] across the approach
+HOUSING_D_M = 0.35            # [m] along it
+HOUSING_H_M = 1.80            # [m] tall, sitting on top of the pole
+LAMP_SIDE_M = 0.50            # [m] lamp diameter (drawn as an octagon)
+LAMP_GAP_M = 0.08             # [m] between lamps
+SIGN_DIAMETER_M = 0.80        # [m] stop sign octagon
+SIGN_POLE_SIDE_M = 0.08       # [m]
+
+# Colours (RGB, 0-255, before light and fog).
+ROAD_RGB = (78, 78, 84)
+SIDEWALK_RGB = (165, 160, 152)
+CROSSWALK_RGB = (232, 232, 228)
+MARKING_RGB = (238, 238, 230)
+GRASS_RGB = (92, 122, 70)
+POLE_RGB = (70, 72, 76)
+HOUSING_RGB = (35, 35, 38)
+GLASS_RGB = (55, 68, 85)
+LEGS_RGB = (45, 52, 80)
+SKIN_RGBS = ((236, 198, 164), (200, 150, 110), (141, 98, 66), (95, 65, 45))
+SIGN_RED_RGB = (200, 20, 24)
+SIGN_BACK_RGB = (150, 150, 150)
+SIGN_BAR_RGB = (245, 245, 245)
+LAMP_LIT_RGB = {RED: (255, 45, 30), YELLOW: (255, 205, 0), GREEN: (40, 255, 110)}
+LAMP_DARK_RGB = {RED: (70, 22, 18), YELLOW: (70, 58, 12), GREEN: (15, 62, 30)}
+HEADLIGHT_RGB = (255, 250, 215)
+TAILLIGHT_RGB = (230, 25, 20)
+
+# LiDAR reflectivities (the intensity channel), by material.
+REFLECT_GROUND = 0.25
+REFLECT_BUILDING = 0.45
+REFLECT_VEHICLE = 0.85
+REFLECT_SOFT = 0.45           # pedestrians, cyclists
+REFLECT_POLE = 0.65
+
+# Box face table: corner indices (local corners ordered as in _box_corners) and local normals.
+_BOX_FACES = np.array([
+    [0, 3, 7, 4],  # front  (+x)
+    [1, 5, 6, 2],  # rear   (-x)
+    [0, 4, 5, 1],  # left   (+y)
+    [3, 2, 6, 7],  # right  (-y)
+    [4, 7, 6, 5],  # top    (+z)
+    [0, 1, 2, 3],  # bottom (-z)
+])
+_BOX_NORMALS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+
+
+@dataclass
+class Box:
+    """An oriented box part, world frame: centre (x, y) on its footprint, yaw, full extents, z span."""
+
+    item: int
+    x: float
+    y: float
+    yaw: float
+    length: float
+    width: float
+    z0: float
+    z1: float
+    rgb: tuple[int, int, int]
+    reflect: float = REFLECT_VEHICLE
+    lidar: bool = True      # the LiDAR sees it (actor parts are cast as one whole-actor box instead)
+
+
+@dataclass
+class SceneMesh:
+    """Per-frame geometry, ego frame. Q quads, B LiDAR boxes."""
+
+    ground: list[tuple[str, np.ndarray, np.ndarray, tuple[int, int, int]]]
+    # ^ (layer name, vertices (M, 2) [m], polygon starts (P + 1,), RGB) in paint order
+    quads: np.ndarray        # (Q, 4, 3) [m] face corners
+    normals: np.ndarray      # (Q, 3) outward unit normals
+    rgb: np.ndarray          # (Q, 3) float base colour, shading applied
+    emissive: np.ndarray     # (Q,) bool: lamps and headlights ignore light and shading
+    order: np.ndarray        # (Q,) int: draw order, ascending = far to near
+    boxes: np.ndarray        # (B, 7) [x, y, yaw, half_length, half_width, z0, z1] ego frame
+    box_reflect: np.ndarray  # (B,)
+    buildings: list[tuple[np.ndarray, float]]  # (footprint (K, 2) ego, CCW; height [m])
+    ego_yaw_world: float
+
+
+def _shade(normals_world: np.ndarray) -> np.ndarray:
+    """Lambert-ish shading from a fixed sun, so the faces of a box read as 3D."""
+    return np.clip(0.62 + 0.38 * (normals_world @ SUN_DIR_WORLD), 0.45, 1.0)
+
+
+def _box_corners(b: np.ndarray) -> np.ndarray:
+    """(B, 8) boxes [x, y, yaw, L, W, z0, z1] -> (B, 8, 3) corners (bottom 4 then top 4)."""
+    hl, hw = 0.5 * b[:, 3:4], 0.5 * b[:, 4:5]
+    lx = np.concatenate([hl, -hl, -hl, hl], 1)          # front-left, rear-left, rear-right, front-right
+    ly = np.concatenate([hw, hw, -hw, -hw], 1)
+    c, s = np.cos(b[:, 2:3]), np.sin(b[:, 2:3])
+    x = b[:, 0:1] + c * lx - s * ly
+    y = b[:, 1:2] + s * lx + c * ly
+    bottom = np.stack([x, y, np.repeat(b[:, 5:6], 4, 1)], -1)
+    top = np.stack([x, y, np.repeat(b[:, 6:7], 4, 1)], -1)
+    return np.concatenate([bottom, top], 1)
+
+
+def _octagon(centre: np.ndarray, right: np.ndarray, up: np.ndarray, diameter: float) -> np.ndarray:
+    """A regular octagon in the plane (right, up) as 3 convex quads, (3, 4, 3)."""
+    r = 0.5 * diameter / math.cos(math.pi / 8)   # circumradius for the given flat-to-flat size
+    ang = math.pi / 8 + np.arange(8) * math.pi / 4
+    v = centre + r * (np.cos(ang)[:, None] * right + np.sin(ang)[:, None] * up)  # CCW from the right
+    # vertices 0..7: split into a top trapezoid (0,1,2,3), a middle quad (0,3,4,7), bottom (4,5,6,7).
+    return np.stack([v[[0, 1, 2, 3]], v[[7, 0, 3, 4]], v[[7, 4, 5, 6]]])
+
+
+def _rect(centre: np.ndarray, right: np.ndarray, up: np.ndarray, w: float, h: float) -> np.ndarray:
+    """(1, 4, 3) rectangle in the plane (right, up)."""
+    r, u = 0.5 * w * right, 0.5 * h * up
+    return np.stack([centre + r - u, centre + r + u, centre - r + u, centre - r - u])[None]
+
+
+class _StaticCache:
+    """Static map geometry in the world frame, prepared once per StaticMap."""
+
+    def __init__(self, static: StaticMap) -> None:
+        self.static = static
+        self.layers = []
+        for name, polys, rgb in (("road", static.road, ROAD_RGB), ("sidewalk", static.sidewalks, SIDEWALK_RGB),
+                                 ("crosswalk", static.crosswalks, CROSSWALK_RGB),
+                                 ("marking", static.lane_markings, MARKING_RGB)):
+            polys = [np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in polys]
+            polys = [p for p in polys if len(p) >= 3]
+            if not polys:
+                continue
+            verts = np.concatenate(polys)
+            starts = np.cumsum([0] + [len(p) for p in polys])
+            centre = np.stack([p.mean(0) for p in polys])
+            radius = np.array([np.linalg.norm(p - c, axis=1).max() for p, c in zip(polys, centre)])
+            self.layers.append((name, verts, starts, centre, radius, rgb))
+        # Buildings: walls (one quad per footprint edge) and roof (a fan of quads), world frame.
+        fps, heights, quads, normals, rgb, quad_b, starts = [], [], [], [], [], [], [0]
+        for b in static.buildings:
+            fp = np.asarray(b.footprint, dtype=np.float64).reshape(-1, 2)
+            if len(fp) < 3:
+                continue
+            # Counter-clockwise, so that the outward normal of edge (p, q) is (q - p) turned right.
+            area2 = np.sum(fp[:, 0] * np.roll(fp[:, 1], -1) - np.roll(fp[:, 0], -1) * fp[:, 1])
+            if area2 < 0:
+                fp = fp[::-1].copy()
+            h, k = float(b.height), len(fp)
+            nxt = np.roll(fp, -1, axis=0)
+            edge = nxt - fp
+            n2 = np.stack([edge[:, 1], -edge[:, 0]], 1) / np.linalg.norm(edge, axis=1, keepdims=True)
+            z0, z1 = np.zeros((k, 1)), np.full((k, 1), h)
+            walls = np.stack([np.hstack([fp, z0]), np.hstack([nxt, z0]), np.hstack([nxt, z1]), np.hstack([fp, z1])], 1)
+            fan = [[0, i, min(i + 1, k - 1), min(i + 2, k - 1)] for i in range(1, k - 1, 2)]
+            roof = np.concatenate([fp[np.array(fan)], np.full((len(fan), 4, 1), h)], -1)
+            q = np.concatenate([walls, roof])
+            n = np.concatenate([np.hstack([n2, np.zeros((k, 1))]), np.tile([[0.0, 0.0, 1.0]], (len(fan), 1))])
+            index = len(fps)
+            fps.append(fp)
+            heights.append(h)
+            quads.append(q)
+            normals.append(n)
+            rgb.append(np.array(b.color, float)[None] * _shade(n)[:, None])
+            quad_b.append(np.full(len(q), index))
+            starts.append(starts[-1] + k)
+        self.footprints, self.heights = fps, np.array(heights)
+        self.n_buildings = len(fps)
+        if fps:
+            self.b_quads, self.b_normals = np.concatenate(quads), np.concatenate(normals)
+            self.b_rgb, self.b_quad_building = np.concatenate(rgb), np.concatenate(quad_b)
+            self.edge_a = np.concatenate(fps)
+            self.edge_b = np.concatenate([np.roll(fp, -1, axis=0) for fp in fps])
+            e = self.edge_b - self.edge_a
+            self.edge_n = np.stack([e[:, 1], -e[:, 0]], 1)
+            self.edge_starts = np.array(starts)
+            self.b_centre = np.stack([fp.mean(0) for fp in fps])
+            self.b_radius = np.array([np.linalg.norm(fp - c, axis=1).max() for fp, c in zip(fps, self.b_centre)])
+
+
+_CACHE: dict[int, _StaticCache] = {}
+
+
+def _static_cache(static: StaticMap) -> _StaticCache:
+    key = id(static)
+    cached = _CACHE.get(key)
+    if cached is None or cached.static is not static:
+        if len(_CACHE) > 16:  # a handful of towns at most; keep memory bounded
+            _CACHE.clear()
+        cached = _CACHE[key] = _StaticCache(static)
+    return cached
+
+
+def _actor_parts(item: int, a, night: bool) -> tuple[list[Box], list[tuple[np.ndarray, np.ndarray, tuple, bool, int]]]:
+    """Box parts and decals (quads, normal, rgb, emissive, parent part) of one actor, world frame."""
+    L, W, H, rgb = a.length, a.width, a.height, tuple(int(c) for c in a.color)
+    c, s = math.cos(a.yaw_rad), math.sin(a.yaw_rad)
+    fwd, left = np.array([c, s, 0.0]), np.array([-s, c, 0.0])
+    up = np.array([0.0, 0.0, 1.0])
+
+    def at(dx: float, dy: float = 0.0) -> tuple[float, float]:
+        return a.x + c * dx - s * dy, a.y + s * dx + c * dy
+
+    parts: list[Box] = []
+    decals = []
+    if a.kind == PEDESTRIAN:
+        skin = SKIN_RGBS[a.actor_id % len(SKIN_RGBS)]
+        parts.append(Box(item, a.x, a.y, a.yaw_rad, 0.6 * L, 0.7 * W, 0.0, 0.47 * H, LEGS_RGB, REFLECT_SOFT, False))
+        parts.append(Box(item, a.x, a.y, a.yaw_rad, 0.8 * L, W, 0.47 * H, 0.86 * H, rgb, REFLECT_SOFT, False))
+        parts.append(Box(item, a.x, a.y, a.yaw_rad, 0.45 * L, 0.45 * W, 0.86 * H, H, skin, REFLECT_SOFT, False))
+    elif a.kind == BICYCLE:
+        skin = SKIN_RGBS[a.actor_id % len(SKIN_RGBS)]
+        # Two wheels (thin dark slabs) and the top tube, then the rider.
+        wheel = min(0.38 * L, 0.4 * H)
+        for dx in (0.5 * L - 0.5 * wheel, -0.5 * L + 0.5 * wheel):
+            wx, wy = at(dx)
+            parts.append(Box(item, wx, wy, a.yaw_rad, wheel, 0.12 * W, 0.0, wheel, (30, 30, 34), REFLECT_SOFT, False))
+        parts.append(Box(item, a.x, a.y, a.yaw_rad, 0.6 * L, 0.12 * W, 0.75 * wheel, 0.55 * H, rgb, REFLECT_SOFT, False))
+        rx, ry = at(-0.1 * L)
+        parts.append(Box(item, rx, ry, a.yaw_rad, 0.3 * L, 0.7 * W, 0.55 * H, 0.86 * H, rgb, REFLECT_SOFT, False))
+        parts.append(Box(item, rx, ry, a.yaw_rad, 0.14 * L, 0.4 * W, 0.86 * H, H, skin, REFLECT_SOFT, False))
+    elif a.kind == TRUCK:
+        cx, cy = at(0.5 * L - 0.14 * L)
+        parts.append(Box(item, cx, cy, a.yaw_rad, 0.28 * L, W, 0.0, 0.78 * H, rgb, REFLECT_VEHICLE, False))
+        bx, by = at(-0.5 * L + 0.35 * L)
+        cargo = tuple(int(0.5 * v + 0.5 * 225) for v in rgb)  # lighter cargo box
+        parts.append(Box(item, bx, by, a.yaw_rad, 0.70 * L, W, 0.0, H, cargo, REFLECT_VEHICLE, False))
+        front = np.array([*at(0.5 * L + 0.02), 0.55 * H])
+        decals.append((_rect(front, -left, up, 0.85 * W, 0.3 * H), fwd, GLASS_RGB, False, 0))
+    else:  # car (and any unknown kind): a body and a glass cabin
+        parts.append(Box(item, a.x, a.y, a.yaw_rad, L, W, 0.0, 0.5 * H, rgb, REFLECT_VEHICLE, False))
+        cx, cy = at(-0.08 * L)
+        cabin = tuple(int(0.7 * g + 0.3 * v) for g, v in zip(GLASS_RGB, rgb))
+        parts.append(Box(item, cx, cy, a.yaw_rad, 0.55 * L, 0.9 * W, 0.5 * H, H, cabin, REFLECT_VEHICLE, False))
+    if night and a.kind not in (PEDESTRIAN,):
+        lamp_w = 0.12 * W if a.kind == BICYCLE else 0.22 * W
+        ys = (0.0,) if a.kind == BICYCLE else (0.33 * W, -0.33 * W)
+        for dy in ys:
+            front = np.array([*at(0.5 * L + 0.02, dy), 0.32 * H])
+            decals.append((_rect(front, -left, up, lamp_w, 0.1 * H), fwd, HEADLIGHT_RGB, True, 0))
+            rear = np.array([*at(-0.5 * L - 0.02, dy), 0.35 * H])
+            decals.append((_rect(rear, left, up, lamp_w, 0.08 * H), -fwd, TAILLIGHT_RGB, True, len(parts) - 1))
+    return parts, decals
+
+
+def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M) -> SceneMesh:
+    """Everything the sensors can see of `scene`, in the ego frame (see the module docstring)."""
+    ego = scene.ego
+    ego_xy = np.array([ego.x, ego.y])
+    cy_, sy_ = math.cos(ego.yaw_rad), math.sin(ego.yaw_rad)
+    eye_world = ego_xy + np.array([cy_ * EYE_X_M, sy_ * EYE_X_M])
+
+    def to_ego2(p: np.ndarray) -> np.ndarray:
+        d = p - ego_xy
+        return np.stack([cy_ * d[..., 0] + sy_ * d[..., 1], -sy_ * d[..., 0] + cy_ * d[..., 1]], -1)
+
+    cache = _static_cache(scene.static)
+    ground = []
+    for name, verts, starts, centre, radius, rgb in cache.layers:
+        near = np.linalg.norm(centre - ego_xy, axis=1) - radius < max_range_m
+        if not near.any():
+            continue
+        idx = np.flatnonzero(near)
+        lens = starts[idx + 1] - starts[idx]
+        sel = np.concatenate([np.arange(starts[i], starts[i + 1]) for i in idx]) if len(idx) < len(near) else slice(None)
+        ground.append((name, to_ego2(verts[sel]), np.concatenate([[0], np.cumsum(lens)]), rgb))
+
+    night = bool(weather.headlights)
+    # ---- items: actors, traffic lights, stop signs (world frame parts) -------------------
+    parts: list[Box] = []
+    decals: list[tuple[np.ndarray, np.ndarray, tuple, bool, int]] = []  # quads, normal, rgb, emissive, item
+    decal_parent: list[int] = []       # index into `parts` the decal is painted on (-1: none)
+    lidar_boxes: list[tuple] = []
+    item_xy: list[np.ndarray] = []
+    for a in scene.actors:
+        if abs(a.x - ego.x) > max_range_m or abs(a.y - ego.y) > max_range_m:
+            continue
+        item = len(item_xy)
+        item_xy.append(np.array([a.x, a.y]))
+        p, d = _actor_parts(item, a, night)
+        first = len(parts)
+        parts += p
+        for quads, normal, rgb, emissive, parent in d:
+            decals.append((quads, normal, rgb, emissive, item))
+            decal_parent.append(first + parent)
+        reflect = REFLECT_SOFT if a.kind in (PEDESTRIAN, BICYCLE) else REFLECT_VEHICLE
+        lidar_boxes.append((a.x, a.y, a.yaw_rad, a.length, a.width, 0.0, a.height, reflect))
+    up = np.array([0.0, 0.0, 1.0])
+    for light in scene.lights:
+        if abs(light.x - ego.x) > max_range_m or abs(light.y - ego.y) > max_range_m:
+            continue
+        item = len(item_xy)
+        item_xy.append(np.array([light.x, light.y]))
+        yaw = light.facing_yaw_rad
+        face, right = np.array([math.cos(yaw), math.sin(yaw), 0.0]), np.array([math.sin(yaw), -math.cos(yaw), 0.0])
+        ph = light.pole_height
+        parts.append(Box(item, light.x, light.y, yaw, POLE_SIDE_M, POLE_SIDE_M, 0.0, ph, POLE_RGB, REFLECT_POLE))
+        parts.append(Box(item, light.x, light.y, yaw, HOUSING_D_M, HOUSING_W_M, ph, ph + HOUSING_H_M,
+                         HOUSING_RGB, REFLECT_POLE))
+        housing = len(parts) - 1
+        pitch = LAMP_SIDE_M + LAMP_GAP_M
+        top = ph + 0.5 * HOUSING_H_M + pitch   # red lamp centre; yellow and green below
+        for k, colour in enumerate((RED, YELLOW, GREEN)):
+            centre = np.array([light.x, light.y, top - k * pitch]) + face * (0.5 * HOUSING_D_M + 0.02)
+            lit = light.state == colour
+            rgb = LAMP_LIT_RGB[colour] if lit else LAMP_DARK_RGB[colour]
+            decals.append((_octagon(centre, right, up, LAMP_SIDE_M), face, rgb, lit, item))
+            decal_parent.append(housing)
+    for sign in scene.stop_signs:
+        if abs(sign.x - ego.x) > max_range_m or abs(sign.y - ego.y) > max_range_m:
+            continue
+        item = len(item_xy)
+        item_xy.append(np.array([sign.x, sign.y]))
+        yaw = sign.facing_yaw_rad
+        face, right = np.array([math.cos(yaw), math.sin(yaw), 0.0]), np.array([math.sin(yaw), -math.cos(yaw), 0.0])
+        parts.append(Box(item, sign.x, sign.y, yaw, SIGN_POLE_SIDE_M, SIGN_POLE_SIDE_M, 0.0, sign.pole_height,
+                         POLE_RGB, REFLECT_POLE))
+        pole = len(parts) - 1
+        centre = np.array([sign.x, sign.y, sign.pole_height + 0.5 * SIGN_DIAMETER_M])
+        front = centre + face * (0.5 * SIGN_POLE_SIDE_M + 0.01)
+        back = centre + face * (0.5 * SIGN_POLE_SIDE_M - 0.005)
+        decals.append((_octagon(front, right, up, SIGN_DIAMETER_M), face, SIGN_RED_RGB, False, item))
+        decals.append((_rect(front + 0.005 * face, right, up, 0.55 * SIGN_DIAMETER_M, 0.16 * SIGN_DIAMETER_M),
+                       face, SIGN_BAR_RGB, False, item))
+        decals.append((_octagon(back, -right, up, SIGN_DIAMETER_M), -face, SIGN_BACK_RGB, False, item))
+        decal_parent += [pole, pole, pole]
+        plate_x, plate_y = centre[0], centre[1]
+        lidar_boxes.append((plate_x, plate_y, yaw, 0.03, SIGN_DIAMETER_M, sign.pole_height,
+                            sign.pole_height + SIGN_DIAMETER_M, REFLECT_POLE))
+
+    # ---- quads of the item parts (vectorised over boxes) -------------------------------------
+    quad_list, normal_list, rgb_list, emis_list, item_list, sub_list = [], [], [], [], [], []
+    if parts:
+        arr = np.array([[p.x, p.y, p.yaw, p.length, p.width, p.z0, p.z1] for p in parts])
+        corners = _box_corners(arr)                              # (P, 8, 3)
+        q = corners[:, _BOX_FACES]                               # (P, 6, 4, 3)
+        c, s = np.cos(arr[:, 2]), np.sin(arr[:, 2])
+        n = np.zeros((len(parts), 6, 3))
+        n[..., 0] = c[:, None] * _BOX_NORMALS[:, 0] - s[:, None] * _BOX_NORMALS[:, 1]
+        n[..., 1] = s[:, None] * _BOX_NORMALS[:, 0] + c[:, None] * _BOX_NORMALS[:, 1]
+        n[..., 2] = _BOX_NORMALS[:, 2]
+        part_rgb = np.array([p.rgb for p in parts], float)
+        # Sub-order of parts inside an item: far to near by 3D distance of the part centre.
+        centre3 = np.stack([arr[:, 0], arr[:, 1], 0.5 * (arr[:, 5] + arr[:, 6])], 1)
+        part_dist = np.linalg.norm(centre3 - np.array([*eye_world, EYE_Z_M]), axis=1)
+        quad_list.append(q.reshape(-1, 4, 3))
+        normal_list.append(n.reshape(-1, 3))
+        rgb_list.append(np.repeat(part_rgb, 6, 0) * _shade(n.reshape(-1, 3))[:, None])
+        emis_list.append(np.zeros(6 * len(parts), bool))
+        item_list.append(np.repeat([p.item for p in parts], 6))
+        sub_list.append(np.repeat(-part_dist, 6))
+        for b in parts:
+            if b.lidar:
+                lidar_boxes.append((b.x, b.y, b.yaw, b.length, b.width, b.z0, b.z1, b.reflect))
+    for (quads, normal, rgb, emissive, item), parent in zip(decals, decal_parent):
+        k = len(quads)
+        quad_list.append(quads)
+        normal_list.append(np.repeat(normal[None], k, 0))
+        base = np.array(rgb, float)[None].repeat(k, 0)
+        rgb_list.append(base if emissive else base * _shade(normal[None])[:, None])
+        emis_list.append(np.full(k, emissive))
+        item_list.append(np.full(k, item))
+        # Painted right after its parent part (the face it sits on).
+        sub_list.append(np.full(k, -part_dist[parent] + 1e-3 if parent >= 0 else 0.0))
+
+    # ---- buildings (walls and roofs prepared once per map) and the draw order ---------------
+    n_items = len(item_xy)
+    item_xy_arr = np.array(item_xy).reshape(-1, 2)
+    item_dist = np.linalg.norm(item_xy_arr - eye_world, axis=1)
+    slot = np.zeros(n_items, int)
+    b_quads, b_normals, b_rgb, bidx, buildings_ego = [], [], [], np.zeros(0, int), []
+    if cache.n_buildings:
+        in_range = np.linalg.norm(cache.b_centre - ego_xy, axis=1) - cache.b_radius < max_range_m
+        first = cache.edge_starts[:-1]
+        # Distance from the eye to each footprint's nearest boundary point.
+        ab = cache.edge_b - cache.edge_a
+        t = np.clip(np.einsum("ed,ed->e", eye_world - cache.edge_a, ab) / np.einsum("ed,ed->e", ab, ab), 0.0, 1.0)
+        near_d = np.minimum.reduceat(np.linalg.norm(cache.edge_a + t[:, None] * ab - eye_world, axis=1), first)
+        kept = np.flatnonzero(in_range)
+        # Draw rank of the kept buildings: far to near.
+        b_rank = np.full(cache.n_buildings, -1)
+        b_rank[kept[np.argsort(-near_d[kept], kind="stable")]] = np.arange(len(kept))
+        slot[:] = len(kept)
+        facing = np.einsum("ed,ed->e", eye_world - cache.edge_a, cache.edge_n) > 0   # walls the eye sees
+        if n_items and len(kept):
+            # (items, edges): is the item behind that edge's line, or is the edge unseen?
+            side = item_xy_arr @ cache.edge_n.T - np.einsum("ed,ed->e", cache.edge_a, cache.edge_n)[None]
+            ok = (side < 0) | ~facing[None]
+            behind = np.logical_and.reduceat(ok, first, axis=1)               # (items, buildings)
+            behind &= (np.logical_or.reduceat(facing, first) & in_range)[None]
+            slot = np.where(behind, b_rank[None], len(kept)).min(axis=1)
+        sel = in_range[cache.b_quad_building]
+        b_quads, b_normals, b_rgb = [cache.b_quads[sel]], [cache.b_normals[sel]], [cache.b_rgb[sel]]
+        bidx = b_rank[cache.b_quad_building[sel]]
+        buildings_ego = [(to_ego2(cache.footprints[k]), float(cache.heights[k])) for k in kept]
+
+    quads = np.concatenate(quad_list + b_quads) if quad_list or b_quads else np.zeros((0, 4, 3))
+    normals = np.concatenate(normal_list + b_normals) if normal_list or b_normals else np.zeros((0, 3))
+    rgb = np.concatenate(rgb_list + b_rgb) if rgb_list or b_rgb else np.zeros((0, 3))
+    emissive = np.concatenate(emis_list + [np.zeros(len(q), bool) for q in b_quads]) if quads.size else np.zeros(0, bool)
+    items = np.concatenate(item_list).astype(int) if item_list else np.zeros(0, int)
+    subs = np.concatenate(sub_list) if sub_list else np.zeros(0)
+    # Keys: (slot, kind: item 0 before building 1, -distance of the item, sub-order).
+    k_slot = np.concatenate([slot[items], bidx])
+    k_kind = np.concatenate([np.zeros(len(items)), np.ones(len(bidx))])
+    k_dist = np.concatenate([-item_dist[items], np.zeros(len(bidx))])
+    k_sub = np.concatenate([subs, np.zeros(len(bidx))])
+    order = np.lexsort((k_sub, k_dist, k_kind, k_slot))
+
+    # ---- to the ego frame --------------------------------------------------------------------
+    if len(quads):
+        quads = np.concatenate([to_ego2(quads[..., :2]), quads[..., 2:]], -1)
+        normals = np.concatenate([to_ego2(normals[:, :2] + ego_xy), normals[:, 2:]], -1)
+    lb = np.array(lidar_boxes, float).reshape(-1, 8)
+    boxes = np.zeros((len(lb), 7))
+    if len(lb):
+        boxes[:, :2] = to_ego2(lb[:, :2])
+        boxes[:, 2] = lb[:, 2] - ego.yaw_rad
+        boxes[:, 3], boxes[:, 4] = 0.5 * lb[:, 3], 0.5 * lb[:, 4]
+        boxes[:, 5], boxes[:, 6] = lb[:, 5], lb[:, 6]
+    return SceneMesh(ground=ground, quads=quads[order], normals=normals[order], rgb=rgb[order],
+                     emissive=emissive[order], order=np.arange(len(order)), boxes=boxes,
+                     box_reflect=lb[:, 7].copy(), buildings=buildings_ego, ego_yaw_world=ego.yaw_rad)
