@@ -48,6 +48,11 @@ STOP_SPEED_MPS = 0.1         # [m/s] "stopped" at a stop sign
 STOP_HOLD_S = 1.0            # [s] stand still this long at a stop sign before going
 STOP_RELEASE_M = 15.0        # [m] after going, ignore the stop-sign output this far ...
 STOP_CLEAR_S = 1.0           # [s] ... or until it has been off this long (the sign is behind)
+STOP_SIGN_RANGE_M = 10.0     # [m] the stop-sign output rises with the line this far ahead (labels.py)
+STOP_FRONT_GAP_M = 4.0       # [m] stand with the front this far before the line (served within 6 m)
+STOP_DECEL_MPS2 = 3.0        # [m/s^2] braking to the line
+STOP_CAP_MARGIN_M = 0.5      # [m] the speed cap reaches 0 this much before the planned point
+STOP_REACHED_M = 1.5         # [m] standing within this of the planned point counts as at the line
 
 # Speed rules.
 REF_HEADWAY_S = 1.5          # [s] "reference" rule: free distance / headway
@@ -98,6 +103,7 @@ class ControllerConfig:
     v_max_route: float = 6.5       # [m/s] v_route on a straight road
     curve_lat_acc_mps2: float | None = None  # [m/s^2] optional curve limit of v_route
     curve_limit_lp: bool = False   # also cap the LP's v_d by the curve speed
+    stop_mode: str = "line"        # stop signs: "line" (brake to the expected line) | "emergency"
     lp_form: str = "paper"         # "paper" | "consistent" (safety_lp)
     lp_solver: str = "closed"      # "closed" | "cvxpy"
     decode_threshold1: float = 0.9
@@ -134,44 +140,66 @@ def route_speed(waypoints_ego: np.ndarray, v_max: float, lat_acc: float | None =
 
 
 class TrafficRules:
-    """Emergency stops from the traffic outputs: a light not green; a stop sign (stop, then go).
+    """Stops from the traffic outputs: a light not green; a stop sign (stop, then go).
 
-    Stop-sign states: "drive" -> (sign seen) "stopping" -> (stood STOP_HOLD_S below
-    STOP_SPEED_MPS) "released": the sign output is ignored until it has been off for
-    STOP_CLEAR_S or the car has gone STOP_RELEASE_M, so the same sign stops it once.
+    Light: an emergency stop while the light output is above `prob` (paper section 3.4).
+
+    Stop sign, states "drive" -> (sign seen) "stopping" -> (stood STOP_HOLD_S below
+    STOP_SPEED_MPS at the line) "released": the sign output is then ignored until it has
+    been off for STOP_CLEAR_S or the car has gone STOP_RELEASE_M, so one sign stops it once.
+    stop_mode="emergency" (the paper's words) brakes at once when the sign is seen.
+    stop_mode="line" (default) uses what the output means: it rises when the stop line is
+    STOP_SIGN_RANGE_M ahead of the ego centre (labels.STOP_SIGN_LABEL_RANGE_M), so the car
+    brakes to stand with its front STOP_FRONT_GAP_M before the line (speed cap
+    sqrt(2 a d) over the distance d left, a = STOP_DECEL_MPS2): a stop only counts near the
+    line (world/infractions.py: within 6 m), and an emergency stop from a crawl would come
+    too early. Standing still farther back (behind a queue) does not serve the sign.
     """
 
-    def __init__(self, prob: float = TRAFFIC_PROB):
-        self.prob = prob
+    def __init__(self, prob: float = TRAFFIC_PROB, stop_mode: str = "line", ego_length: float = EGO_LENGTH_M):
+        if stop_mode not in ("line", "emergency"):
+            raise ValueError(f"stop_mode must be 'line' or 'emergency', got {stop_mode!r}")
+        self.prob, self.stop_mode = prob, stop_mode
+        self.stop_at_m = max(STOP_SIGN_RANGE_M - 0.5 * ego_length - STOP_FRONT_GAP_M, 0.0)
         self.reset()
 
     def reset(self) -> None:
         self.state = "drive"
         self.stopped_s = 0.0
-        self.released_m = 0.0
+        self.travelled_m = 0.0  # since the sign was seen ("stopping") or since leaving ("released")
         self.clear_s = 0.0
 
-    def step(self, light_prob: float, stop_prob: float, speed_mps: float, dt_s: float) -> str | None:
-        """Returns the reason to stop now ("light", "stop_sign") or None."""
+    def _start_stopping(self) -> None:
+        self.state, self.stopped_s, self.travelled_m = "stopping", 0.0, 0.0
+
+    def step(self, light_prob: float, stop_prob: float, speed_mps: float, dt_s: float) -> tuple[str | None, float]:
+        """One control step. Returns (reason, v_cap): reason "light" / "stop_sign" / None,
+        v_cap [m/s] the highest speed allowed now (0: brake; inf: no limit)."""
         sign = stop_prob > self.prob
+        v = abs(speed_mps)
         if self.state == "drive" and sign:
-            self.state, self.stopped_s = "stopping", 0.0
+            self._start_stopping()
         elif self.state == "stopping":
-            self.stopped_s = self.stopped_s + dt_s if abs(speed_mps) < STOP_SPEED_MPS else 0.0
+            self.travelled_m += v * dt_s
+            at_line = self.stop_mode == "emergency" or self.travelled_m >= self.stop_at_m - STOP_REACHED_M
+            self.stopped_s = self.stopped_s + dt_s if (v < STOP_SPEED_MPS and at_line) else 0.0
             if self.stopped_s >= STOP_HOLD_S:
-                self.state, self.released_m, self.clear_s = "released", 0.0, 0.0
+                self.state, self.travelled_m, self.clear_s = "released", 0.0, 0.0
         elif self.state == "released":
-            self.released_m += abs(speed_mps) * dt_s
+            self.travelled_m += v * dt_s
             self.clear_s = 0.0 if sign else self.clear_s + dt_s
-            if self.clear_s >= STOP_CLEAR_S or self.released_m >= STOP_RELEASE_M:
+            if self.clear_s >= STOP_CLEAR_S or self.travelled_m >= STOP_RELEASE_M:
                 self.state = "drive"
                 if sign:  # a new sign right away
-                    self.state, self.stopped_s = "stopping", 0.0
+                    self._start_stopping()
         if light_prob > self.prob:
-            return "light"
+            return "light", 0.0
         if self.state == "stopping":
-            return "stop_sign"
-        return None
+            if self.stop_mode == "emergency":
+                return "stop_sign", 0.0
+            left = self.stop_at_m - self.travelled_m - STOP_CAP_MARGIN_M
+            return "stop_sign", float(np.sqrt(2.0 * STOP_DECEL_MPS2 * left)) if left > 0 else 0.0
+        return None, float("inf")
 
 
 @dataclass
@@ -192,6 +220,7 @@ class StepRecord:
     v_desired: float = 0.0             # [m/s] after the traffic rules (set by `act`)
     stop_reason: str | None = None     # "light" | "stop_sign" | "lp_infeasible" | None
     control: ControlOut = field(default_factory=lambda: ControlOut(0.0, 0.0, 0.0))
+    traffic: np.ndarray | None = None  # (3,) traffic probabilities used by `act` (set by the agent)
 
 
 class SafetyController:
@@ -210,7 +239,7 @@ class SafetyController:
         self.speed_rule, self.params, self.cfg = speed_rule, params, config
         self.ego_length, self.ego_width = ego_length, ego_width
         self.tracker = Tracker()
-        self.rules = TrafficRules()
+        self.rules = TrafficRules(stop_mode=config.stop_mode, ego_length=ego_length)
         self.steer_pid = PID(config.steer_kp, config.steer_ki, config.steer_kd)
         self.speed_pid = PID(config.speed_kp, config.speed_ki, config.speed_kd)
         self.last_perception_t: float | None = None
@@ -272,14 +301,13 @@ class SafetyController:
         """Control step (20 Hz): traffic rules, then PID on heading and on speed."""
         cfg = self.cfg
         light, stop = float(traffic_probs[0]), float(traffic_probs[1])
-        reason = self.rules.step(light, stop, speed_mps, dt_s) or record.plan_reason
-        v_d = 0.0 if reason is not None else record.v_plan
+        rule, v_cap = self.rules.step(light, stop, speed_mps, dt_s)
+        reason = rule or record.plan_reason
+        v_d = 0.0 if record.plan_reason is not None else min(record.v_plan, v_cap)
         steer = float(np.clip(self.steer_pid.step(heading_error(record.waypoints), dt_s), -1.0, 1.0))
-        if reason is not None and reason != "lp_infeasible":
-            throttle, brake = 0.0, 1.0       # emergency stop (paper section 3.4)
-            self.speed_pid.reset()
-        elif reason == "lp_infeasible":
-            throttle, brake = 0.0, 1.0       # no safe speed profile exists: brake
+        if v_cap == 0.0 or record.plan_reason is not None:
+            # emergency stop (paper section 3.4), or no safe speed profile exists (LP infeasible)
+            throttle, brake = 0.0, 1.0
             self.speed_pid.reset()
         elif v_d < cfg.stop_speed_mps and speed_mps < 0.5:
             throttle, brake = 0.0, HOLD_BRAKE

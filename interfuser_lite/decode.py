@@ -170,9 +170,10 @@ def _merge(det: Detections, radius_m: float) -> Detections:
     """Keep the most probable detection of each cluster of centres within radius_m."""
     order = np.argsort(-det.prob, kind="stable")
     xy = det.xy
+    dist = np.linalg.norm(xy[:, None] - xy[None], axis=-1)  # (N, N)
     keep: list[int] = []
     for k in order:
-        if all(np.hypot(*(xy[k] - xy[q])) > radius_m for q in keep):
+        if not keep or dist[k, keep].min() > radius_m:
             keep.append(int(k))
     idx = np.sort(np.array(keep))
     return select(det, idx)

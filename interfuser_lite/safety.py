@@ -7,7 +7,7 @@ overlaps an object forecast for time t (t = 0.5 s for s1', t = 1 s for s2'). The
 2. it is sampled every `step_m` (0.25 m) of arc length from 0 to its end;
 3. at each sample the ego box (length x width, centred on the sample, oriented along the
    path segment) is tested against every forecast box with the separating axis theorem,
-   all (sample, object) pairs at once;
+   all (sample, object) pairs at once (after a cheap bounding-circle reject);
 4. s' = arc length of the last sample before the first overlap; 0 if the ego already
    overlaps; the whole path length if nothing blocks it.
 
@@ -41,22 +41,25 @@ def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Pairwise overlap of oriented boxes (separating axis theorem, touching counts).
 
     a: (S, 5), b: (N, 5) [x, y, yaw, length, width]. Returns (S, N) bool.
+    Two rectangles are separated iff one of their four edge normals separates them; along
+    an axis u the boxes' half-projections are hl |u . u_box| + hw |u . v_box|, so each test
+    is elementwise on (S, N) arrays (no corners needed).
     """
-    ca, cb = box_corners_batch(a), box_corners_batch(b)  # (S, 4, 2), (N, 4, 2)
-    S, N = ca.shape[0], cb.shape[0]
-
-    def axes(boxes: np.ndarray) -> np.ndarray:  # (K, 2, 2): the two edge normals of a rectangle
-        yaw = np.asarray(boxes, dtype=np.float64).reshape(-1, 5)[:, 2]
-        u = np.stack([np.cos(yaw), np.sin(yaw)], -1)
-        return np.stack([u, np.stack([-u[:, 1], u[:, 0]], -1)], axis=1)
-
-    ax = np.concatenate(
-        [np.broadcast_to(axes(a)[:, None], (S, N, 2, 2)), np.broadcast_to(axes(b)[None], (S, N, 2, 2))], axis=2
-    )  # (S, N, 4, 2)
-    pa = np.einsum("snad,skd->snak", ax, ca)  # (S, N, 4 axes, 4 corners)
-    pb = np.einsum("snad,nkd->snak", ax, cb)
-    separated = (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))  # (S, N, 4)
-    return ~separated.any(-1)
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 5)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 5)
+    ya, yb = a[:, None, 2], b[None, :, 2]
+    hla, hwa = 0.5 * a[:, None, 3], 0.5 * a[:, None, 4]
+    hlb, hwb = 0.5 * b[None, :, 3], 0.5 * b[None, :, 4]
+    dx, dy = b[None, :, 0] - a[:, None, 0], b[None, :, 1] - a[:, None, 1]  # (S, N) centre offsets
+    ca, sa, cb, sb = np.cos(ya), np.sin(ya), np.cos(yb), np.sin(yb)
+    c = np.abs(ca * cb + sa * sb)  # |cos(yb - ya)|
+    s = np.abs(sa * cb - ca * sb)  # |sin(yb - ya)|
+    return (
+        (np.abs(dx * ca + dy * sa) <= hla + hlb * c + hwb * s)      # axis u_a (a's heading)
+        & (np.abs(-dx * sa + dy * ca) <= hwa + hlb * s + hwb * c)   # axis v_a
+        & (np.abs(dx * cb + dy * sb) <= hlb + hla * c + hwa * s)    # axis u_b
+        & (np.abs(-dx * sb + dy * cb) <= hwb + hla * s + hwa * c)   # axis v_b
+    )
 
 
 def sample_path(waypoints_ego: np.ndarray, step_m: float = STEP_M) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -84,6 +87,41 @@ def sample_path(waypoints_ego: np.ndarray, step_m: float = STEP_M) -> tuple[np.n
     return arc, xy, yaw
 
 
+def free_distances(
+    waypoints_ego: np.ndarray,
+    box_sets: list[np.ndarray],
+    ego_length: float = EGO_LENGTH_M,
+    ego_width: float = EGO_WIDTH_M,
+    step_m: float = STEP_M,
+) -> list[float]:
+    """For each set of boxes (N_k, 5) [x, y, yaw, length, width] (ego frame, full extents):
+    how far [m] the ego footprint moves along the path before it overlaps any of them.
+
+    One sweep: the path is sampled once and all sets are tested together.
+    """
+    arc, xy, yaw = sample_path(waypoints_ego, step_m)
+    sets = [np.asarray(b, dtype=np.float64).reshape(-1, 5) for b in box_sets]
+    out = [float(arc[-1])] * len(sets)
+    boxes = np.concatenate(sets, axis=0) if sets else np.zeros((0, 5))
+    if boxes.shape[0] == 0:
+        return out
+    owner = np.repeat(np.arange(len(sets)), [len(b) for b in sets])
+    # Cheap reject: boxes whose bounding circle never comes near the swept path.
+    reach = 0.5 * np.hypot(ego_length, ego_width) + 0.5 * np.hypot(boxes[:, 3], boxes[:, 4])
+    near = (np.linalg.norm(boxes[None, :, :2] - xy[:, None, :], axis=-1) <= reach).any(axis=0)
+    if not near.any():
+        return out
+    boxes, owner = boxes[near], owner[near]
+    ego = np.column_stack([xy, yaw, np.full_like(yaw, ego_length), np.full_like(yaw, ego_width)])
+    hit = boxes_overlap(ego, boxes)  # (S, N)
+    for k in np.unique(owner):
+        blocked = hit[:, owner == k].any(axis=1)
+        if blocked.any():
+            first = int(np.argmax(blocked))
+            out[k] = 0.0 if first == 0 else float(arc[first - 1])
+    return out
+
+
 def free_distance(
     waypoints_ego: np.ndarray,
     boxes_ego: np.ndarray,
@@ -95,16 +133,7 @@ def free_distance(
 
     boxes_ego: (N, 5) [x, y, yaw, length, width], ego frame (full extents).
     """
-    arc, xy, yaw = sample_path(waypoints_ego, step_m)
-    boxes = np.asarray(boxes_ego, dtype=np.float64).reshape(-1, 5)
-    if boxes.shape[0] == 0:
-        return float(arc[-1])
-    ego = np.column_stack([xy, yaw, np.full_like(yaw, ego_length), np.full_like(yaw, ego_width)])
-    blocked = boxes_overlap(ego, boxes).any(axis=1)  # (S,)
-    if not blocked.any():
-        return float(arc[-1])
-    first = int(np.argmax(blocked))
-    return 0.0 if first == 0 else float(arc[first - 1])
+    return free_distances(waypoints_ego, [boxes_ego], ego_length, ego_width, step_m)[0]
 
 
 def safe_distances(
@@ -123,10 +152,8 @@ def safe_distances(
         b1, b2 = forecasts.at(0.5), forecasts.at(1.0)
     else:
         b1, b2 = forecasts
-    return (
-        free_distance(waypoints_ego, b1, ego_length, ego_width, step_m),
-        free_distance(waypoints_ego, b2, ego_length, ego_width, step_m),
-    )
+    s1, s2 = free_distances(waypoints_ego, [b1, b2], ego_length, ego_width, step_m)
+    return s1, s2
 
 
 def apply_margin(s_prime: float | np.ndarray, s_bar: float = S_BAR_M):

@@ -48,8 +48,9 @@ This module sees numbers, not actors.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -74,6 +75,10 @@ class LPParams:
     def __post_init__(self):
         if not (self.T > 0 and self.a_max >= 0 and self.v_max > 0 and self.s_bar >= 0):
             raise ValueError(f"LPParams need T > 0, a_max >= 0, v_max > 0, s_bar >= 0; got {self}")
+        # (c T, D, v_max) per form, computed once: the closed form runs every control step.
+        fast = {f: (self.coefficients(f)[0] * self.T, self.coefficients(f)[1], self.v_max)
+                for f in ("paper", "consistent")}
+        object.__setattr__(self, "_fast", fast)
 
     @classmethod
     def from_safety_factor(cls, f: float, **overrides) -> "LPParams":
@@ -91,23 +96,26 @@ class LPParams:
         raise ValueError(f"form must be 'paper' or 'consistent', got {form!r}")
 
 
-@dataclass(frozen=True)
-class LPResult:
+class LPResult(NamedTuple):
+    """The LP's answer (a NamedTuple: cheap to build in the 20 Hz loop)."""
+
     v1: float        # [m/s] desired speed at 0.5 s (0 when infeasible: brake)
     v2: float        # [m/s] desired speed at 1 s (one optimal choice; 0 when infeasible)
     feasible: bool
 
 
 def _closed(v0: float, s1: float, s2: float, params: LPParams, form: Form) -> LPResult:
-    c, D = params.coefficients(form)
-    cT = c * params.T
+    try:
+        cT, D, v_max = params._fast[form]
+    except KeyError:
+        raise ValueError(f"form must be 'paper' or 'consistent', got {form!r}") from None
     S1, S2 = s1 / cT, s2 / cT
     lower = max(0.0, v0 - D)
-    upper = min(S1 - v0, v0 + D, params.v_max, 0.5 * (S2 - v0), (S2 - v0 + D) / 3.0)
+    upper = min(S1 - v0, v0 + D, v_max, 0.5 * (S2 - v0), (S2 - v0 + D) / 3.0)
     if lower > upper + FEAS_TOL:
         return LPResult(0.0, 0.0, False)
     v1 = max(upper, lower)  # equal up to FEAS_TOL
-    v2 = max(min(params.v_max, v1 + D, S2 - v0 - 2.0 * v1), 0.0, v1 - D)
+    v2 = max(min(v_max, v1 + D, S2 - v0 - 2.0 * v1), 0.0, v1 - D)
     return LPResult(v1, v2, True)
 
 
@@ -193,7 +201,7 @@ def desired_speed(
     Infeasible -> LPResult(0, 0, feasible=False): the car brakes.
     """
     v0, s1, s2 = float(v0), float(s1), float(s2)
-    if not (np.isfinite(v0) and np.isfinite(s1) and np.isfinite(s2)):
+    if not math.isfinite(v0 + s1 + s2):  # inf or nan in any of them
         raise ValueError(f"v0, s1, s2 must be finite numbers, got {v0}, {s1}, {s2}")
     if solver == "closed":
         return _closed(v0, s1, s2, params, form)

@@ -43,9 +43,18 @@ class Track:
     kind: int
     measured_speed: float              # [m/s] decoded speed channel, last observation
     missed: int = 0
+    window: int = WINDOW
+    _velocity: np.ndarray | None = None  # cache, cleared by each new observation
 
-    def velocity(self, window: int = WINDOW) -> np.ndarray:
-        """(2,) [m/s] world: mean of the finite-difference velocities over the window."""
+    def velocity(self) -> np.ndarray:
+        """(2,) [m/s] world: mean of the finite-difference velocities over the last `window`
+        observations (the decoded speed along the heading while there is only one)."""
+        if self._velocity is None:
+            self._velocity = self._moving_average()
+        return self._velocity
+
+    def _moving_average(self) -> np.ndarray:
+        window = self.window
         if len(self.times) < 2:
             return self.measured_speed * np.array([np.cos(self.yaw_rad), np.sin(self.yaw_rad)])
         t = np.asarray(self.times[-window:])
@@ -128,6 +137,7 @@ class Tracker:
                 trk.positions.append(pos_w[di])
                 del trk.times[: -self.window], trk.positions[: -self.window]
                 self._observe(trk, detections, di, yaw_w[di])
+                trk._velocity = None
                 trk.missed = 0
 
         for ti, trk in enumerate(self.tracks):
@@ -135,7 +145,7 @@ class Tracker:
                 trk.missed += 1
         self.tracks = [trk for trk in self.tracks if trk.missed <= self.max_missed]
         for di in np.nonzero(~matched_det)[0]:
-            trk = Track(self._next_id, [t_s], [pos_w[di]], 0.0, 0.0, 0.0, 0, 0.0)
+            trk = Track(self._next_id, [t_s], [pos_w[di]], 0.0, 0.0, 0.0, 0, 0.0, window=self.window)
             self._observe(trk, detections, di, yaw_w[di])
             self.tracks.append(trk)
             self._next_id += 1
@@ -165,7 +175,7 @@ class Tracker:
         t = self.t_s if self.t_s is not None else 0.0
         tracks = [trk for trk in self.tracks if include_missed or trk.missed == 0]
         N = len(tracks)
-        vel = np.stack([trk.velocity(self.window) for trk in tracks]) if N else np.zeros((0, 2))
+        vel = np.stack([trk.velocity() for trk in tracks]) if N else np.zeros((0, 2))
         pos = np.stack([trk.predict(t) for trk in tracks]) if N else np.zeros((0, 2))
         yaw = np.array([trk.yaw_rad for trk in tracks], dtype=np.float64)
         ext = np.array([[trk.length, trk.width] for trk in tracks], dtype=np.float64).reshape(N, 2)

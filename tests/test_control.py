@@ -52,31 +52,59 @@ def test_stop_on_red_go_on_green():
     assert x_stop < 6.0 ** 2 / (2 * 8.0) + 1.0  # full brake (8 m/s^2) after the jerk limit
 
 
-def test_stop_sign_stop_then_go_once():
-    """The stop-sign output is on within 10 m before the line at x = 40 m, served or not
-    (a model cannot tell a served sign): stop once, then go."""
+@pytest.mark.parametrize("x_start, v_start", [(0.0, 5.0), (29.0, 1.0)])  # at speed; creeping up
+def test_stop_sign_stop_at_the_line_then_go_once(x_start, v_start):
+    """The stop-sign output is on within 10 m (ego centre) before the line at x = 40 m,
+    served or not (a model cannot tell a served sign): stop once in the zone, then go."""
     ctl = SafetyController("lp")
-    sign = lambda k, s: np.array([0.0, 1.0, 0.0]) if 30.0 <= s.x + 2.25 <= 40.0 else NO_TRAFFIC
-    states = drive(ctl, BicycleState(0.0, 0.0, 0.0, 5.0), steps=360, traffic=sign)
+    sign = lambda k, s: np.array([0.0, 1.0, 0.0]) if 30.0 <= s.x <= 40.0 else NO_TRAFFIC
+    states = drive(ctl, BicycleState(x_start, 0.0, 0.0, v_start), steps=400, traffic=sign)
     v = np.array([s.speed_mps for s in states])
     stopped = np.flatnonzero(v < 0.1)
-    assert stopped.size and 30.0 <= states[stopped[0]].x + 2.25 <= 40.0
+    assert stopped.size
+    front = states[stopped[0]].x + 2.25
+    assert 40.0 - 6.0 <= front <= 40.0  # world/infractions.py: a full stop with the front within 6 m
     # it stands still at least STOP_HOLD_S, then leaves and does not stop again
     run = np.split(stopped, np.flatnonzero(np.diff(stopped) > 1) + 1)
     assert len(run) == 1 and len(run[0]) * DT_S >= STOP_HOLD_S - DT_S
     assert v[-1] > 3.0
 
 
+def test_stop_sign_emergency_mode_brakes_at_once():
+    from dataclasses import replace
+
+    from interfuser_lite.control import ControllerConfig
+
+    ctl = SafetyController("lp", config=replace(ControllerConfig(), stop_mode="emergency"))
+    sign = lambda k, s: np.array([0.0, 1.0, 0.0]) if 30.0 <= s.x <= 40.0 else NO_TRAFFIC
+    states = drive(ctl, BicycleState(29.0, 0.0, 0.0, 1.0), steps=100, traffic=sign)
+    first = next(s for s in states if s.speed_mps < 0.1)
+    assert first.x + 2.25 < 40.0 - 6.0  # brakes where the sign was seen: too early to serve it
+
+
+
 def test_traffic_rules_release_rearms_for_a_new_sign():
-    rules = TrafficRules()
-    assert rules.step(0.0, 1.0, 3.0, 0.05) == "stop_sign"
+    rules = TrafficRules(stop_mode="emergency")
+    assert rules.step(0.0, 1.0, 3.0, 0.05) == ("stop_sign", 0.0)
     for _ in range(int(STOP_HOLD_S / 0.05) + 1):
         rules.step(0.0, 1.0, 0.0, 0.05)
-    assert rules.step(0.0, 1.0, 0.0, 0.05) is None and rules.state == "released"
+    assert rules.step(0.0, 1.0, 0.0, 0.05)[0] is None and rules.state == "released"
     for _ in range(40):  # the sign output goes off for 2 s: the sign is behind
         rules.step(0.0, 0.0, 3.0, 0.05)
     assert rules.state == "drive"
-    assert rules.step(0.0, 1.0, 3.0, 0.05) == "stop_sign"  # the next sign stops it again
+    assert rules.step(0.0, 1.0, 3.0, 0.05)[0] == "stop_sign"  # the next sign stops it again
+    assert rules.step(1.0, 0.0, 3.0, 0.05) == ("light", 0.0)
+    with pytest.raises(ValueError, match="stop_mode"):
+        TrafficRules(stop_mode="rolling")
+
+
+def test_line_mode_does_not_release_when_stopped_short_of_the_line():
+    rules = TrafficRules(stop_mode="line")
+    reason, cap = rules.step(0.0, 1.0, 5.0, 0.05)
+    assert reason == "stop_sign" and 0.0 < cap < 6.0
+    for _ in range(100):  # standing behind a queue, far from the line
+        rules.step(0.0, 1.0, 0.0, 0.05)
+    assert rules.state == "stopping"
 
 
 @pytest.mark.parametrize("rule", ["lp", "reference"])

@@ -1,0 +1,72 @@
+"""InterFuserAgent (agent.py): the seam, the 10 Hz / 20 Hz rates, oracle and model perception."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from interfuser_lite.agent import InterFuserAgent
+from interfuser_lite.world.agent_api import PRIVILEGED, SENSORS, Control, Observation
+
+
+def sensor_obs(k: int, rng: np.random.Generator) -> Observation:
+    sensors = {key: rng.integers(0, 256, (300, 400, 3), dtype=np.uint8) for key in ("rgb_front", "rgb_left", "rgb_right")}
+    sensors["lidar"] = np.column_stack([rng.uniform(-30, 30, (2000, 2)), rng.uniform(-0.3, 2, 2000),
+                                        rng.uniform(0, 1, 2000)]).astype(np.float32)
+    return Observation(0.05 * k, 3.0, 0.1, np.array([1.0 + 0.15 * k, 2.0]), np.array([[50.0, 5.0]]), None, sensors)
+
+
+def test_model_agent_runs_perception_at_10hz_and_control_at_20hz():
+    torch = pytest.importorskip("torch")
+    from interfuser_lite.model import PRESETS, InterFuserLite
+
+    torch.manual_seed(0)
+    torch.set_num_threads(1)
+    agent = InterFuserAgent(InterFuserLite(PRESETS["lite"]), perception="model", controller="lp", keep_views=True)
+    assert agent.observation_kind == SENSORS
+    calls = []
+    original = agent.perceive_model
+    agent.perceive_model = lambda obs: calls.append(obs.t_s) or original(obs)
+    rng = np.random.default_rng(0)
+    agent.reset(None)
+    for k in range(6):
+        c = agent.run_step(sensor_obs(k, rng))
+        assert isinstance(c, Control) and -1 <= c.steer <= 1 and 0 <= c.throttle <= 1 and 0 <= c.brake <= 1
+    assert np.allclose(calls, [0.0, 0.1, 0.2])
+    assert len(agent.records) == 6 and agent.views[0]["front"].shape == (3, 112, 112)
+    rec = agent.records[-1]
+    assert rec.waypoints.shape == (10, 2) and rec.traffic.shape == (3,) and np.isfinite(rec.s_prime).all()
+
+
+def test_model_agent_needs_sensors_and_a_checkpoint():
+    pytest.importorskip("torch")
+    from interfuser_lite.model import PRESETS, InterFuserLite
+
+    agent = InterFuserAgent(InterFuserLite(PRESETS["lite"]), perception="model")
+    with pytest.raises(ValueError, match="sensor"):
+        agent.run_step(Observation(0.0, 0.0, 0.0, np.zeros(2), np.zeros((1, 2)), None, None))
+    with pytest.raises(FileNotFoundError):
+        InterFuserAgent("/nonexistent/model.pt", perception="model")
+
+
+def test_bad_options_raise():
+    with pytest.raises(ValueError, match="controller"):
+        InterFuserAgent(perception="oracle", controller="pid")
+    with pytest.raises(ValueError, match="perception"):
+        InterFuserAgent(perception="lidar")
+    with pytest.raises(ValueError, match="safety factor"):
+        InterFuserAgent(perception="oracle", safety_factor=0.0)
+
+
+def test_oracle_agent_smoke_drive():
+    """A short closed-loop drive in the held-out town: it moves along the route without infractions."""
+    from interfuser_lite.world.runner import run_route
+
+    agent = InterFuserAgent(perception="oracle", controller="lp")
+    assert agent.observation_kind == PRIVILEGED
+    result = run_route("town05", "short-00", agent, seed=0, max_steps=300)
+    assert result.metrics["completed_m"] > 40.0
+    assert result.metrics["events"] == []
+    assert len(agent.records) == 300
+    # perception at 10 Hz: the plan changes at most every second step
+    t_plan = {id(r.detections) for r in agent.records}
+    assert len(t_plan) <= 151
