@@ -38,6 +38,7 @@ class Crosser:
     back_and_forth: bool = True
     color: tuple[int, int, int] = (60, 90, 160)
     scripted: bool = False            # adversarial: starts when told, never yields
+    blocked: bool = False             # waiting for a vehicle in front to move on
 
     @property
     def length(self) -> float:
@@ -93,14 +94,12 @@ class Pedestrians:
                 if c.scripted:
                     continue
                 c.wait_s -= dt_s
-                if c.wait_s <= 0.0:
-                    xy, _ = c.xy_yaw()
-                    mid = 0.5 * (c.a + c.b)
-                    near = np.linalg.norm(movers_xy - mid, axis=1) < CLEAR_RADIUS_M if len(movers_xy) else []
-                    if not np.any(near & (movers_v > 0.5)) if len(movers_xy) else True:
-                        c.state = "crossing"
+                if c.wait_s <= 0.0 and self._clear_to_cross(c, movers_xy, movers_v):
+                    c.state = "crossing"
             elif c.state == "crossing":
-                c.u += c.speed_mps * dt_s
+                c.blocked = self._blocked_ahead(c, movers_xy)
+                if not c.blocked:
+                    c.u += c.speed_mps * dt_s
                 if c.u >= c.length:
                     c.u = c.length
                     if c.back_and_forth:
@@ -112,11 +111,38 @@ class Pedestrians:
                     else:
                         c.state = "done"
 
+    @staticmethod
+    def _clear_to_cross(c: Crosser, movers_xy: np.ndarray, movers_v: np.ndarray) -> bool:
+        """No moving vehicle within CLEAR_RADIUS_M of the crossing and none standing on it."""
+        if len(movers_xy) == 0:
+            return True
+        mid = 0.5 * (c.a + c.b)
+        if np.any((np.linalg.norm(movers_xy - mid, axis=1) < CLEAR_RADIUS_M) & (movers_v > 0.5)):
+            return False
+        d = (c.b - c.a) / max(c.length, 1e-9)
+        rel = movers_xy - c.a
+        along = rel @ d
+        across = np.abs(rel @ np.array([-d[1], d[0]]))
+        return not np.any((along > -1.0) & (along < c.length + 1.0) & (across < 3.5))
+
+    @staticmethod
+    def _blocked_ahead(c: Crosser, movers_xy: np.ndarray) -> bool:
+        """A vehicle right in front: wait for it to pass (scripted walkers do not). A blocked
+        walker reports speed 0, so drivers do not wait for it in turn."""
+        if c.scripted or len(movers_xy) == 0:
+            return False
+        p, _h = c.xy_yaw()
+        d = (c.b - c.a) / max(c.length, 1e-9)
+        rel = movers_xy - p
+        along = rel @ d
+        across = np.abs(rel @ np.array([-d[1], d[0]]))
+        return bool(np.any((along > 0.0) & (along < 2.2) & (across < 2.6)))
+
     def register(self, occ: dict[int, list[Obstacle]]) -> None:
         """Crossers on the road block each lane they are in or about to step into."""
         for c in self.crossers:
-            if c.state != "crossing":
-                continue
+            if c.state != "crossing" or c.blocked:
+                continue   # a blocked walker lets the vehicle in front go first
             half = 0.5 * (BIKE_DIMS[0] if c.kind == BICYCLE else PED_DIMS[0])
             for lane, s, u in c.lane_hits:
                 # ahead of the pedestrian: the lane it is about to enter counts, behind it not
@@ -133,6 +159,6 @@ class Pedestrians:
         for c in self.crossers:
             p, h = c.xy_yaw()
             L, W, H = BIKE_DIMS if c.kind == BICYCLE else PED_DIMS
-            v = c.speed_mps if c.state == "crossing" else 0.0
+            v = c.speed_mps if c.state == "crossing" and not c.blocked else 0.0
             out.append(ActorState(c.actor_id, c.kind, float(p[0]), float(p[1]), h, v, L, W, H, color=c.color))
         return out

@@ -1,0 +1,227 @@
+"""Closed-loop evaluation: drive agents on routes and tabulate leaderboard metrics.
+
+CLI:
+    python -m interfuser_lite drive --town town05 --route short-00 --agent expert --seed 0 --out DIR
+        -> one JSON line of metrics; DIR/metrics.json, DIR/drive.gif, DIR/last_frame.png
+    python -m interfuser_lite evaluate --agent expert --town town05 --routes short --seeds 0,1,2 --out DIR
+        -> DIR/results.json, DIR/results.md (the paper's table layout)
+
+Agents come from the `AGENTS` registry (name -> factory(**options) -> Agent); other modules
+add theirs with `register_agent("interfuser", factory)`.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+from typing import Callable
+
+from tqdm.auto import tqdm
+
+from interfuser_lite import fast_mode
+from interfuser_lite.world.agent_api import SENSORS, Agent
+from interfuser_lite.world.expert import ExpertAgent, NaiveAgent
+from interfuser_lite.world.metrics import aggregate
+from interfuser_lite.world.routes import make_route, route_names
+from interfuser_lite.world.runner import RouteResult, run_route
+from interfuser_lite.world.towns import load_town
+from interfuser_lite.world.weather import get_weather
+
+AGENTS: dict[str, Callable[..., Agent]] = {
+    "expert": lambda **_: ExpertAgent(),
+    "naive": lambda **_: NaiveAgent(),
+}
+GIF_EVERY_STEPS = 10      # one animation frame per 0.5 s of simulated time
+TABLE_COLUMNS = [("DS", "DS"), ("RC", "RC"), ("IS", "IS"),
+                 ("collision_static_per_km", "Coll. static"), ("collision_pedestrian_per_km", "Coll. pedestrian"),
+                 ("collision_vehicle_per_km", "Coll. vehicle"), ("red_light_per_km", "Red light"),
+                 ("agent_blocked_per_km", "Agent blocked")]
+
+
+def register_agent(name: str, factory: Callable[..., Agent]) -> None:
+    """Add an agent to the registry: factory(**options) -> Agent."""
+    AGENTS[name] = factory
+
+
+def make_agent(name: str, **options) -> Agent:
+    """The agent called `name`; unknown names raise ValueError listing the valid ones."""
+    if name not in AGENTS:
+        _register_optional_agents()
+    if name not in AGENTS:
+        raise ValueError(f"unknown agent {name!r}; choose one of {', '.join(sorted(AGENTS))}")
+    return AGENTS[name](**options)
+
+
+def _register_optional_agents() -> None:
+    """Agents of downstream modules register themselves on import (if those modules exist yet)."""
+    try:
+        import interfuser_lite.agent  # noqa: F401
+    except ModuleNotFoundError as err:
+        if err.name != "interfuser_lite.agent":
+            raise
+
+
+def _sensor_rig_for(agent: Agent):
+    if getattr(agent, "observation_kind", None) != SENSORS:
+        return None
+    from interfuser_lite.sensors import SensorRig
+
+    return SensorRig()
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def resolve_routes(town: str, routes: str) -> list[str]:
+    """"short", "long", "all" or a comma list of names -> validated route names."""
+    load_town(town)
+    if routes in ("short", "long"):
+        return route_names(town, routes)
+    if routes == "all":
+        return route_names(town, "short") + route_names(town, "long")
+    names = [r.strip() for r in routes.split(",") if r.strip()]
+    for n in names:
+        make_route(town, n, 0)   # raises with the valid names
+    return names
+
+
+def parse_seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(s) for s in str(text).split(",") if s.strip()]
+    except ValueError:
+        raise ValueError(f"--seeds must be comma-separated integers like 0,1,2, got {text!r}") from None
+    if not seeds:
+        raise ValueError("--seeds is empty; give e.g. 0,1,2")
+    return seeds
+
+
+def drive(town: str, route: str, agent_name: str, seed: int = 0, out: str | Path | None = None,
+          weather: str = "clear_noon", events: bool = True, animate: bool = True,
+          gif_every: int = GIF_EVERY_STEPS, agent_options: dict | None = None) -> RouteResult:
+    """Run one route; with `out`, write metrics.json, drive.gif and last_frame.png there."""
+    load_town(town)
+    make_route(town, route, seed)
+    get_weather(weather)
+    agent = make_agent(agent_name, **(agent_options or {}))
+    scenes = []
+
+    def on_step(world, obs, control) -> None:
+        if animate and out is not None and world.steps % gif_every == 0:
+            scenes.append(obs.scene if obs.scene is not None else world.scene())
+
+    result = run_route(town, route, agent, seed, weather, sensor_rig=_sensor_rig_for(agent), on_step=on_step,
+                       events=events)
+    result.metrics["agent"] = agent_name
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        _atomic_write(out / "metrics.json", json.dumps(result.metrics, indent=2))
+        if animate and scenes:
+            from interfuser_lite import viz
+
+            viz.animate_drive(scenes, out / "drive.gif")
+            import matplotlib.pyplot as plt
+
+            fig, ax = plt.subplots(figsize=(6, 6))
+            m = result.metrics
+            viz.draw_topdown(scenes[-1], ax, title=f"{town} {route} seed {seed} {agent_name}: DS {m['DS']:.1f} "
+                                                   f"RC {m['RC']:.1f} IS {m['IS']:.2f} ({m['end_reason']})")
+            viz.save_figure(fig, out / "last_frame.png")
+            plt.close(fig)
+    return result
+
+
+def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds: list[int] | None = None,
+             out: str | Path | None = None, weather: str = "clear_noon", events: bool = True,
+             max_routes: int | None = None, agent_options: dict | None = None, progress: bool = True) -> dict:
+    """Every (route, seed): per-route metrics and the aggregate (see world/metrics.py).
+
+    Returns {"agent", "town", "routes", "seeds", "weather", "aggregate", "results"} and, with
+    `out`, writes results.json and results.md there.
+    """
+    names = resolve_routes(town, routes)
+    if max_routes is None and fast_mode():
+        max_routes = 2
+    if max_routes is not None:
+        names = names[:max_routes]
+    seeds = [0, 1, 2] if seeds is None else list(seeds)
+    get_weather(weather)
+    make_agent(agent_name, **(agent_options or {}))   # validate before the long loop
+    results = []
+    jobs = [(seed, n) for seed in seeds for n in names]
+    for seed, name in tqdm(jobs, desc=f"evaluate {agent_name}", disable=not progress):
+        agent = make_agent(agent_name, **(agent_options or {}))
+        r = run_route(town, name, agent, seed, weather, sensor_rig=_sensor_rig_for(agent), events=events)
+        results.append(r.metrics)
+    report = {"agent": agent_name, "town": town, "routes": names, "seeds": seeds, "weather": weather,
+              "events": events, "aggregate": aggregate(results), "results": results}
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        _atomic_write(out / "results.json", json.dumps(report, indent=2))
+        _atomic_write(out / "results.md", results_table([report]))
+    return report
+
+
+def results_table(reports: list[dict]) -> str:
+    """Markdown table in the paper's layout: DS, RC, IS, then infractions per km (mean +- std over seeds)."""
+    head = "| Agent | " + " | ".join(title for _k, title in TABLE_COLUMNS) + " |"
+    sep = "| --- | " + " | ".join("---:" for _ in TABLE_COLUMNS) + " |"
+    lines = [head, sep]
+    for rep in reports:
+        mean, std = rep["aggregate"]["mean"], rep["aggregate"]["std"]
+        cells = []
+        for key, _title in TABLE_COLUMNS:
+            digits = 2 if key in ("IS",) or key.endswith("_per_km") else 1
+            cells.append(f"{mean[key]:.{digits}f} ± {std[key]:.{digits}f}")
+        lines.append(f"| {rep['agent']} | " + " | ".join(cells) + " |")
+    r0 = reports[0]
+    lines.append("")
+    lines.append(f"{r0['town']}, routes {', '.join(r0['routes'])}; seeds {', '.join(map(str, r0['seeds']))}; "
+                 f"weather {r0['weather']}; adversarial events {'on' if r0['events'] else 'off'}. "
+                 "DS, RC in %, IS in [0, 1]; infractions per km driven; mean ± std over seeds.")
+    return "\n".join(lines) + "\n"
+
+
+# ---- CLI ----------------------------------------------------------------------------------
+def _cmd_drive(args: argparse.Namespace) -> int:
+    result = drive(args.town, args.route, args.agent, args.seed, args.out, args.weather, not args.no_events,
+                   animate=not args.no_animation)
+    m = result.metrics
+    print(json.dumps({k: m[k] for k in ("town", "route", "seed", "agent", "DS", "RC", "IS", "end_reason",
+                                         "duration_s", "completed_m")} | {"events": len(m["events"])}))
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    rep = evaluate(args.agent, args.town, args.routes, parse_seeds(args.seeds), args.out, args.weather,
+                   not args.no_events, args.max_routes)
+    print(results_table([rep]))
+    return 0
+
+
+def add_commands(subparsers) -> None:
+    p = subparsers.add_parser("drive", help="drive one route, write metrics, an animation and its last frame")
+    p.add_argument("--town", default="town05")
+    p.add_argument("--route", default="short-00")
+    p.add_argument("--agent", default="expert")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--weather", default="clear_noon")
+    p.add_argument("--out", default="runs/drive")
+    p.add_argument("--no-events", action="store_true", help="disable the adversarial events")
+    p.add_argument("--no-animation", action="store_true", help="skip the GIF and PNG")
+    p.set_defaults(func=_cmd_drive)
+    q = subparsers.add_parser("evaluate", help="evaluate an agent on a route set over seeds")
+    q.add_argument("--agent", default="expert")
+    q.add_argument("--town", default="town05")
+    q.add_argument("--routes", default="short", help="short, long, all, or a comma list of route names")
+    q.add_argument("--seeds", default="0,1,2")
+    q.add_argument("--weather", default="clear_noon")
+    q.add_argument("--out", default="runs/evaluate")
+    q.add_argument("--no-events", action="store_true")
+    q.add_argument("--max-routes", type=int, default=None)
+    q.set_defaults(func=_cmd_evaluate)
