@@ -15,6 +15,7 @@ axis. Square pixels: fx = fy = (W / 2) / tan(fov / 2).
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -42,16 +43,16 @@ class Camera:
     height: int = IMAGE_H          # [px]
     fov_deg: float = FOV_DEG       # [deg] horizontal
 
-    @property
+    @functools.cached_property
     def fx(self) -> float:
         """Focal length [px]; fy = fx (square pixels)."""
         return 0.5 * self.width / math.tan(math.radians(0.5 * self.fov_deg))
 
-    @property
+    @functools.cached_property
     def cx(self) -> float:
         return 0.5 * (self.width - 1)
 
-    @property
+    @functools.cached_property
     def cy(self) -> float:
         return 0.5 * (self.height - 1)
 
@@ -120,8 +121,6 @@ def focus_fov_deg(camera: Camera, crop_px: int) -> float:
 # ------------------------------------------------------------------------------------------
 # The renderer: convex polygons, near-plane clipping, painter's order, OpenCV fills.
 # ------------------------------------------------------------------------------------------
-import functools  # noqa: E402  (kept beside the renderer that uses it)
-
 import cv2  # noqa: E402
 
 from interfuser_lite.sensors.mesh import GRASS_RGB, SceneMesh, build_mesh  # noqa: E402
@@ -190,26 +189,42 @@ def _look(camera: Camera, weather: Weather) -> _Look:
     return _Look(background, ground_gain, ground_fog)
 
 
-def _clip_near(poly: np.ndarray, near: float) -> np.ndarray:
-    """Sutherland-Hodgman against the plane forward = near. poly: (K, 3) camera frame."""
+def _clip_near(poly: np.ndarray, near: float) -> list[list[float]]:
+    """Sutherland-Hodgman against the plane forward = near. poly: (K, 3) camera frame.
+
+    Plain Python floats: for a handful of vertices this beats numpy's per-call overhead."""
+    pts = poly.tolist()
     out = []
-    k = len(poly)
-    for i in range(k):
-        a, b = poly[i], poly[(i + 1) % k]
+    for i, a in enumerate(pts):
+        b = pts[(i + 1) % len(pts)]
         ina, inb = a[0] >= near, b[0] >= near
         if ina:
             out.append(a)
         if ina != inb:
-            out.append(a + (near - a[0]) / (b[0] - a[0]) * (b - a))
-    return np.array(out).reshape(-1, 3)
+            t = (near - a[0]) / (b[0] - a[0])
+            out.append([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), a[2] + t * (b[2] - a[2])])
+    return out
+
+
+def _clipped_pixels(camera: Camera, poly: list) -> np.ndarray:
+    """Clipped polygon (list of camera-frame vertices, forward >= near) -> int32 (K, 2) pixels << SHIFT."""
+    scale = 1 << SHIFT
+    fx, cx, cy = camera.fx, camera.cx, camera.cy
+    return np.array([[round((cx - fx * l / f) * scale), round((cy - fx * u / f) * scale)] for f, l, u in poly],
+                    dtype=np.int32)
 
 
 def _to_pixels(camera: Camera, cam: np.ndarray) -> np.ndarray:
-    """(..., 3) camera-frame points with forward > 0 -> (..., 2) int32 pixels scaled by 2**SHIFT."""
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        inv = camera.fx / cam[..., 0]
-        uv = np.stack([camera.cx - cam[..., 1] * inv, camera.cy - cam[..., 2] * inv], -1)
-    return np.clip(np.nan_to_num(uv * (1 << SHIFT)), -2**28, 2**28).round().astype(np.int32)
+    """(..., 3) camera-frame points -> (..., 2) int32 pixels scaled by 2**SHIFT.
+
+    Only meaningful where forward > 0; other points get a dummy depth (their polygons are
+    clipped first and projected with `_clipped_pixels`)."""
+    inv = camera.fx * (1 << SHIFT) / np.maximum(cam[..., 0], 1e-3)
+    out = np.empty(cam.shape[:-1] + (2,), np.float64)
+    out[..., 0] = camera.cx * (1 << SHIFT) - cam[..., 1] * inv
+    out[..., 1] = camera.cy * (1 << SHIFT) - cam[..., 2] * inv
+    np.clip(out, -2.0**28, 2.0**28, out=out)
+    return np.rint(out).astype(np.int32)
 
 
 def _draw_ground(img: np.ndarray, camera: Camera, verts: np.ndarray, starts: np.ndarray,
@@ -237,7 +252,7 @@ def _draw_ground(img: np.ndarray, camera: Camera, verts: np.ndarray, starts: np.
         else:
             poly = _clip_near(cam[a:b], NEAR_GROUND_M)
             if len(poly) >= 3:
-                cv2.fillConvexPoly(img, _to_pixels(camera, poly), rgb, cv2.LINE_8, SHIFT)
+                cv2.fillConvexPoly(img, _clipped_pixels(camera, poly), rgb, cv2.LINE_8, SHIFT)
 
 
 def face_colours(mesh: SceneMesh, weather: Weather, eye: np.ndarray) -> list:
@@ -284,7 +299,7 @@ def _draw_quads(img: np.ndarray, camera: Camera, mesh: SceneMesh, colours: list)
         else:
             poly = _clip_near(cam[j], NEAR_M)
             if len(poly) >= 3:
-                cv2.fillConvexPoly(img, _to_pixels(camera, poly), colour, cv2.LINE_8, SHIFT)
+                cv2.fillConvexPoly(img, _clipped_pixels(camera, poly), colour, cv2.LINE_8, SHIFT)
 
 
 def _draw_rain(img: np.ndarray, rain: float, rng: np.random.Generator) -> None:

@@ -44,95 +44,106 @@ _COS_EL = np.cos(ELEVATIONS_RAD)[:, None]
 # Unit ray directions (32 * 720, 3), beam-major, ego frame; and the sensor's position.
 _DIRS = np.stack([_COS_EL * _COS_AZ[None], _COS_EL * _SIN_AZ[None],
                   np.broadcast_to(np.sin(ELEVATIONS_RAD)[:, None], (N_BEAMS, N_AZIMUTH))], -1).reshape(-1, 3)
+_DIRS_T = np.ascontiguousarray(_DIRS.T)                                                 # (3, 32 * 720)
 _ORIGIN = np.array([LIDAR_X_M, 0.0, LIDAR_Z_M])
 
 
-def _window(corners_rel: np.ndarray) -> np.ndarray:
-    """Azimuth column indices whose rays can meet a convex shape with corners (K, 2) relative to the sensor."""
-    ang = np.arctan2(corners_rel[:, 1], corners_rel[:, 0])
-    centre = math.atan2(corners_rel[:, 1].mean(), corners_rel[:, 0].mean())
-    rel = (ang - centre + np.pi) % (2 * np.pi) - np.pi
-    lo, hi = centre + rel.min(), centre + rel.max()
-    if hi - lo >= np.pi:          # the sensor is (nearly) inside: every column
-        return np.arange(N_AZIMUTH)
+def _prisms(mesh: SceneMesh) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every obstacle as a vertical convex prism: vertices (N, K, 2) [m] relative to the
+    sensor, counter-clockwise, padded by repeating the last vertex; z0, z1 (N,) [m];
+    reflectivity (N,). Boxes (actors, poles, housings) have K = 4; buildings their footprint."""
+    origin = np.array([LIDAR_X_M, 0.0])
+    polys, z0, z1, refl = [], [], [], []
+    if len(mesh.boxes):
+        b = mesh.boxes
+        c, s = np.cos(b[:, 2])[:, None], np.sin(b[:, 2])[:, None]
+        lx = b[:, 3:4] * np.array([[1, -1, -1, 1]])
+        ly = b[:, 4:5] * np.array([[1, 1, -1, -1]])
+        polys.append(np.stack([b[:, 0:1] + c * lx - s * ly, b[:, 1:2] + s * lx + c * ly], -1) - origin)
+        z0.append(b[:, 5])
+        z1.append(b[:, 6])
+        refl.append(mesh.box_reflect)
+    if mesh.buildings:
+        k_max = max(4, max(len(fp) for fp, _ in mesh.buildings))
+        pad = [np.concatenate([fp, np.repeat(fp[-1:], k_max - len(fp), 0)]) for fp, _ in mesh.buildings]
+        if polys and k_max > 4:
+            polys[0] = np.concatenate([polys[0], np.repeat(polys[0][:, -1:], k_max - 4, 1)], 1)
+        polys.append(np.stack(pad) - origin)
+        z0.append(np.zeros(len(pad)))
+        z1.append(np.array([h for _, h in mesh.buildings]))
+        refl.append(np.full(len(pad), REFLECT_BUILDING))
+    if not polys:
+        return np.zeros((0, 4, 2)), np.zeros(0), np.zeros(0), np.zeros(0)
+    return np.concatenate(polys), np.concatenate(z0), np.concatenate(z1), np.concatenate(refl)
+
+
+def _windows(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, K, 2) prisms -> (prism index, azimuth column) of every ray that may meet them.
+
+    A convex shape not containing the sensor spans less than 180 deg of azimuth, from
+    its leftmost to its rightmost vertex as seen from the sensor."""
+    ang = np.arctan2(verts[..., 1], verts[..., 0])                       # (N, K)
+    mid = verts.mean(1)
+    centre = np.arctan2(mid[:, 1], mid[:, 0])
+    rel = (ang - centre[:, None] + np.pi) % (2 * np.pi) - np.pi
     step = math.radians(AZIMUTH_STEP_DEG)
-    return np.arange(math.ceil(lo / step), math.floor(hi / step) + 1) % N_AZIMUTH
-
-
-def _z_interval(t_enter: np.ndarray, t_exit: np.ndarray, z0: float, z1: float) -> np.ndarray:
-    """(n,) horizontal entry/exit distances -> (32, n) hit distance (inf: miss) through z in [z0, z1]."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ta = (z0 - LIDAR_Z_M) / _TAN_EL       # where the beam crosses the bottom ...
-        tb = (z1 - LIDAR_Z_M) / _TAN_EL       # ... and the top of the z span
-    t_lo = np.minimum(ta, tb)
-    t_hi = np.maximum(ta, tb)
-    lo = np.maximum(np.maximum(t_enter[None], t_lo), 0.0)
-    hi = np.minimum(t_exit[None], t_hi)
-    return np.where(lo <= hi, lo, np.inf)
-
-
-def _keep_closer(dist: np.ndarray, refl: np.ndarray, cols: np.ndarray, t: np.ndarray, reflect: float) -> None:
-    """Write hits t (32, n) into the columns `cols` of dist/refl where they are nearer."""
-    cur = dist[:, cols]
-    closer = t < cur
-    if closer.any():
-        dist[:, cols] = np.where(closer, t, cur)
-        refl[:, cols] = np.where(closer, reflect, refl[:, cols])
+    lo = np.ceil((centre + rel.min(1)) / step).astype(np.int64)
+    hi = np.floor((centre + rel.max(1)) / step).astype(np.int64)
+    full = rel.max(1) - rel.min(1) >= np.pi                               # sensor (nearly) inside
+    lo[full], hi[full] = 0, N_AZIMUTH - 1
+    n = np.maximum(hi - lo + 1, 0)
+    prism = np.repeat(np.arange(len(verts)), n)
+    offset = np.arange(len(prism)) - np.repeat(np.cumsum(n) - n, n)
+    return prism, (np.repeat(lo, n) + offset) % N_AZIMUTH
 
 
 def cast(mesh: SceneMesh) -> tuple[np.ndarray, np.ndarray]:
     """Noise-free ray casting. Returns (horizontal distance (32, 720) [m], inf where nothing
-    is hit within range; reflectivity (32, 720))."""
+    is hit within range; reflectivity (32, 720)).
+
+    One vectorised pass over all (obstacle, azimuth column) pairs in the obstacles'
+    angular windows: a 2D Cyrus-Beck clip of the horizontal ray against the footprint
+    gives the entry/exit distances, then each beam's height along the ray decides
+    whether it enters through a wall, the roof or the floor of the prism, or misses.
+    """
     dist = np.full((N_BEAMS, N_AZIMUTH), np.inf)
     refl = np.full((N_BEAMS, N_AZIMUTH), REFLECT_GROUND)
     # Ground: a downward beam meets z = 0 at horizontal distance z / tan(-elevation).
     down = ELEVATIONS_RAD < 0
     dist[down] = LIDAR_Z_M / np.tan(-ELEVATIONS_RAD[down])[:, None]
-    origin = np.array([LIDAR_X_M, 0.0])
-    reach = RANGE_M  # horizontal reach is at most the range
-
-    # Boxes: actors, poles, lamp housings, sign plates (slab test in the box frame).
-    for (bx, by, yaw, hl, hw, z0, z1), r in zip(mesh.boxes, mesh.box_reflect):
-        rel = np.array([bx, by]) - origin
-        if math.hypot(*rel) - math.hypot(hl, hw) > reach:
-            continue
-        c, s = math.cos(yaw), math.sin(yaw)
-        corners = rel + np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]]) @ np.array([[c, s], [-s, c]])
-        cols = _window(corners)
-        if not len(cols):
-            continue
-        # Ray origin and directions in the box frame.
-        ox, oy = -(c * rel[0] + s * rel[1]), -(-s * rel[0] + c * rel[1])
-        dx = c * _COS_AZ[cols] + s * _SIN_AZ[cols]
-        dy = -s * _COS_AZ[cols] + c * _SIN_AZ[cols]
+    verts, z0, z1, reflect = _prisms(mesh)
+    if len(verts):
+        # Cull prisms entirely out of range.
+        near = np.hypot(verts[..., 0], verts[..., 1]).min(1) <= RANGE_M
+        verts, z0, z1, reflect = verts[near], z0[near], z1[near], reflect[near]
+    if len(verts):
+        prism, col = _windows(verts)
+        edge = np.roll(verts, -1, axis=1) - verts                          # (N, K, 2)
+        normal = np.stack([edge[..., 1], -edge[..., 0]], -1)               # outward for CCW
+        num = np.einsum("nkd,nkd->nk", normal, verts)                      # n . (a - o), o = 0
+        nrm = normal[prism]                                                 # (P, K, 2)
+        denom = nrm[..., 0] * _COS_AZ[col][:, None] + nrm[..., 1] * _SIN_AZ[col][:, None]   # (P, K)
+        num_p = num[prism]
         with np.errstate(divide="ignore", invalid="ignore"):
-            tx1, tx2 = (-hl - ox) / dx, (hl - ox) / dx
-            ty1, ty2 = (-hw - oy) / dy, (hw - oy) / dy
-        t_enter = np.maximum(np.minimum(tx1, tx2), np.minimum(ty1, ty2))
-        t_exit = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
-        t = _z_interval(np.nan_to_num(t_enter, nan=np.inf), np.nan_to_num(t_exit, nan=-np.inf), z0, z1)
-        _keep_closer(dist, refl, cols, t, r)
-
-    # Buildings: convex prisms, Cyrus-Beck clipping of each ray against the footprint's edges.
-    for fp, h in mesh.buildings:
-        rel = fp - origin
-        if np.min(np.hypot(rel[:, 0], rel[:, 1])) > reach + np.ptp(rel, axis=0).max():
-            continue
-        cols = _window(rel)
-        if not len(cols):
-            continue
-        edge = np.roll(rel, -1, axis=0) - rel
-        normal = np.stack([edge[:, 1], -edge[:, 0]], 1)                    # outward (CCW footprint)
-        denom = normal[:, :1] * _COS_AZ[cols][None] + normal[:, 1:] * _SIN_AZ[cols][None]   # (K, n)
-        num = np.einsum("kd,kd->k", normal, rel)[:, None]                  # n . (a - o), o = 0 here
+            t = num_p / denom
+        t_enter = np.where(denom < 0, t, -np.inf).max(1)                   # (P,)
+        t_exit = np.where(denom > 0, t, np.inf).min(1)
+        t_exit[((denom == 0) & (num_p < 0)).any(1)] = -np.inf              # parallel and outside
+        # Heights: along the ray z(t) = LIDAR_Z + t tan(el); inside the prism's z span for
+        # t in [ta, tb]. The hit is the first t inside both intervals (and ahead, t >= 0).
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = num / denom
-        t_enter = np.where(denom < 0, t, -np.inf).max(0)
-        t_exit = np.where(denom > 0, t, np.inf).min(0)
-        parallel_out = ((denom == 0) & (num < 0)).any(0)
-        t_exit = np.where(parallel_out, -np.inf, t_exit)
-        _keep_closer(dist, refl, cols, _z_interval(t_enter, t_exit, 0.0, h), REFLECT_BUILDING)
-
+            ta = (z0[prism][None] - LIDAR_Z_M) / _TAN_EL                    # (32, P)
+            tb = (z1[prism][None] - LIDAR_Z_M) / _TAN_EL
+        lo = np.maximum(np.maximum(t_enter[None], np.minimum(ta, tb)), 0.0)
+        hi = np.minimum(t_exit[None], np.maximum(ta, tb))
+        hit = lo <= hi
+        beam, pair = np.nonzero(hit)
+        key = beam * N_AZIMUTH + col[pair]
+        t_hit = lo[beam, pair]
+        flat = dist.reshape(-1)
+        np.minimum.at(flat, key, t_hit)                                     # nearest hit per ray
+        won = t_hit == flat[key]
+        refl.reshape(-1)[key[won]] = reflect[prism[pair[won]]]
     dist = np.where(dist / _COS_EL <= RANGE_M, dist, np.inf)
     return dist, refl
 
@@ -152,10 +163,10 @@ def sweep(scene: Scene, rng: np.random.Generator, mesh: SceneMesh | None = None)
     ray = np.flatnonzero(hit)
     slant = (dist / _COS_EL).ravel()[ray]
     slant += rng.normal(0.0, RANGE_NOISE_M, len(ray))                       # range noise
-    xyz = _ORIGIN + slant[:, None] * _DIRS[ray]
+    out = np.empty((len(ray), 4), np.float32)
+    for axis in range(3):  # 1D gathers are much faster than gathering rows of (R, 3)
+        out[:, axis] = _ORIGIN[axis] + slant * _DIRS_T[axis][ray]
     fog = np.exp(-2.0 * weather.fog_density * slant)
     intensity = refl.ravel()[ray] * (1.0 - 0.5 * slant / RANGE_M) * fog + rng.normal(0.0, INTENSITY_NOISE, len(ray))
-    out = np.empty((len(ray), 4), np.float32)
-    out[:, :3] = xyz
     out[:, 3] = np.clip(intensity, 0.0, 1.0)
     return out

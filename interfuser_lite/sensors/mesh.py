@@ -25,6 +25,7 @@ centre, so the order is computed once per frame:
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -151,6 +152,29 @@ def _rect(centre: np.ndarray, right: np.ndarray, up: np.ndarray, w: float, h: fl
     """(1, 4, 3) rectangle in the plane (right, up)."""
     r, u = 0.5 * w * right, 0.5 * h * up
     return np.stack([centre + r - u, centre + r + u, centre - r + u, centre - r - u])[None]
+
+
+@functools.lru_cache(maxsize=4096)
+def _lamp_quads(x: float, y: float, yaw: float, pole_height: float) -> tuple[np.ndarray, ...]:
+    """The red, yellow and green lamp octagons (3 quads each) on a light housing's face (lights don't move)."""
+    face, right = np.array([math.cos(yaw), math.sin(yaw), 0.0]), np.array([math.sin(yaw), -math.cos(yaw), 0.0])
+    pitch = LAMP_SIDE_M + LAMP_GAP_M
+    top = pole_height + 0.5 * HOUSING_H_M + pitch   # red lamp centre; yellow and green below
+    return tuple(_octagon(np.array([x, y, top - k * pitch]) + face * (0.5 * HOUSING_D_M + 0.02), right,
+                          np.array([0.0, 0.0, 1.0]), LAMP_SIDE_M) for k in range(3))
+
+
+@functools.lru_cache(maxsize=4096)
+def _sign_quads(x: float, y: float, yaw: float, pole_height: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A stop sign's red front octagon, its white bar and its grey back octagon."""
+    face, right = np.array([math.cos(yaw), math.sin(yaw), 0.0]), np.array([math.sin(yaw), -math.cos(yaw), 0.0])
+    up = np.array([0.0, 0.0, 1.0])
+    centre = np.array([x, y, pole_height + 0.5 * SIGN_DIAMETER_M])
+    front = centre + face * (0.5 * SIGN_POLE_SIDE_M + 0.01)
+    back = centre + face * (0.5 * SIGN_POLE_SIDE_M - 0.005)
+    return (_octagon(front, right, up, SIGN_DIAMETER_M),
+            _rect(front + 0.005 * face, right, up, 0.55 * SIGN_DIAMETER_M, 0.16 * SIGN_DIAMETER_M),
+            _octagon(back, -right, up, SIGN_DIAMETER_M))
 
 
 class _StaticCache:
@@ -333,13 +357,11 @@ def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M)
         parts.append(Box(item, light.x, light.y, yaw, HOUSING_D_M, HOUSING_W_M, ph, ph + HOUSING_H_M,
                          HOUSING_RGB, REFLECT_POLE))
         housing = len(parts) - 1
-        pitch = LAMP_SIDE_M + LAMP_GAP_M
-        top = ph + 0.5 * HOUSING_H_M + pitch   # red lamp centre; yellow and green below
+        lamps = _lamp_quads(light.x, light.y, yaw, ph)
         for k, colour in enumerate((RED, YELLOW, GREEN)):
-            centre = np.array([light.x, light.y, top - k * pitch]) + face * (0.5 * HOUSING_D_M + 0.02)
             lit = light.state == colour
             rgb = LAMP_LIT_RGB[colour] if lit else LAMP_DARK_RGB[colour]
-            decals.append((_octagon(centre, right, up, LAMP_SIDE_M), face, rgb, lit, item))
+            decals.append((lamps[k], face, rgb, lit, item))
             decal_parent.append(housing)
     for sign in scene.stop_signs:
         if abs(sign.x - ego.x) > max_range_m or abs(sign.y - ego.y) > max_range_m:
@@ -352,12 +374,10 @@ def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M)
                          POLE_RGB, REFLECT_POLE))
         pole = len(parts) - 1
         centre = np.array([sign.x, sign.y, sign.pole_height + 0.5 * SIGN_DIAMETER_M])
-        front = centre + face * (0.5 * SIGN_POLE_SIDE_M + 0.01)
-        back = centre + face * (0.5 * SIGN_POLE_SIDE_M - 0.005)
-        decals.append((_octagon(front, right, up, SIGN_DIAMETER_M), face, SIGN_RED_RGB, False, item))
-        decals.append((_rect(front + 0.005 * face, right, up, 0.55 * SIGN_DIAMETER_M, 0.16 * SIGN_DIAMETER_M),
-                       face, SIGN_BAR_RGB, False, item))
-        decals.append((_octagon(back, -right, up, SIGN_DIAMETER_M), -face, SIGN_BACK_RGB, False, item))
+        front, bar, back = _sign_quads(sign.x, sign.y, yaw, sign.pole_height)
+        decals.append((front, face, SIGN_RED_RGB, False, item))
+        decals.append((bar, face, SIGN_BAR_RGB, False, item))
+        decals.append((back, -face, SIGN_BACK_RGB, False, item))
         decal_parent += [pole, pole, pole]
         plate_x, plate_y = centre[0], centre[1]
         lidar_boxes.append((plate_x, plate_y, yaw, 0.03, SIGN_DIAMETER_M, sign.pole_height,
@@ -427,7 +447,9 @@ def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M)
         sel = in_range[cache.b_quad_building]
         b_quads, b_normals, b_rgb = [cache.b_quads[sel]], [cache.b_normals[sel]], [cache.b_rgb[sel]]
         bidx = b_rank[cache.b_quad_building[sel]]
-        buildings_ego = [(to_ego2(cache.footprints[k]), float(cache.heights[k])) for k in kept]
+        verts_ego = to_ego2(cache.edge_a)                 # every footprint vertex, one transform
+        es = cache.edge_starts
+        buildings_ego = [(verts_ego[es[k]:es[k + 1]], float(cache.heights[k])) for k in kept]
 
     quads = np.concatenate(quad_list + b_quads) if quad_list or b_quads else np.zeros((0, 4, 3))
     normals = np.concatenate(normal_list + b_normals) if normal_list or b_normals else np.zeros((0, 3))
