@@ -179,7 +179,8 @@ class Diagnosis:
         if self.variant is None or np.shape(got) != np.shape(self.variant):
             return False
         try:
-            return bool(np.allclose(np.asarray(got, dtype=np.float64), self.variant, atol=self.atol, rtol=0))
+            return bool(np.allclose(np.asarray(got, dtype=np.float64), self.variant, atol=self.atol, rtol=0,
+                                       equal_nan=True))
         except (TypeError, ValueError):
             return False
 
@@ -245,11 +246,13 @@ def expect_array(got: Any, expected: np.ndarray, what: str, *, atol: float, rtol
                            f" (a division by zero?)." + _diagnose(got, diagnoses))
     bad = ~np.isclose(g, e, atol=atol, rtol=rtol, equal_nan=True)
     if bad.any():
-        err = float(np.nanmax(np.abs(g - e)[bad]))
+        diff = np.abs(g - e)[bad]
+        diff = diff[np.isfinite(diff)]
+        size = f"largest error {diff.max():.3g}" if diff.size else "numbers where NaN belongs"
         raise CheckFailure(
             "wrong_values",
             f"{what}: {int(bad.sum())} of {bad.size} values ({bad.mean():.1%}) are off by more than the "
-            f"tolerance {atol:g} (largest error {err:.3g}); {_locate(bad, got, axes)}."
+            f"tolerance {atol:g} ({size}); {_locate(bad, got, axes)}."
             + _diagnose(got, diagnoses),
         )
 
