@@ -21,10 +21,11 @@ same seed gives the same bytes). N frames, per-frame arrays with a leading N:
     ego_pose (N, 3) float64 [x m, y m, yaw rad] world   t_s (N,) float64 [s]
     actors (A,) structured ACTOR_DTYPE: every actor of every frame (`frame` says which)
     town, route, weather: () str     chunk, seed: () int64
-  with --raw also:
-    rgb_front, rgb_left, rgb_right (N, 300, 400, 3) uint8
-    lidar_points (P, 4) float32 (float16 in the sample) ego frame [m]; frame i is rows
-    lidar_offsets[i]:lidar_offsets[i+1] of lidar_offsets (N + 1,) int64
+  with --raw also, for the R frames listed in raw_frame (R,) int32 (every frame, or every
+  `raw_every`-th: the committed sample keeps one in four to stay under 10 MB):
+    rgb_front, rgb_left, rgb_right (R, 300, 400, 3) uint8
+    lidar_points (P, 4) float32 (float16 in the sample) ego frame [m]; raw frame r is rows
+    lidar_offsets[r]:lidar_offsets[r+1] of lidar_offsets (R + 1,) int64
 
 `manifest.json` records the generation config, the per-frame fields' shapes and dtypes,
 and each shard's file name, sha256 and frame count.
@@ -71,10 +72,10 @@ ACTOR_DTYPE = np.dtype([
     ("speed", "<f4"), ("length", "<f4"), ("width", "<f4"), ("height", "<f4"),  # [m/s, m]
 ])
 SHARD_SCALARS = ("town", "route", "weather", "chunk", "seed")
-VARIABLE_FIELDS = ("actors", "lidar_points", "lidar_offsets")
+RAW_IMAGE_KEYS = ("rgb_front", "rgb_left", "rgb_right")
 
 
-def frame_fields(preset: str = "lite", raw: bool = False) -> dict[str, tuple[tuple[int, ...], str]]:
+def frame_fields(preset: str = "lite") -> dict[str, tuple[tuple[int, ...], str]]:
     """Per-frame arrays of a shard: {name: (shape without the leading N, dtype)}."""
     from interfuser_lite.preprocess import get_preset
 
@@ -91,11 +92,15 @@ def frame_fields(preset: str = "lite", raw: bool = False) -> dict[str, tuple[tup
         "traffic": ((len(labels.TRAFFIC_NAMES),), "float32"),
         "ego_pose": ((3,), "float64"), "t_s": ((), "float64"),
     }
-    if raw:
-        ch, cw = p.camera_hw
-        for key in ("rgb_front", "rgb_left", "rgb_right"):
-            fields[key] = ((ch, cw, 3), "uint8")
     return fields
+
+
+def raw_fields(preset: str = "lite") -> dict[str, tuple[tuple[int, ...], str]]:
+    """Raw camera images of a --raw shard: {name: (shape without the leading R, dtype)}."""
+    from interfuser_lite.preprocess import get_preset
+
+    ch, cw = get_preset(preset).camera_hw
+    return {key: ((ch, cw, 3), "uint8") for key in RAW_IMAGE_KEYS}
 
 
 # ----------------------------------------------------------------------------- shard files
@@ -135,17 +140,20 @@ def read_shard(path: str | Path, keys: tuple[str, ...] | None = None) -> dict[st
 
 
 def truncate_frames(arrays: dict[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
-    """The first n frames of a shard's arrays (per-frame, actors and point clouds cut too)."""
+    """The first n frames of a shard's arrays (per-frame, actors and raw sensors cut too)."""
+    r = int((arrays["raw_frame"] < n).sum()) if "raw_frame" in arrays else 0   # raw frames kept
     out = {}
     for k, v in arrays.items():
         if k in SHARD_SCALARS:
             out[k] = v
         elif k == "actors":
             out[k] = v[v["frame"] < n]
+        elif k in ("raw_frame", *RAW_IMAGE_KEYS):
+            out[k] = v[arrays["raw_frame"] < n]
         elif k == "lidar_offsets":
-            out[k] = v[: n + 1]
+            out[k] = v[: r + 1]
         elif k == "lidar_points":
-            out[k] = v[: int(arrays["lidar_offsets"][n])]
+            out[k] = v[: int(arrays["lidar_offsets"][r])]
         else:
             out[k] = v[:n]
     return out
@@ -250,6 +258,7 @@ class GenerateConfig:
     seed: int = 0                       # base seed; chunk k uses SeedSequence([seed, k])
     raw: bool = False                   # also keep raw 400x300 images and point clouds
     raw_points_dtype: str = "float32"   # float16 halves raw point clouds (the sample)
+    raw_every: int = 1                  # keep raw sensors of every k-th frame of a route run
     route_kinds: list[str] = field(default_factory=lambda: ["short", "long"])  # world.routes sets
     preset: str = "lite"                # preprocess preset: crop sizes and BEV cells
     save_every_steps: int = SAVE_EVERY_STEPS
@@ -316,8 +325,9 @@ def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
 
     grid = get_preset(cfg.preset).bev_grid
     rig = SensorRig(seed=chunk.seed)
-    frames: dict[str, list] = {k: [] for k in frame_fields(cfg.preset, cfg.raw)}
-    actors, points = [], []
+    frames: dict[str, list] = {k: [] for k in frame_fields(cfg.preset)}
+    images: dict[str, list] = {k: [] for k in RAW_IMAGE_KEYS}
+    actors, points, raw_frame = [], [], []
 
     def on_step(world, obs, control) -> None:
         if world.steps % cfg.save_every_steps:
@@ -335,10 +345,11 @@ def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
         frames["ego_pose"].append(np.array([scene.ego.x, scene.ego.y, scene.ego.yaw_rad]))
         frames["t_s"].append(scene.t_s)
         actors.append(actor_records(scene, i))
-        if cfg.raw:
-            for key in ("rgb_front", "rgb_left", "rgb_right"):
-                frames[key].append(raw[key])
+        if cfg.raw and i % cfg.raw_every == 0:
+            for key in RAW_IMAGE_KEYS:
+                images[key].append(raw[key])
             points.append(raw["lidar"].astype(cfg.raw_points_dtype))
+            raw_frame.append(i)
 
     # max_steps ends the run right after the last frame this chunk may hold (a data set of
     # fewer frames than a chunk never needs more: the world is deterministic, so a shorter
@@ -346,10 +357,13 @@ def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
     limit = min(cfg.max_chunk_frames, cfg.frames)
     runner.run_route(chunk.town, chunk.route, ExpertAgent(), seed=chunk.seed, weather=chunk.weather,
                      on_step=on_step, max_steps=(limit - 1) * cfg.save_every_steps + 1)
-    specs = frame_fields(cfg.preset, cfg.raw)
+    specs = frame_fields(cfg.preset)
     out = {k: np.asarray(v, dtype=specs[k][1]).reshape(len(v), *specs[k][0]) for k, v in frames.items()}
     out["actors"] = np.concatenate(actors) if actors else np.zeros(0, ACTOR_DTYPE)
     if cfg.raw:
+        for k, (shape, dtype) in raw_fields(cfg.preset).items():
+            out[k] = np.asarray(images[k], dtype=dtype).reshape(len(images[k]), *shape)
+        out["raw_frame"] = np.asarray(raw_frame, dtype=np.int32)
         out["lidar_points"] = (np.concatenate(points) if points else np.zeros((0, 4))).astype(cfg.raw_points_dtype)
         out["lidar_offsets"] = np.concatenate([[0], np.cumsum([len(p) for p in points])]).astype(np.int64)
     out.update(town=np.array(chunk.town), route=np.array(chunk.route), weather=np.array(chunk.weather),
@@ -366,8 +380,9 @@ def _run_chunk(cfg: GenerateConfig, chunk: Chunk, out_dir: str, driver=None) -> 
 
 
 def _new_manifest(cfg: GenerateConfig) -> dict:
-    fields = {k: {"shape": list(s), "dtype": d} for k, (s, d) in frame_fields(cfg.preset, cfg.raw).items()}
-    return {"format": FORMAT, "version": FORMAT_VERSION, "config": asdict(cfg), "fields": fields,
+    fields = {k: {"shape": list(s), "dtype": d} for k, (s, d) in frame_fields(cfg.preset).items()}
+    raw = {k: {"shape": list(s), "dtype": d} for k, (s, d) in raw_fields(cfg.preset).items()} if cfg.raw else {}
+    return {"format": FORMAT, "version": FORMAT_VERSION, "config": asdict(cfg), "fields": fields, "raw_fields": raw,
             "actor_dtype": [list(x) for x in ACTOR_DTYPE.descr], "shards": [], "total_frames": 0,
             "complete": False}
 
@@ -654,8 +669,9 @@ class ShardShuffleSampler(Sampler):
 
 
 def load_frame(root: str | Path, index: int) -> dict[str, np.ndarray]:
-    """Every stored array of frame `index` of data set `root` (raw images and the point
-    cloud when the set has them, the actor list of that frame), numpy, unnormalised."""
+    """Every stored array of frame `index` of data set `root`, numpy, unnormalised: the
+    per-frame fields, that frame's actor list, and the raw images and point cloud
+    ("rgb_front", ..., "lidar_points" (P, 4) float32) when the set kept them for it."""
     ds = MinitownDataset(root, split="eval")
     s, j = ds.locate(index)
     path = ds.root / ds.shards[s]["file"]
@@ -667,10 +683,13 @@ def load_frame(root: str | Path, index: int) -> dict[str, np.ndarray]:
             frame[k] = v.item()
         elif k == "actors":
             frame[k] = v[v["frame"] == j]
-        elif k == "lidar_points":
-            frame[k] = v[int(a["lidar_offsets"][j]):int(a["lidar_offsets"][j + 1])].astype(np.float32)
-        elif k != "lidar_offsets":
+        elif k not in ("raw_frame", "lidar_points", "lidar_offsets", *RAW_IMAGE_KEYS):
             frame[k] = v[j]
+    if "raw_frame" in a and j in a["raw_frame"]:
+        r = int(np.flatnonzero(a["raw_frame"] == j)[0])
+        for k in RAW_IMAGE_KEYS:
+            frame[k] = a[k][r]
+        frame["lidar_points"] = a["lidar_points"][int(a["lidar_offsets"][r]):int(a["lidar_offsets"][r + 1])].astype(np.float32)
     return frame
 
 
@@ -700,6 +719,7 @@ def parse_weathers(text: str) -> list[str]:
 
 SAMPLE_FRAMES = 100
 SAMPLE_CHUNK_FRAMES = 25        # 4 routes of 12.5 s: four towns, four weathers
+SAMPLE_RAW_EVERY = 4            # raw sensors of 25 frames (~190 KB each, mostly the point cloud): 7 MB in all
 
 
 def sample_config() -> GenerateConfig:
@@ -708,6 +728,7 @@ def sample_config() -> GenerateConfig:
 
     return GenerateConfig(towns=list(TRAIN_TOWNS), weathers=list(WEATHER_SPLITS["train"]),
                           frames=SAMPLE_FRAMES, seed=0, raw=True, raw_points_dtype="float16",
+                          raw_every=SAMPLE_RAW_EVERY,
                           max_chunk_frames=SAMPLE_CHUNK_FRAMES, compress_level=9)
 
 

@@ -24,7 +24,7 @@ def synthetic_driver(cfg: data.GenerateConfig, chunk: data.Chunk) -> dict[str, n
     rng = np.random.default_rng(chunk.seed)
     n = min(int(rng.integers(2, 7)), cfg.max_chunk_frames)
     out = {}
-    for k, (shape, dtype) in data.frame_fields(cfg.preset, cfg.raw).items():
+    for k, (shape, dtype) in data.frame_fields(cfg.preset).items():
         if np.dtype(dtype) == np.uint8:
             out[k] = rng.integers(0, 256, (n, *shape), dtype=np.uint8)
         else:
@@ -36,7 +36,11 @@ def synthetic_driver(cfg: data.GenerateConfig, chunk: data.Chunk) -> dict[str, n
     actors["x"] = rng.normal(size=3 * n)
     out["actors"] = actors
     if cfg.raw:
-        sizes = rng.integers(5, 20, n)
+        raw_frame = np.arange(0, n, cfg.raw_every, dtype=np.int32)
+        out["raw_frame"] = raw_frame
+        for k, (shape, dtype) in data.raw_fields(cfg.preset).items():
+            out[k] = rng.integers(0, 256, (len(raw_frame), *shape), dtype=np.uint8)
+        sizes = rng.integers(5, 20, len(raw_frame))
         out["lidar_points"] = rng.normal(size=(int(sizes.sum()), 4)).astype(cfg.raw_points_dtype)
         out["lidar_offsets"] = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     out.update(town=np.array(chunk.town), route=np.array(chunk.route), weather=np.array(chunk.weather),
@@ -170,12 +174,12 @@ def test_dataset_augmentation_seeded_and_bounded(synthetic_set):
 
 
 def test_augment_image_identity_at_unit_factors():
-    img = torch.rand(3, 16, 16) * 255
+    img = torch.rand(3, 16, 16, generator=torch.Generator().manual_seed(0)) * 255
 
     class Fixed:
         def uniform(self, lo, hi):
             return 1.0
-    torch.testing.assert_close(data.augment_image(img, Fixed()), img)
+    torch.testing.assert_close(data.augment_image(img, Fixed()), img, atol=1e-3, rtol=0)  # float32 round-off
 
 
 def test_dataset_dataloader_and_sampler(synthetic_set):
@@ -300,3 +304,20 @@ def test_real_cli_generate(tmp_path, capsys):
     assert main(["generate", "--towns", "town02", "--weathers", "wet", "--frames", "2", "--out", str(out),
                  "--workers", "1"]) == 2                                  # exists: needs --resume
     assert main(["generate", "--towns", "townXX", "--out", str(out)]) == 2   # clear one-line error
+
+
+def test_raw_every_keeps_raw_sensors_of_some_frames_and_truncates(tmp_path):
+    m = data.generate(cfg(frames=13, raw=True, raw_every=3), tmp_path / "r", driver=synthetic_driver, progress=False)
+    assert m["raw_fields"]["rgb_front"]["shape"] == [300, 400, 3]
+    ds = data.MinitownDataset(tmp_path / "r")
+    for i in range(len(ds)):
+        s, j = ds.locate(i)
+        f = data.load_frame(tmp_path / "r", i)
+        assert ("rgb_front" in f) == (j % 3 == 0)
+        if j % 3 == 0:
+            assert f["lidar_points"].dtype == np.float32 and f["lidar_points"].shape[1] == 4
+    last = data.read_shard(tmp_path / "r" / m["shards"][-1]["file"])   # cut to the exact total
+    n = m["shards"][-1]["frames"]
+    assert len(last["t_s"]) == n and (last["raw_frame"] < n).all()
+    assert len(last["rgb_front"]) == len(last["raw_frame"]) == len(last["lidar_offsets"]) - 1
+    assert len(last["lidar_points"]) == last["lidar_offsets"][-1]
