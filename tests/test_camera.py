@@ -224,3 +224,12 @@ def test_sensor_rig_outputs_and_determinism():
     np.testing.assert_array_equal(a["lidar"], b["lidar"])
     with pytest.raises(ValueError, match="Scene"):
         SensorRig()(object())
+
+
+def test_paper_resolution_rig_feeds_the_paper_preset():
+    from interfuser_lite.preprocess import crop_views
+
+    raw = SensorRig(seed=0, width=800, height=600, lidar=False)(demo_scene())
+    assert raw["rgb_front"].shape == (600, 800, 3) and "lidar" not in raw
+    views = crop_views(raw, "paper")
+    assert views["front"].shape == (3, 224, 224) and views["focus"].shape == (3, 128, 128)

@@ -126,3 +126,11 @@ def test_empty_world_returns_only_ground():
     sc = scene_with()
     pts = sweep(sc, np.random.default_rng(0))
     assert np.abs(pts[:, 2]).max() < 0.1
+
+
+def test_actor_overlapping_the_sensor_is_ignored():
+    # After a collision an actor box may contain the LiDAR: it must not return 0 m points.
+    sc = scene_with([ActorState(1, CAR, 1.3, -1.75, 0.3, 0.0, 4.5, 1.9, 3.0, (200, 30, 30))])
+    pts = sweep(sc, np.random.default_rng(0))
+    rng_m = np.linalg.norm(pts[:, :3] - np.array([LIDAR_X_M, 0.0, LIDAR_Z_M], np.float32), axis=1)
+    assert rng_m.min() > 4.0

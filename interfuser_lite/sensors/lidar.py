@@ -113,14 +113,17 @@ def cast(mesh: SceneMesh) -> tuple[np.ndarray, np.ndarray]:
     dist[down] = LIDAR_Z_M / np.tan(-ELEVATIONS_RAD[down])[:, None]
     verts, z0, z1, reflect = _prisms(mesh)
     if len(verts):
-        # Cull prisms entirely out of range.
-        near = np.hypot(verts[..., 0], verts[..., 1]).min(1) <= RANGE_M
-        verts, z0, z1, reflect = verts[near], z0[near], z1[near], reflect[near]
-    if len(verts):
-        prism, col = _windows(verts)
         edge = np.roll(verts, -1, axis=1) - verts                          # (N, K, 2)
         normal = np.stack([edge[..., 1], -edge[..., 0]], -1)               # outward for CCW
         num = np.einsum("nkd,nkd->nk", normal, verts)                      # n . (a - o), o = 0
+        # Cull prisms out of range, and any the sensor is inside (an overlapping actor after
+        # a collision would otherwise return every ray at distance 0).
+        near = np.hypot(verts[..., 0], verts[..., 1]).min(1) <= RANGE_M
+        inside = (num > 0).all(1)
+        keep = near & ~inside
+        verts, z0, z1, reflect, normal, num = verts[keep], z0[keep], z1[keep], reflect[keep], normal[keep], num[keep]
+    if len(verts):
+        prism, col = _windows(verts)
         nrm = normal[prism]                                                 # (P, K, 2)
         denom = nrm[..., 0] * _COS_AZ[col][:, None] + nrm[..., 1] * _SIN_AZ[col][:, None]   # (P, K)
         num_p = num[prism]
