@@ -59,7 +59,9 @@ MAX_CHUNK_FRAMES = 200          # [frames] per route run (100 s of driving): man
                                 # drives give more towns/weathers/events per 1000 frames
 COUNT_SATURATION = 255          # LiDAR counts per cell stored as uint8
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # fixed member timestamp: same arrays -> same shard bytes
-COMPRESS_LEVEL = 1              # zlib level: 1 is ~3x faster than 6 at ~10 % more bytes
+COMPRESS_LEVEL = 0              # 0: members stored uncompressed, so the Dataset memory-maps
+                                # frames (random access costs no decompression; ~115 KB a
+                                # frame on disk); 1-9: deflate at that zlib level (the sample)
 MANIFEST = "manifest.json"
 SHARD_PATTERN = "shard-{:05d}.npz"
 
@@ -120,12 +122,14 @@ def write_shard(path: str | Path, arrays: dict[str, np.ndarray], compress_level:
     """
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+    method = zipfile.ZIP_DEFLATED if compress_level > 0 else zipfile.ZIP_STORED
+    with zipfile.ZipFile(tmp, "w", compression=method, allowZip64=True) as zf:
         for name in sorted(arrays):
             info = zipfile.ZipInfo(name + ".npy", date_time=ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            # The member's zlib level: `_compresslevel` up to Python 3.12, `compress_level` after.
-            setattr(info, "compress_level" if hasattr(info, "compress_level") else "_compresslevel", compress_level)
+            info.compress_type = method
+            if compress_level > 0:
+                # The member's zlib level: `_compresslevel` up to Python 3.12, `compress_level` after.
+                setattr(info, "compress_level" if hasattr(info, "compress_level") else "_compresslevel", compress_level)
             info.external_attr = 0o644 << 16
             with zf.open(info, "w", force_zip64=True) as member:
                 np.lib.format.write_array(member, np.asarray(arrays[name]), allow_pickle=False)
@@ -137,6 +141,45 @@ def read_shard(path: str | Path, keys: tuple[str, ...] | None = None) -> dict[st
     """Arrays of a shard (all, or only `keys`), decompressed into memory."""
     with np.load(path, allow_pickle=False) as npz:
         return {k: npz[k] for k in (keys if keys is not None else npz.files)}
+
+
+def open_shard(path: str | Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Arrays `keys` of a shard without reading them: stored (uncompressed) members become
+    read-only views on one memory map of the file; deflated members are decompressed.
+
+    A stored .npy member is its local zip header, then the .npy header, then the raw array,
+    so the array starts at a fixed byte offset of the shard file.
+    """
+    import mmap
+    import struct
+
+    out: dict[str, np.ndarray] = {}
+    with open(path, "rb") as f, zipfile.ZipFile(f) as zf:
+        infos = {i.filename[:-4]: i for i in zf.infolist() if i.filename.endswith(".npy")}
+        missing = [k for k in keys if k not in infos]
+        if missing:
+            raise KeyError(f"no array(s) {missing} in {path}")
+        mm = None
+        for k in keys:
+            info = infos[k]
+            if info.compress_type != zipfile.ZIP_STORED:
+                with zf.open(info) as member:
+                    out[k] = np.lib.format.read_array(member, allow_pickle=False)
+                continue
+            f.seek(info.header_offset)
+            local = f.read(30)
+            name_len, extra_len = struct.unpack("<HH", local[26:30])
+            f.seek(info.header_offset + 30 + name_len + extra_len)
+            version = np.lib.format.read_magic(f)
+            read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                           else np.lib.format.read_array_header_2_0)
+            shape, fortran, dtype = read_header(f)
+            if dtype.hasobject or fortran:
+                raise ValueError(f"{path}: member {k} is not a plain C-order array")
+            if mm is None:
+                mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+            out[k] = np.ndarray(shape, dtype=dtype, buffer=mm, offset=f.tell())
+    return out
 
 
 def truncate_frames(arrays: dict[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
@@ -519,8 +562,10 @@ class MinitownDataset(Dataset):
     anything else ("val", "test", "eval") leaves the images as recorded; `augment`
     overrides. Augmentation is seeded by (seed, epoch, index): call `set_epoch`.
     Shards are opened lazily and kept in an LRU of `max_open_shards`; each shard's sha256,
-    shapes and dtypes are checked when it is first opened. Random access over many
-    shards thrashes the LRU: use `ShardShuffleSampler` (shard by shard, shuffled).
+    shapes and dtypes are checked when it is first opened. Uncompressed shards (the
+    default of `generate`) are memory-mapped, so any sampler is fast; for compressed
+    ones (the sample) an open shard is decompressed into memory, and
+    `ShardShuffleSampler` (shard by shard, shuffled) keeps a small LRU warm.
 
     Item: {"front": (3, 112, 112), "left", "right", "focus": (3, 64, 64) float32 ImageNet-
     normalised, "lidar": (3, 112, 112) float32 BEV histogram, "goal": (2,) [m] ego,
@@ -529,7 +574,7 @@ class MinitownDataset(Dataset):
     """
 
     def __init__(self, root: str | Path, split: str = "train", augment: bool | None = None,
-                 seed: int = 0, max_open_shards: int = 4, clip: float | None = None) -> None:
+                 seed: int = 0, max_open_shards: int = 64, clip: float | None = None) -> None:
         self.root = Path(root)
         self.manifest = load_manifest(self.root)
         self.shards = [s for s in self.manifest["shards"] if s["frames"] > 0]
@@ -552,6 +597,10 @@ class MinitownDataset(Dataset):
     def __len__(self) -> int:
         return int(self.offsets[-1])
 
+    def __getstate__(self) -> dict:
+        # DataLoader workers (spawn) and DDP copies get the index, not the open memory maps.
+        return {**self.__dict__, "_open": OrderedDict()}
+
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
@@ -573,7 +622,7 @@ class MinitownDataset(Dataset):
             check_shard(self.root, entry, self.manifest)
             self._verified.add(s)
         try:
-            arrays = read_shard(path, _ITEM_KEYS)
+            arrays = open_shard(path, _ITEM_KEYS)
         except (zipfile.BadZipFile, KeyError, ValueError, OSError, EOFError) as err:
             raise ValueError(f"shard {path} cannot be read ({type(err).__name__}: {err}); "
                              f"{_fix_hint(self.root, self.manifest.get('config'))}") from None
@@ -691,6 +740,18 @@ def load_frame(root: str | Path, index: int) -> dict[str, np.ndarray]:
             frame[k] = a[k][r]
         frame["lidar_points"] = a["lidar_points"][int(a["lidar_offsets"][r]):int(a["lidar_offsets"][r + 1])].astype(np.float32)
     return frame
+
+
+def raw_indices(root: str | Path) -> list[int]:
+    """Data-set indices of the frames of `root` that kept raw sensors (for `load_frame`)."""
+    ds = MinitownDataset(root, split="eval")
+    out = []
+    for s, entry in enumerate(ds.shards):
+        check_shard(ds.root, entry, ds.manifest)
+        with np.load(ds.root / entry["file"], allow_pickle=False) as npz:
+            if "raw_frame" in npz.files:
+                out += (int(ds.offsets[s]) + npz["raw_frame"]).tolist()
+    return out
 
 
 # ----------------------------------------------------------------------------- CLI

@@ -316,8 +316,25 @@ def test_raw_every_keeps_raw_sensors_of_some_frames_and_truncates(tmp_path):
         assert ("rgb_front" in f) == (j % 3 == 0)
         if j % 3 == 0:
             assert f["lidar_points"].dtype == np.float32 and f["lidar_points"].shape[1] == 4
+    assert data.raw_indices(tmp_path / "r") == [i for i in range(len(ds)) if ds.locate(i)[1] % 3 == 0]
     last = data.read_shard(tmp_path / "r" / m["shards"][-1]["file"])   # cut to the exact total
     n = m["shards"][-1]["frames"]
     assert len(last["t_s"]) == n and (last["raw_frame"] < n).all()
     assert len(last["rgb_front"]) == len(last["raw_frame"]) == len(last["lidar_offsets"]) - 1
     assert len(last["lidar_points"]) == last["lidar_offsets"][-1]
+
+
+def test_open_shard_memory_maps_stored_members(tmp_path):
+    arrays = {"a": np.arange(24, dtype=np.float32).reshape(2, 3, 4), "b": np.arange(5, dtype=np.uint8),
+              "actors": np.zeros(3, data.ACTOR_DTYPE)}
+    data.write_shard(tmp_path / "stored.npz", arrays, compress_level=0)
+    data.write_shard(tmp_path / "deflated.npz", arrays, compress_level=6)
+    assert (tmp_path / "stored.npz").stat().st_size > (tmp_path / "deflated.npz").stat().st_size
+    for name in ("stored.npz", "deflated.npz"):
+        got = data.open_shard(tmp_path / name, ("a", "b", "actors"))
+        for k in arrays:
+            np.testing.assert_array_equal(got[k], arrays[k])
+            assert got[k].dtype == arrays[k].dtype
+    assert not data.open_shard(tmp_path / "stored.npz", ("a",))["a"].flags.owndata   # a view, not a copy
+    with pytest.raises(KeyError, match="zz"):
+        data.open_shard(tmp_path / "stored.npz", ("zz",))
