@@ -40,7 +40,8 @@ class InterFuserAgent:
         perception="oracle".
     safety_factor: f of the paper's appendix: s_bar = 2 f, v_max = 6.5 / f.
     keep_records: keep one StepRecord per step (for the mind map); keep_views: also keep
-        the model's camera views (uint8, for drawing) in `self.views`.
+        the model's camera views (uint8, for drawing) in `self.views`, one entry per record,
+        the views of every `views_every`-th record only (None elsewhere: memory).
     """
 
     def __init__(
@@ -56,6 +57,7 @@ class InterFuserAgent:
         preset: str = "lite",
         keep_records: bool = True,
         keep_views: bool = False,
+        views_every: int = 1,
         device: str = "cpu",
     ):
         if perception not in PERCEPTIONS:
@@ -72,6 +74,7 @@ class InterFuserAgent:
         self.period_s = 1.0 / perception_hz
         self.preset, self.device = preset, device
         self.keep_records, self.keep_views = keep_records, keep_views
+        self.views_every = max(int(views_every), 1)
         self.model = None
         if perception == "model":
             self.model = self._load_model(checkpoint)
@@ -163,5 +166,6 @@ class InterFuserAgent:
             self.records.append(replace(rec, t_s=t, speed_mps=speed, control=c,
                                         traffic=np.asarray(self._traffic, dtype=np.float64).copy()))
             if self.keep_views:
-                self.views.append(self._last_views)
+                keep = (len(self.records) - 1) % self.views_every == 0
+                self.views.append(self._last_views if keep else None)
         return Control(c.steer, c.throttle, c.brake)

@@ -338,3 +338,6 @@ class SafetyController:
         """plan_speed + act in one call (perception and control at the same rate)."""
         return self.act(self.plan_speed(density_si, waypoints_ego, ego_xy, ego_yaw, speed_mps, t_s),
                         traffic_probs, speed_mps, dt_s)
+
+
+Controller = SafetyController  # the name docs/ARCHITECTURE.md uses

@@ -142,3 +142,119 @@ def save_figure(fig: plt.Figure, path: str | Path, dpi: int = 110) -> Path:
     fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
     os.replace(tmp, path)
     return path
+
+
+# ---------------------------------------------------------------------------------------------
+# The safety mind map (SPEC.md section 8; owner: the safety controller, control.py / agent.py)
+# ---------------------------------------------------------------------------------------------
+MIND_BG_RGB = (0.05, 0.05, 0.08)
+MIND_NOW_RGB = (1.0, 1.0, 1.0)          # detected objects now
+MIND_FORECAST_RGB = (0.6, 0.6, 0.6)     # forecast at t0, t1, t2 (fainter further ahead)
+MIND_WAYPOINT_RGB = (0.25, 0.55, 1.0)
+MIND_SAFE_RGB = (0.2, 0.95, 0.3)
+MIND_RANGE_M = (-4.0, 22.0, 12.0)       # [m] ego frame: x from, x to, |y| up to
+
+
+def _ego_to_canvas(xy: np.ndarray) -> np.ndarray:
+    """Ego frame (x forward, y left) -> canvas (horizontal = right, vertical = forward)."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    return np.stack([-xy[:, 1], xy[:, 0]], axis=-1)
+
+
+def _box_polys(boxes: np.ndarray) -> list[np.ndarray]:
+    return [_ego_to_canvas(box_corners(*b)) for b in np.asarray(boxes, dtype=np.float64).reshape(-1, 5)]
+
+
+def draw_mind_map(record, ax: plt.Axes | None = None, ego_length: float = 4.5, ego_width: float = 1.9) -> plt.Axes:
+    """The BEV "safety mind map" of one controller step (a `control.StepRecord`), ego frame,
+    forward up: ego (yellow), detected objects now (white), their forecasts at t0, t1, t2 =
+    0.5, 1, 2 s (grey, fainter further ahead), the waypoints (blue), the safe distances s1', s2'
+    along the path (green: the stretch free at t1; tick at s2'), and the decision in the title.
+    """
+    from interfuser_lite.safety import sample_path
+
+    if ax is None:
+        _fig, ax = plt.subplots(figsize=(4, 4.5))
+    x0, x1, half = MIND_RANGE_M
+    ax.set_facecolor(MIND_BG_RGB)
+    fc = record.forecast
+    if fc is not None and len(fc.now):
+        for k, (h, boxes) in enumerate(zip(fc.horizons_s, fc.boxes)):
+            alpha = 0.75 - 0.2 * k
+            ax.add_collection(PolyCollection(_box_polys(boxes), facecolors="none", edgecolors=[MIND_FORECAST_RGB],
+                                             linewidths=0.9, alpha=max(alpha, 0.2), linestyles="--", zorder=3))
+        ax.add_collection(PolyCollection(_box_polys(fc.now), facecolors=[MIND_NOW_RGB], edgecolors="none",
+                                         alpha=0.9, zorder=4))
+    ax.add_collection(PolyCollection(_box_polys(np.array([0.0, 0.0, 0.0, ego_length, ego_width])),
+                                     facecolors=[EGO_RGB], edgecolors="none", zorder=5))
+    wp = _ego_to_canvas(record.waypoints)
+    ax.scatter(wp[:, 0], wp[:, 1], s=14, c=[MIND_WAYPOINT_RGB], zorder=6)
+    s1p, s2p = record.s_prime
+    if np.isfinite(s1p) and np.isfinite(s2p):
+        arc, xy, _yaw = sample_path(record.waypoints)
+        free = _ego_to_canvas(xy[arc <= s1p + 1e-9])
+        if len(free) > 1:
+            ax.plot(free[:, 0], free[:, 1], color=MIND_SAFE_RGB, lw=3, alpha=0.8, zorder=5.5)
+        tick = _ego_to_canvas(xy[min(int(np.searchsorted(arc, s2p)), len(arc) - 1)])
+        ax.scatter(tick[:, 0], tick[:, 1], marker="_", s=200, c=[MIND_SAFE_RGB], zorder=6)
+        s_txt = f"s1'={s1p:.1f} s2'={s2p:.1f} m"
+    else:
+        s_txt = "no safety controller"
+    ax.set_xlim(-half, half)
+    ax.set_ylim(x0, x1)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    why = f" STOP: {record.stop_reason}" if record.stop_reason else ""
+    ax.set_title(f"t={record.t_s:.1f}s v={record.speed_mps:.1f} v_d={record.v_desired:.1f} m/s{why}\n{s_txt}, "
+                 f"{len(record.detections)} objects", fontsize=7)
+    return ax
+
+
+def _mind_map_layout(fig: plt.Figure, record, views: dict | None) -> None:
+    """Fill fig: camera views (left, front, right; focus below the front) beside the mind map."""
+    if not views:
+        draw_mind_map(record, fig.add_subplot(1, 1, 1))
+        return
+    grid = fig.add_gridspec(2, 4, width_ratios=[1, 1, 1, 2.2])
+    for name, cell in [("left", grid[0, 0]), ("front", grid[0, 1]), ("right", grid[0, 2]), ("focus", grid[1, 1])]:
+        if views.get(name) is not None:
+            a = fig.add_subplot(cell)
+            a.imshow(np.asarray(views[name]).transpose(1, 2, 0))
+            a.set_title(name, fontsize=7)
+            a.axis("off")
+    draw_mind_map(record, fig.add_subplot(grid[:, 3]))
+
+
+def mind_map_figure(record, views: dict | None = None) -> plt.Figure:
+    """The mind map beside the camera views when given ({"front", "left", "right", "focus"}:
+    (3, H, W) uint8, as `preprocess.crop_views` returns them)."""
+    fig = plt.figure(figsize=(9, 4.5) if views else (4, 4.5))
+    _mind_map_layout(fig, record, views)
+    return fig
+
+
+def animate_mind_map(records: Sequence, path: str | Path, views: Sequence[dict | None] | None = None,
+                     every: int = 10, fps: int = 10, dpi: int = 70) -> Path:
+    """GIF of the mind map, one frame per `every` records (20 Hz records: every=10 shows one
+    frame per 0.5 s). views: one dict of camera views per record (or None entries), or None."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    idx = list(range(0, len(records), max(int(every), 1)))
+    if not idx:
+        raise ValueError("animate_mind_map needs at least one record (run the agent with keep_records=True)")
+    path = Path(path)
+    with_views = views is not None and any(v for v in views)
+    fig = plt.figure(figsize=(9, 4.5) if with_views else (4, 4.5))
+
+    def update(k: int):
+        fig.clear()
+        _mind_map_layout(fig, records[idx[k]], views[idx[k]] if with_views else None)
+        return []
+
+    anim = FuncAnimation(fig, update, frames=len(idx), blit=False)
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    anim.save(str(tmp), writer=PillowWriter(fps=fps), dpi=dpi)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path

@@ -70,3 +70,44 @@ def test_oracle_agent_smoke_drive():
     # perception at 10 Hz: the plan changes at most every second step
     t_plan = {id(r.detections) for r in agent.records}
     assert len(t_plan) <= 151
+
+
+def test_cli_registers_interfuser_and_oracle_with_controller_options():
+    from interfuser_lite.__main__ import build_parser
+    from interfuser_lite.evaluate import _agent_options, make_agent
+
+    args = build_parser().parse_args(["drive", "--agent", "oracle", "--controller", "reference", "--mind-map",
+                                      "--safety-factor", "1.5"])
+    assert args.mind_map and args.controller == "reference"
+    agent = make_agent("oracle", **_agent_options(args))
+    assert isinstance(agent, InterFuserAgent) and agent.controller.speed_rule == "reference"
+    assert agent.params.s_bar == pytest.approx(3.0)
+    args = build_parser().parse_args(["evaluate", "--agent", "interfuser", "--checkpoint", "/nonexistent.pt"])
+    with pytest.raises(FileNotFoundError):
+        make_agent("interfuser", **_agent_options(args))
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["evaluate", "--agent", "oracle", "--controller", "pid"])
+
+
+def test_mind_map_figure_and_animation(tmp_path):
+    """The safety mind map draws a record from a short oracle drive, with and without camera views."""
+    import matplotlib.pyplot as plt
+
+    from interfuser_lite import viz
+    from interfuser_lite.world.runner import run_route
+
+    agent = InterFuserAgent(perception="oracle", controller="lp")
+    run_route("town05", "short-01", agent, seed=0, max_steps=40)
+    rec = agent.records[-1]
+    fig = viz.mind_map_figure(rec)
+    assert len(fig.axes) == 1
+    plt.close(fig)
+    views = {"front": np.zeros((3, 112, 112), np.uint8), "left": np.zeros((3, 64, 64), np.uint8),
+             "right": np.zeros((3, 64, 64), np.uint8), "focus": np.zeros((3, 64, 64), np.uint8)}
+    fig = viz.mind_map_figure(rec, views)
+    assert len(fig.axes) == 5
+    plt.close(fig)
+    path = viz.animate_mind_map(agent.records, tmp_path / "mind.gif", every=20)
+    assert path.exists() and path.stat().st_size > 1000
+    with pytest.raises(ValueError, match="record"):
+        viz.animate_mind_map([], tmp_path / "empty.gif")
