@@ -129,8 +129,8 @@ from interfuser_lite.world.weather import Weather, get_weather  # noqa: E402
 
 SHIFT = 4                    # fractional bits of cv2 polygon vertices: 1/16 px accuracy
 NEAR_GROUND_M = 1.0          # [m] ground is invisible closer than ~2.6 m (below the image): clip early
-RAIN_STREAKS = 220           # streaks per frame at rain = 1
-RAIN_ALPHA = 0.35            # streak opacity
+RAIN_STREAKS = 160           # streaks per frame at rain = 1
+RAIN_RGB = (168, 172, 182)   # streak colour (a light grey, like a 35% blend of white over the scene)
 WET_ROAD_DARKEN = 0.3        # road colour x (1 - this * rain)
 BEAM_GAIN = 1.1              # ego headlight strength on lit surfaces (added to the ambient light)
 BEAM_HALF_ANGLE_RAD = 0.38   # 1/e half-width of the beam pattern
@@ -276,18 +276,22 @@ def _draw_quads(img: np.ndarray, camera: Camera, mesh: SceneMesh, colours: list)
     """Painter's fill of the mesh's faces (already sorted far to near) seen by `camera`."""
     if len(mesh.quads) == 0:
         return
-    eye = np.array([camera.x_m, camera.y_m, camera.z_m])
-    facing = np.einsum("qd,qd->q", mesh.normals, eye - mesh.quads[:, 0]) > 0   # back faces culled
-    q = mesh.quads[facing]
-    idx = np.flatnonzero(facing)
+    # Back faces culled; the rig's cameras share one optical centre, so this is done once.
+    eye = (camera.x_m, camera.y_m, camera.z_m)
+    if ("facing", eye) not in mesh.memo:
+        facing = np.einsum("qd,qd->q", mesh.normals, np.array(eye) - mesh.quads[:, 0]) > 0
+        idx = np.flatnonzero(facing)
+        q = mesh.quads[idx]
+        mesh.memo[("facing", eye)] = (idx, q[..., 0] - eye[0], q[..., 1] - eye[1], q[..., 2] - eye[2])
+    idx, dx, dy, dz = mesh.memo[("facing", eye)]
     c, s = math.cos(camera.yaw_rad), math.sin(camera.yaw_rad)
-    dx, dy, dz = q[..., 0] - camera.x_m, q[..., 1] - camera.y_m, q[..., 2] - camera.z_m
     fwd = c * dx + s * dy
     left = -s * dx + c * dy
     th = math.tan(math.radians(0.5 * camera.fov_deg))
     tv = th * camera.height / camera.width
-    outside = (((left - th * fwd).min(1) > 0) | ((-left - th * fwd).min(1) > 0)
-               | ((dz - tv * fwd).min(1) > 0) | ((-dz - tv * fwd).min(1) > 0))
+    # Frustum culling: a face is dropped when all its corners are beyond one side plane.
+    sides = np.stack([left - th * fwd, -left - th * fwd, dz - tv * fwd, -dz - tv * fwd])   # (4, Q', 4)
+    outside = (sides.min(axis=2) > 0).any(axis=0)
     keep = (fwd.max(1) > NEAR_M) & ~outside
     cam = np.stack([fwd, left, dz], -1)                                    # (Q', 4, 3)
     pix = _to_pixels(camera, cam)
@@ -303,7 +307,10 @@ def _draw_quads(img: np.ndarray, camera: Camera, mesh: SceneMesh, colours: list)
 
 
 def _draw_rain(img: np.ndarray, rain: float, rng: np.random.Generator) -> None:
-    """Semi-transparent streaks, slanted a little (wind), random per frame."""
+    """Rain streaks: short light lines slanted a little (wind), random per frame.
+
+    Drawn opaque in one polylines call with a colour between the streak's and the
+    scene's typical brightness (a real blend over the whole image costs ~10x more)."""
     n = int(RAIN_STREAKS * rain)
     if n <= 0:
         return
@@ -312,9 +319,7 @@ def _draw_rain(img: np.ndarray, rain: float, rng: np.random.Generator) -> None:
     y0 = rng.uniform(0, H, n)
     length = rng.uniform(0.04, 0.09, n) * H
     seg = np.stack([np.stack([x0, y0], 1), np.stack([x0 + 0.22 * length, y0 + length], 1)], 1)
-    overlay = img.copy()
-    cv2.polylines(overlay, list(np.rint(seg).astype(np.int32)), False, (205, 208, 215), 1, cv2.LINE_AA)
-    cv2.addWeighted(overlay, RAIN_ALPHA, img, 1.0 - RAIN_ALPHA, 0.0, dst=img)
+    cv2.polylines(img, list(np.rint(seg).astype(np.int32)), False, RAIN_RGB, 1, cv2.LINE_8)
 
 
 def ground_colours(weather: Weather) -> dict[str, tuple[int, int, int]]:

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -48,6 +48,10 @@ LAMP_SIDE_M = 0.50            # [m] lamp diameter (drawn as an octagon)
 LAMP_GAP_M = 0.08             # [m] between lamps
 SIGN_DIAMETER_M = 0.80        # [m] stop sign octagon
 SIGN_POLE_SIDE_M = 0.08       # [m]
+FLOOR_M = 3.2                 # [m] storey height: one band of windows per floor
+WINDOW_FIRST_M = 1.3          # [m] bottom of the ground floor's windows
+WINDOW_BAND_M = 1.4           # [m] height of a window band
+WINDOW_INSET_M = 1.0          # [m] from each end of a wall
 
 # Colours (RGB, 0-255, before light and fog).
 ROAD_RGB = (78, 78, 84)
@@ -65,6 +69,7 @@ SIGN_BACK_RGB = (150, 150, 150)
 SIGN_BAR_RGB = (245, 245, 245)
 LAMP_LIT_RGB = {RED: (255, 45, 30), YELLOW: (255, 205, 0), GREEN: (40, 255, 110)}
 LAMP_DARK_RGB = {RED: (70, 22, 18), YELLOW: (70, 58, 12), GREEN: (15, 62, 30)}
+WINDOW_NIGHT_RGB = (110, 92, 52)   # lit windows at night (drawn unlit by the ambient light)
 HEADLIGHT_RGB = (255, 250, 215)
 TAILLIGHT_RGB = (230, 25, 20)
 
@@ -119,6 +124,7 @@ class SceneMesh:
     box_reflect: np.ndarray  # (B,)
     buildings: list[tuple[np.ndarray, float]]  # (footprint (K, 2) ego, CCW; height [m])
     ego_yaw_world: float
+    memo: dict = field(default_factory=dict)   # per-frame results shared by the cameras
 
 
 def _shade(normals_world: np.ndarray) -> np.ndarray:
@@ -177,6 +183,25 @@ def _sign_quads(x: float, y: float, yaw: float, pole_height: float) -> tuple[np.
             _octagon(back, -right, up, SIGN_DIAMETER_M))
 
 
+def _window_bands(fp: np.ndarray, nxt: np.ndarray, n2: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Ribbon windows: one band per floor on each wall long enough, 2 cm proud of it.
+
+    Returns quads (M, 4, 3) and normals (M, 3), world frame."""
+    quads, normals = [], []
+    for a, b, n in zip(fp, nxt, n2):
+        length = float(np.linalg.norm(b - a))
+        if length < 2 * WINDOW_INSET_M + 1.0:
+            continue
+        u = (b - a) / length
+        a2, b2 = a + u * WINDOW_INSET_M + 0.02 * n, b - u * WINDOW_INSET_M + 0.02 * n
+        z = WINDOW_FIRST_M
+        while z + WINDOW_BAND_M < h - 0.5:
+            quads.append([[*a2, z], [*b2, z], [*b2, z + WINDOW_BAND_M], [*a2, z + WINDOW_BAND_M]])
+            normals.append([n[0], n[1], 0.0])
+            z += FLOOR_M
+    return np.array(quads, float).reshape(-1, 4, 3), np.array(normals, float).reshape(-1, 3)
+
+
 class _StaticCache:
     """Static map geometry in the world frame, prepared once per StaticMap."""
 
@@ -194,9 +219,10 @@ class _StaticCache:
             starts = np.cumsum([0] + [len(p) for p in polys])
             centre = np.stack([p.mean(0) for p in polys])
             radius = np.array([np.linalg.norm(p - c, axis=1).max() for p, c in zip(polys, centre)])
-            self.layers.append((name, verts, starts, centre, radius, rgb))
+            vert_poly = np.repeat(np.arange(len(polys)), np.diff(starts))   # polygon of each vertex
+            self.layers.append((name, verts, starts, centre, radius, rgb, vert_poly))
         # Buildings: walls (one quad per footprint edge) and roof (a fan of quads), world frame.
-        fps, heights, quads, normals, rgb, quad_b, starts = [], [], [], [], [], [], [0]
+        fps, heights, quads, normals, rgb, quad_b, window, starts = [], [], [], [], [], [], [], [0]
         for b in static.buildings:
             fp = np.asarray(b.footprint, dtype=np.float64).reshape(-1, 2)
             if len(fp) < 3:
@@ -216,18 +242,26 @@ class _StaticCache:
             q = np.concatenate([walls, roof])
             n = np.concatenate([np.hstack([n2, np.zeros((k, 1))]), np.tile([[0.0, 0.0, 1.0]], (len(fan), 1))])
             index = len(fps)
+            bands, band_n = _window_bands(fp, nxt, n2, h)
             fps.append(fp)
             heights.append(h)
-            quads.append(q)
-            normals.append(n)
-            rgb.append(np.array(b.color, float)[None] * _shade(n)[:, None])
-            quad_b.append(np.full(len(q), index))
+            quads += [q, bands]
+            normals += [n, band_n]
+            rgb += [np.array(b.color, float)[None] * _shade(n)[:, None], np.array(GLASS_RGB, float)[None] * _shade(band_n)[:, None]]
+            quad_b.append(np.full(len(q) + len(bands), index))
+            window.append(np.r_[np.zeros(len(q), bool), np.ones(len(bands), bool)])
             starts.append(starts[-1] + k)
         self.footprints, self.heights = fps, np.array(heights)
         self.n_buildings = len(fps)
         if fps:
             self.b_quads, self.b_normals = np.concatenate(quads), np.concatenate(normals)
             self.b_rgb, self.b_quad_building = np.concatenate(rgb), np.concatenate(quad_b)
+            self.b_window = np.concatenate(window)     # (Qb,) the quad is a band of windows
+            # At night, windows glow (lit rooms) instead of reflecting the sky.
+            # Some floors are lit (a fixed pseudo-random ~40%), the others stay dark glass.
+            lit = self.b_window & (((np.arange(len(self.b_window)) * 2654435761) % 97) < 40)
+            self.b_window_lit = lit
+            self.b_rgb_night = np.where(lit[:, None], np.array(WINDOW_NIGHT_RGB, float)[None], self.b_rgb)
             self.edge_a = np.concatenate(fps)
             self.edge_b = np.concatenate([np.roll(fp, -1, axis=0) for fp in fps])
             e = self.edge_b - self.edge_a
@@ -315,13 +349,13 @@ def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M)
 
     cache = _static_cache(scene.static)
     ground = []
-    for name, verts, starts, centre, radius, rgb in cache.layers:
+    for name, verts, starts, centre, radius, rgb, vert_poly in cache.layers:
         near = np.linalg.norm(centre - ego_xy, axis=1) - radius < max_range_m
         if not near.any():
             continue
         idx = np.flatnonzero(near)
         lens = starts[idx + 1] - starts[idx]
-        sel = np.concatenate([np.arange(starts[i], starts[i + 1]) for i in idx]) if len(idx) < len(near) else slice(None)
+        sel = near[vert_poly] if len(idx) < len(near) else slice(None)
         ground.append((name, to_ego2(verts[sel]), np.concatenate([[0], np.cumsum(lens)]), rgb))
 
     night = bool(weather.headlights)
@@ -424,6 +458,7 @@ def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M)
     item_dist = np.linalg.norm(item_xy_arr - eye_world, axis=1)
     slot = np.zeros(n_items, int)
     b_quads, b_normals, b_rgb, bidx, buildings_ego = [], [], [], np.zeros(0, int), []
+    b_window = b_lit = np.zeros(0, bool)
     if cache.n_buildings:
         in_range = np.linalg.norm(cache.b_centre - ego_xy, axis=1) - cache.b_radius < max_range_m
         first = cache.edge_starts[:-1]
@@ -445,7 +480,9 @@ def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M)
             behind &= (np.logical_or.reduceat(facing, first) & in_range)[None]
             slot = np.where(behind, b_rank[None], len(kept)).min(axis=1)
         sel = in_range[cache.b_quad_building]
-        b_quads, b_normals, b_rgb = [cache.b_quads[sel]], [cache.b_normals[sel]], [cache.b_rgb[sel]]
+        b_quads, b_normals = [cache.b_quads[sel]], [cache.b_normals[sel]]
+        b_rgb = [(cache.b_rgb_night if night else cache.b_rgb)[sel]]
+        b_window, b_lit = cache.b_window[sel], cache.b_window_lit[sel]
         bidx = b_rank[cache.b_quad_building[sel]]
         verts_ego = to_ego2(cache.edge_a)                 # every footprint vertex, one transform
         es = cache.edge_starts
@@ -454,14 +491,15 @@ def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M)
     quads = np.concatenate(quad_list + b_quads) if quad_list or b_quads else np.zeros((0, 4, 3))
     normals = np.concatenate(normal_list + b_normals) if normal_list or b_normals else np.zeros((0, 3))
     rgb = np.concatenate(rgb_list + b_rgb) if rgb_list or b_rgb else np.zeros((0, 3))
-    emissive = np.concatenate(emis_list + [np.zeros(len(q), bool) for q in b_quads]) if quads.size else np.zeros(0, bool)
+    # Lit windows at night keep their colour whatever the ambient light (like lamps).
+    emissive = np.concatenate(emis_list + [b_lit & night]) if quads.size else np.zeros(0, bool)
     items = np.concatenate(item_list).astype(int) if item_list else np.zeros(0, int)
     subs = np.concatenate(sub_list) if sub_list else np.zeros(0)
     # Keys: (slot, kind: item 0 before building 1, -distance of the item, sub-order).
     k_slot = np.concatenate([slot[items], bidx])
     k_kind = np.concatenate([np.zeros(len(items)), np.ones(len(bidx))])
     k_dist = np.concatenate([-item_dist[items], np.zeros(len(bidx))])
-    k_sub = np.concatenate([subs, np.zeros(len(bidx))])
+    k_sub = np.concatenate([subs, b_window.astype(float)])     # windows after their building's walls
     order = np.lexsort((k_sub, k_dist, k_kind, k_slot))
 
     # ---- to the ego frame --------------------------------------------------------------------
