@@ -130,7 +130,7 @@ from interfuser_lite.world.weather import Weather, get_weather  # noqa: E402
 SHIFT = 4                    # fractional bits of cv2 polygon vertices: 1/16 px accuracy
 NEAR_GROUND_M = 1.0          # [m] ground is invisible closer than ~2.6 m (below the image): clip early
 RAIN_STREAKS = 160           # streaks per frame at rain = 1
-RAIN_RGB = (168, 172, 182)   # streak colour (a light grey, like a 35% blend of white over the scene)
+RAIN_BRIGHTEN = 1.2          # streak colour = the weather's fog colour x this
 WET_ROAD_DARKEN = 0.3        # road colour x (1 - this * rain)
 BEAM_GAIN = 1.1              # ego headlight strength on lit surfaces (added to the ambient light)
 BEAM_HALF_ANGLE_RAD = 0.38   # 1/e half-width of the beam pattern
@@ -306,11 +306,11 @@ def _draw_quads(img: np.ndarray, camera: Camera, mesh: SceneMesh, colours: list)
                 cv2.fillConvexPoly(img, _clipped_pixels(camera, poly), colour, cv2.LINE_8, SHIFT)
 
 
-def _draw_rain(img: np.ndarray, rain: float, rng: np.random.Generator) -> None:
+def _draw_rain(img: np.ndarray, rain: float, rng: np.random.Generator, rgb: tuple[int, int, int]) -> None:
     """Rain streaks: short light lines slanted a little (wind), random per frame.
 
-    Drawn opaque in one polylines call with a colour between the streak's and the
-    scene's typical brightness (a real blend over the whole image costs ~10x more)."""
+    Drawn opaque in one polylines call, in a colour a little brighter than the weather's
+    haze (what a 30% white blend over the scene looks like; a real blend costs ~10x more)."""
     n = int(RAIN_STREAKS * rain)
     if n <= 0:
         return
@@ -319,7 +319,7 @@ def _draw_rain(img: np.ndarray, rain: float, rng: np.random.Generator) -> None:
     y0 = rng.uniform(0, H, n)
     length = rng.uniform(0.04, 0.09, n) * H
     seg = np.stack([np.stack([x0, y0], 1), np.stack([x0 + 0.22 * length, y0 + length], 1)], 1)
-    cv2.polylines(img, list(np.rint(seg).astype(np.int32)), False, RAIN_RGB, 1, cv2.LINE_8)
+    cv2.polylines(img, np.rint(seg).astype(np.int32), False, rgb, 1, cv2.LINE_8)
 
 
 def ground_colours(weather: Weather) -> dict[str, tuple[int, int, int]]:
@@ -358,5 +358,6 @@ def render(scene: Scene, camera: Camera, mesh: SceneMesh | None = None,
     if weather.rain > 0:
         if rng is None:
             rng = np.random.default_rng(int(round(scene.t_s * 1000)) & 0xFFFFFFFF)
-        _draw_rain(img, weather.rain, rng)
+        streak = tuple(int(min(255, c * RAIN_BRIGHTEN)) for c in weather.fog_rgb)
+        _draw_rain(img, weather.rain, rng, streak)
     return img
