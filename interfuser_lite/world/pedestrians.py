@@ -40,12 +40,26 @@ class Crosser:
     scripted: bool = False            # adversarial: starts when told, never yields
     blocked: bool = False             # waiting for a vehicle in front to move on
 
-    @property
-    def length(self) -> float:
-        return float(np.linalg.norm(self.b - self.a))
+    length: float = field(init=False)
+    direction: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.a, self.b = np.asarray(self.a, float), np.asarray(self.b, float)
+        self._set_direction()
+
+    def _set_direction(self) -> None:
+        self.length = float(np.linalg.norm(self.b - self.a))
+        self.direction = (self.b - self.a) / max(self.length, 1e-9)
+
+    def turn_around(self) -> None:
+        """Swap the kerbs: walk back b -> a."""
+        self.a, self.b = self.b.copy(), self.a.copy()
+        self.u = 0.0
+        self.lane_hits = [(lane, s, self.length - u) for lane, s, u in self.lane_hits]
+        self._set_direction()
 
     def xy_yaw(self) -> tuple[np.ndarray, float]:
-        d = (self.b - self.a) / max(self.length, 1e-9)
+        d = self.direction
         return self.a + d * self.u, float(np.arctan2(d[1], d[0]))
 
 
@@ -60,6 +74,11 @@ class Pedestrians:
         self.w_v = np.zeros(0)          # signed speed along the ring [m/s]
         self.w_colors: list[tuple[int, int, int]] = []
         self.crossers: list[Crosser] = []
+        self._ring_n = np.array([len(p) for p in self.ring_pts], dtype=np.int64)
+        self._ring_off = np.concatenate([[0], np.cumsum(self._ring_n)[:-1]]).astype(np.int64)
+        self._ring_ds = self.ring_len / (self._ring_n - 1)
+        self._ring_packed = np.concatenate(self.ring_pts)
+        self._poses: tuple[np.ndarray, np.ndarray] | None = None
 
     def add_walker(self, actor_id: int) -> None:
         ring = int(self.rng.integers(len(self.ring_pts)))
@@ -68,25 +87,25 @@ class Pedestrians:
         self.w_u = np.append(self.w_u, self.rng.uniform(0, self.ring_len[ring]))
         self.w_v = np.append(self.w_v, self.rng.uniform(0.9, 1.6) * self.rng.choice([-1.0, 1.0]))
         self.w_colors.append(tuple(int(c) for c in self.rng.integers(30, 230, size=3)))
+        self._poses = None
 
     def walker_poses(self) -> tuple[np.ndarray, np.ndarray]:
-        """(K, 2) [m] positions and (K,) [rad] headings of the sidewalk walkers."""
-        xy = np.zeros((len(self.w_ids), 2))
-        yaw = np.zeros(len(self.w_ids))
-        for k in range(len(self.w_ids)):
-            pts = self.ring_pts[self.w_ring[k]]
-            ds = self.ring_len[self.w_ring[k]] / (len(pts) - 1)
-            f = (self.w_u[k] % self.ring_len[self.w_ring[k]]) / ds
-            i0 = min(int(f), len(pts) - 2)
-            t = f - i0
-            xy[k] = pts[i0] * (1 - t) + pts[i0 + 1] * t
-            d = (pts[i0 + 1] - pts[i0]) * np.sign(self.w_v[k])
-            yaw[k] = np.arctan2(d[1], d[0])
-        return xy, yaw
+        """(K, 2) [m] positions and (K,) [rad] headings of the sidewalk walkers (cached per step)."""
+        if self._poses is None:
+            r = self.w_ring
+            n, off = self._ring_n[r], self._ring_off[r]
+            f = np.clip((self.w_u % self.ring_len[r]) / self._ring_ds[r], 0.0, n - 1 - 1e-9)
+            i0 = np.floor(f).astype(np.int64)
+            t = (f - i0)[:, None]
+            a, b = self._ring_packed[off + i0], self._ring_packed[off + i0 + 1]
+            d = (b - a) * np.sign(self.w_v)[:, None]
+            self._poses = (a * (1 - t) + b * t, np.arctan2(d[:, 1], d[:, 0]))
+        return self._poses
 
     def step(self, dt_s: float, movers_xy: np.ndarray, movers_v: np.ndarray) -> None:
         """Advance everyone by dt_s [s]. movers_xy (K, 2) [m], movers_v (K,) [m/s]: vehicles and ego."""
         self.w_u = (self.w_u + self.w_v * dt_s) % self.ring_len[self.w_ring] if len(self.w_ids) else self.w_u
+        self._poses = None
         for c in self.crossers:
             if c.state == "done":
                 continue
@@ -103,9 +122,7 @@ class Pedestrians:
                 if c.u >= c.length:
                     c.u = c.length
                     if c.back_and_forth:
-                        c.a, c.b = c.b.copy(), c.a.copy()
-                        c.u = 0.0
-                        c.lane_hits = [(lane, s, c.length - u) for lane, s, u in c.lane_hits]
+                        c.turn_around()
                         c.state = "waiting"
                         c.wait_s = float(self.rng.uniform(*WAIT_S))
                     else:
@@ -119,7 +136,7 @@ class Pedestrians:
         mid = 0.5 * (c.a + c.b)
         if np.any((np.linalg.norm(movers_xy - mid, axis=1) < CLEAR_RADIUS_M) & (movers_v > 0.5)):
             return False
-        d = (c.b - c.a) / max(c.length, 1e-9)
+        d = c.direction
         rel = movers_xy - c.a
         along = rel @ d
         across = np.abs(rel @ np.array([-d[1], d[0]]))
@@ -132,7 +149,7 @@ class Pedestrians:
         if c.scripted or len(movers_xy) == 0:
             return False
         p, _h = c.xy_yaw()
-        d = (c.b - c.a) / max(c.length, 1e-9)
+        d = c.direction
         rel = movers_xy - p
         along = rel @ d
         across = np.abs(rel @ np.array([-d[1], d[0]]))

@@ -221,12 +221,22 @@ def _build(cfg: TownConfig) -> Town:
                 turn = STRAIGHT if abs(delta) < 0.1 else (LEFT if delta > 0 else RIGHT)
                 ins, outs = incoming[(key, arm)], outgoing[(key, arm_out)]
                 for k, lin in enumerate(ins):
-                    lout = outs[min(k, len(outs) - 1)]
-                    p0, p3 = lanes[lin].points[-1], lanes[lout].points[0]
-                    pts = np.array([p0, p3]) if turn == STRAIGHT else bezier(p0, h_in, p3, h_out)
-                    con = Lane(len(lanes), pts, CONNECTOR, junction_id=jn.junction_id, turn=turn)
-                    lanes.append(con)
-                    jn.connectors.append(con.lane_id)
+                    # lane k keeps its index; onto a wider road it may also take the extra outer lanes
+                    targets = {min(k, len(outs) - 1)}
+                    if len(outs) > len(ins):
+                        targets.add(k + len(outs) - len(ins))
+                    # turns may also end in the neighbouring lane, so every lane stays reachable
+                    if turn == LEFT:
+                        targets.add(min(k + 1, len(outs) - 1))
+                    elif turn == RIGHT:
+                        targets.add(max(min(k, len(outs) - 1) - 1, 0))
+                    for t_idx in sorted(targets):
+                        lout = outs[t_idx]
+                        p0, p3 = lanes[lin].points[-1], lanes[lout].points[0]
+                        pts = np.array([p0, p3]) if turn == STRAIGHT else bezier(p0, h_in, p3, h_out)
+                        con = Lane(len(lanes), pts, CONNECTOR, junction_id=jn.junction_id, turn=turn)
+                        lanes.append(con)
+                        jn.connectors.append(con.lane_id)
             # approach: stop line across the incoming lanes at their end
             ins = incoming[(key, arm)]
             right = np.array([np.cos(h_in - np.pi / 2), np.sin(h_in - np.pi / 2)])
