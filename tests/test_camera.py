@@ -233,3 +233,16 @@ def test_paper_resolution_rig_feeds_the_paper_preset():
     assert raw["rgb_front"].shape == (600, 800, 3) and "lidar" not in raw
     views = crop_views(raw, "paper")
     assert views["front"].shape == (3, 224, 224) and views["focus"].shape == (3, 128, 128)
+
+
+def test_car_behind_a_long_building_stays_hidden():
+    # A long building beside the road and a car on a street behind it. The car is nearer
+    # than the building's centre, so ordering by distance alone would paint it on top.
+    block = Building(np.array([[8.0, 3.25], [58.0, 3.25], [58.0, 10.25], [8.0, 10.25]]), 10.0, (150, 140, 130))
+    hidden = car(30.0, y=13.25, yaw=0.0)          # ego frame (30, 15): behind the block's near walls
+    uv, depth = RIG["front"].project(np.array([[30.0, 15.0, 0.75]]))
+    assert RIG["front"].in_image(uv, depth)[0]   # it would be in view without the block
+    img = render(bare_scene([hidden], [block], lights=False), RIG["front"])
+    assert reddish(img).sum() == 0
+    img = render(bare_scene([hidden], [], lights=False), RIG["front"])
+    assert reddish(img).sum() > 10

@@ -111,7 +111,7 @@ class Box:
 
 @dataclass
 class SceneMesh:
-    """Per-frame geometry, ego frame. Q quads, B LiDAR boxes."""
+    """Per-frame geometry, ego frame. Q quads, already sorted in draw order (far to near); B LiDAR boxes."""
 
     ground: list[tuple[str, np.ndarray, np.ndarray, tuple[int, int, int]]]
     # ^ (layer name, vertices (M, 2) [m], polygon starts (P + 1,), RGB) in paint order
@@ -119,7 +119,6 @@ class SceneMesh:
     normals: np.ndarray      # (Q, 3) outward unit normals
     rgb: np.ndarray          # (Q, 3) float base colour, shading applied
     emissive: np.ndarray     # (Q,) bool: lamps and headlights ignore light and shading
-    order: np.ndarray        # (Q,) int: draw order, ascending = far to near
     boxes: np.ndarray        # (B, 7) [x, y, yaw, half_length, half_width, z0, z1] ego frame
     box_reflect: np.ndarray  # (B,)
     buildings: list[tuple[np.ndarray, float]]  # (footprint (K, 2) ego, CCW; height [m])
@@ -325,14 +324,15 @@ def _actor_parts(item: int, a, night: bool) -> tuple[list[Box], list[tuple[np.nd
         cx, cy = at(-0.08 * L)
         cabin = tuple(int(0.7 * g + 0.3 * v) for g, v in zip(GLASS_RGB, rgb))
         parts.append(Box(item, cx, cy, a.yaw_rad, 0.55 * L, 0.9 * W, 0.5 * H, H, cabin, REFLECT_VEHICLE, False))
-    if night and a.kind not in (PEDESTRIAN,):
+    if night and a.kind != PEDESTRIAN:
+        rear_part = 0 if a.kind not in (TRUCK, BICYCLE) else 1   # the body / cargo box / rear wheel
         lamp_w = 0.12 * W if a.kind == BICYCLE else 0.22 * W
         ys = (0.0,) if a.kind == BICYCLE else (0.33 * W, -0.33 * W)
         for dy in ys:
             front = np.array([*at(0.5 * L + 0.02, dy), 0.32 * H])
             decals.append((_rect(front, -left, up, lamp_w, 0.1 * H), fwd, HEADLIGHT_RGB, True, 0))
             rear = np.array([*at(-0.5 * L - 0.02, dy), 0.35 * H])
-            decals.append((_rect(rear, left, up, lamp_w, 0.08 * H), -fwd, TAILLIGHT_RGB, True, len(parts) - 1))
+            decals.append((_rect(rear, left, up, lamp_w, 0.08 * H), -fwd, TAILLIGHT_RGB, True, rear_part))
     return parts, decals
 
 
@@ -378,14 +378,13 @@ def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M)
             decal_parent.append(first + parent)
         reflect = REFLECT_SOFT if a.kind in (PEDESTRIAN, BICYCLE) else REFLECT_VEHICLE
         lidar_boxes.append((a.x, a.y, a.yaw_rad, a.length, a.width, 0.0, a.height, reflect))
-    up = np.array([0.0, 0.0, 1.0])
     for light in scene.lights:
         if abs(light.x - ego.x) > max_range_m or abs(light.y - ego.y) > max_range_m:
             continue
         item = len(item_xy)
         item_xy.append(np.array([light.x, light.y]))
         yaw = light.facing_yaw_rad
-        face, right = np.array([math.cos(yaw), math.sin(yaw), 0.0]), np.array([math.sin(yaw), -math.cos(yaw), 0.0])
+        face = np.array([math.cos(yaw), math.sin(yaw), 0.0])
         ph = light.pole_height
         parts.append(Box(item, light.x, light.y, yaw, POLE_SIDE_M, POLE_SIDE_M, 0.0, ph, POLE_RGB, REFLECT_POLE))
         parts.append(Box(item, light.x, light.y, yaw, HOUSING_D_M, HOUSING_W_M, ph, ph + HOUSING_H_M,
@@ -403,18 +402,16 @@ def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M)
         item = len(item_xy)
         item_xy.append(np.array([sign.x, sign.y]))
         yaw = sign.facing_yaw_rad
-        face, right = np.array([math.cos(yaw), math.sin(yaw), 0.0]), np.array([math.sin(yaw), -math.cos(yaw), 0.0])
+        face = np.array([math.cos(yaw), math.sin(yaw), 0.0])
         parts.append(Box(item, sign.x, sign.y, yaw, SIGN_POLE_SIDE_M, SIGN_POLE_SIDE_M, 0.0, sign.pole_height,
                          POLE_RGB, REFLECT_POLE))
         pole = len(parts) - 1
-        centre = np.array([sign.x, sign.y, sign.pole_height + 0.5 * SIGN_DIAMETER_M])
         front, bar, back = _sign_quads(sign.x, sign.y, yaw, sign.pole_height)
         decals.append((front, face, SIGN_RED_RGB, False, item))
         decals.append((bar, face, SIGN_BAR_RGB, False, item))
         decals.append((back, -face, SIGN_BACK_RGB, False, item))
         decal_parent += [pole, pole, pole]
-        plate_x, plate_y = centre[0], centre[1]
-        lidar_boxes.append((plate_x, plate_y, yaw, 0.03, SIGN_DIAMETER_M, sign.pole_height,
+        lidar_boxes.append((sign.x, sign.y, yaw, 0.03, SIGN_DIAMETER_M, sign.pole_height,
                             sign.pole_height + SIGN_DIAMETER_M, REFLECT_POLE))
 
     # ---- quads of the item parts (vectorised over boxes) -------------------------------------
@@ -514,5 +511,5 @@ def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M)
         boxes[:, 3], boxes[:, 4] = 0.5 * lb[:, 3], 0.5 * lb[:, 4]
         boxes[:, 5], boxes[:, 6] = lb[:, 5], lb[:, 6]
     return SceneMesh(ground=ground, quads=quads[order], normals=normals[order], rgb=rgb[order],
-                     emissive=emissive[order], order=np.arange(len(order)), boxes=boxes,
+                     emissive=emissive[order], boxes=boxes,
                      box_reflect=lb[:, 7].copy(), buildings=buildings_ego, ego_yaw_world=ego.yaw_rad)
