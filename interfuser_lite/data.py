@@ -887,8 +887,10 @@ def contact_sheet(frame: dict[str, np.ndarray], path: str | Path | None = None, 
     dm = frame["density_map"]
     half = labels.GRID_HALF_WIDTH_M
     near = labels.GRID_AHEAD_M - labels.GRID_SIZE * labels.CELL_M
-    ax.imshow(dm[..., 0], extent=(-half, half, near, labels.GRID_AHEAD_M), cmap="Blues", vmin=0, vmax=1,
-              alpha=0.45 * (dm[..., 0] > 0), interpolation="nearest")
+    overlay = np.zeros((*dm.shape[:2], 4))
+    overlay[..., :3] = (0.1, 0.75, 1.0)                 # cyan cells, opacity = probability
+    overlay[..., 3] = 0.75 * dm[..., 0]
+    ax.imshow(overlay, extent=(-half, half, near, labels.GRID_AHEAD_M), interpolation="nearest")
     ax.add_patch(plt.Rectangle((-half, near), 2 * half, labels.GRID_SIZE * labels.CELL_M, fill=False,
                                ec="cyan", lw=0.8, ls="--"))
     from interfuser_lite.world.geometry import box_corners
@@ -908,7 +910,7 @@ def contact_sheet(frame: dict[str, np.ndarray], path: str | Path | None = None, 
     ax.set_facecolor("black")
     ax.set_xlabel("metres to the right")
     ax.set_ylabel("metres ahead")
-    ax.set_title("LiDAR BEV (red: above split, green: below) + density map, objects, waypoints", fontsize=9)
+    ax.set_title("LiDAR BEV (red: above split, green: below); density map (cyan), objects, waypoints", fontsize=9)
 
     ax = fig.add_subplot(gs[1, 2:])
     ax.axis("off")
