@@ -35,6 +35,8 @@ from interfuser_lite.world.scene import BICYCLE, PEDESTRIAN, RED, TRUCK, YELLOW,
 from interfuser_lite.world.weather import Weather
 
 MAX_RANGE_M = 80.0            # [m] geometry farther than this from the ego is not drawn
+# Thin ground paint is sub-pixel beyond ~50 m (a 0.15 m line is 0.5 px there): skip it.
+LAYER_RANGE_M = {"crosswalk": 50.0, "marking": 50.0}
 EYE_X_M, EYE_Z_M = 1.3, 2.3   # [m] the cameras' shared optical centre, ego frame
 SUN_DIR_WORLD = np.array([0.45, 0.3, 0.84]) / np.linalg.norm([0.45, 0.3, 0.84])  # towards the sun
 
@@ -350,7 +352,7 @@ def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M)
     cache = _static_cache(scene.static)
     ground = []
     for name, verts, starts, centre, radius, rgb, vert_poly in cache.layers:
-        near = np.linalg.norm(centre - ego_xy, axis=1) - radius < max_range_m
+        near = np.linalg.norm(centre - ego_xy, axis=1) - radius < min(max_range_m, LAYER_RANGE_M.get(name, max_range_m))
         if not near.any():
             continue
         idx = np.flatnonzero(near)
