@@ -303,7 +303,33 @@ def _preprocess(name):
     return getattr(preprocess, name)
 
 
+def _to_ego_reference(points_world, ego_xy, ego_yaw_rad):
+    from interfuser_lite.world.geometry import world_to_ego
+
+    return world_to_ego(points_world, ego_xy, ego_yaw_rad)
+
+
+def _to_ego_variant(kind):
+    def fn(points_world, ego_xy, ego_yaw_rad):
+        d = np.asarray(points_world, dtype=np.float64) - (0 if kind == "no_translation" else np.asarray(ego_xy))
+        yaw = np.radians(ego_yaw_rad) if kind == "degrees" else ego_yaw_rad
+        c, s = np.cos(yaw), np.sin(yaw)
+        if kind == "wrong_rotation":
+            return np.stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]], 1)
+        out = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], 1)
+        return out[:, ::-1] if kind == "swapped" else out
+    return fn
+
+
 CASES = {
+    "lesson00": {
+        "to_ego_frame": (_to_ego_reference, [
+            (_to_ego_variant("wrong_rotation"), "wrong_values", "rotation goes the wrong way"),
+            (_to_ego_variant("no_translation"), "wrong_values", "subtract the ego position"),
+            (_to_ego_variant("swapped"), "wrong_values", "x and y are swapped"),
+            (_to_ego_variant("degrees"), "wrong_values", "radians already"),
+        ]),
+    },
     "lesson01": {
         "point_cells": (_point_cells_reference, [
             (_cells_variant("swapped"), "wrong_values", "columns are swapped"),
