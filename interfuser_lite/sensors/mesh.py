@@ -440,16 +440,19 @@ def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M)
         for b in parts:
             if b.lidar:
                 lidar_boxes.append((b.x, b.y, b.yaw, b.length, b.width, b.z0, b.z1, b.reflect))
-    for (quads, normal, rgb, emissive, item), parent in zip(decals, decal_parent):
-        k = len(quads)
-        quad_list.append(quads)
-        normal_list.append(np.repeat(normal[None], k, 0))
-        base = np.array(rgb, float)[None].repeat(k, 0)
-        rgb_list.append(base if emissive else base * _shade(normal[None])[:, None])
-        emis_list.append(np.full(k, emissive))
-        item_list.append(np.full(k, item))
+    if decals:  # one vectorised pass; a decal is 1 quad (rectangle) or 3 (octagon)
+        counts = [len(d[0]) for d in decals]
+        d_normal = np.array([d[1] for d in decals])
+        d_emissive = np.repeat(np.array([d[3] for d in decals]), counts)
+        base = np.repeat(np.array([d[2] for d in decals], float), counts, 0)
+        shaded = base * np.repeat(_shade(d_normal), counts)[:, None]
+        quad_list.append(np.concatenate([d[0] for d in decals]))
+        normal_list.append(np.repeat(d_normal, counts, 0))
+        rgb_list.append(np.where(d_emissive[:, None], base, shaded))
+        emis_list.append(d_emissive)
+        item_list.append(np.repeat([d[4] for d in decals], counts))
         # Painted right after its parent part (the face it sits on).
-        sub_list.append(np.full(k, -part_dist[parent] + 1e-3 if parent >= 0 else 0.0))
+        sub_list.append(np.repeat(-part_dist[np.array(decal_parent)] + 1e-3, counts))
 
     # ---- buildings (walls and roofs prepared once per map) and the draw order ---------------
     n_items = len(item_xy)
