@@ -246,3 +246,16 @@ def test_car_behind_a_long_building_stays_hidden():
     assert reddish(img).sum() == 0
     img = render(bare_scene([hidden], [], lights=False), RIG["front"])
     assert reddish(img).sum() > 10
+
+
+def test_every_weather_preset_renders_its_own_look():
+    from interfuser_lite.world.weather import WEATHERS
+
+    images = {name: render(demo_scene(name), RIG["front"]) for name in WEATHERS}
+    assert len(WEATHERS) >= 8
+    for name, img in images.items():
+        assert img.shape == (300, 400, 3) and img.dtype == np.uint8, name
+    names = list(images)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            assert np.abs(images[a].astype(int) - images[b].astype(int)).mean() > 2.0, (a, b)
