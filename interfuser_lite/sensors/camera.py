@@ -12,6 +12,15 @@ the image centre ((W - 1) / 2, (H - 1) / 2), so a centre crop is centred on the 
 axis. Square pixels: fx = fy = (W / 2) / tan(fov / 2).
 
     u = cx - fx * left / forward,   v = cy - fy * up / forward.
+
+The renderer (`render`) draws a frame's `mesh.SceneMesh` with OpenCV polygon fills at
+1/16 px vertex precision, in painter's order: a cached background (sky gradient,
+grass), the flat ground layers (road, sidewalks, crosswalks, lane paint), then the
+per-pixel light and fog of the ground (precomputed images per camera and weather),
+then every 3D face far to near (back faces and faces outside the view culled, faces
+crossing the near plane clipped), each with one colour already lit and fogged at its
+distance; rain streaks last. Night adds the ego's headlight beams on the ground, lit
+windows, lamps and headlights that ignore the ambient light.
 """
 from __future__ import annotations
 
@@ -19,7 +28,14 @@ import functools
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
+
+from interfuser_lite.sensors.mesh import (
+    CROSSWALK_RGB, GRASS_RGB, MARKING_RGB, ROAD_RGB, SIDEWALK_RGB, SceneMesh, build_mesh,
+)
+from interfuser_lite.world.scene import Scene
+from interfuser_lite.world.weather import Weather, get_weather
 
 IMAGE_W = 400               # [px] lite camera width (the paper's is 800)
 IMAGE_H = 300               # [px]
@@ -121,12 +137,6 @@ def focus_fov_deg(camera: Camera, crop_px: int) -> float:
 # ------------------------------------------------------------------------------------------
 # The renderer: convex polygons, near-plane clipping, painter's order, OpenCV fills.
 # ------------------------------------------------------------------------------------------
-import cv2  # noqa: E402
-
-from interfuser_lite.sensors.mesh import GRASS_RGB, SceneMesh, build_mesh  # noqa: E402
-from interfuser_lite.world.scene import Scene  # noqa: E402
-from interfuser_lite.world.weather import Weather, get_weather  # noqa: E402
-
 SHIFT = 4                    # fractional bits of cv2 polygon vertices: 1/16 px accuracy
 NEAR_GROUND_M = 1.0          # [m] ground is invisible closer than ~2.6 m (below the image): clip early
 RAIN_STREAKS = 160           # streaks per frame at rain = 1
@@ -324,8 +334,6 @@ def _draw_rain(img: np.ndarray, rain: float, rng: np.random.Generator, rgb: tupl
 
 def ground_colours(weather: Weather) -> dict[str, tuple[int, int, int]]:
     """Ground layer colours under a weather's tint (light and fog are applied per pixel later)."""
-    from interfuser_lite.sensors.mesh import CROSSWALK_RGB, MARKING_RGB, ROAD_RGB, SIDEWALK_RGB
-
     tint = np.array(weather.tint_rgb)
     wet = 1.0 - WET_ROAD_DARKEN * weather.rain
     base = {"road": np.array(ROAD_RGB) * wet, "sidewalk": np.array(SIDEWALK_RGB) * (0.5 + 0.5 * wet),
