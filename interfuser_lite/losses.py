@@ -1,16 +1,19 @@
 """The training loss of InterFuser, one function per term (paper appendix A).
 
     L     = 0.4 L_pt + 0.4 L_map + 1.0 L_tf                          (appendix A, table 6)
-    L_pt  = sum_l || w_l - w_l^p ||_1                                 (A.1)
+    L_pt  = sum_l || w_l - w_l^p ||_1 / (2L)   (A.1, as the reference computes it; below)
     L_map = L_prob + L_meta                                           (A.2)
     L_prob = (L_prob^0 + L_prob^1) / 2    mean |error| over negative and over positive cells
     L_meta = 1/C_1 sum_{positive cells} sum_{k=1..6} |M_k - M^_k|
     L_tf  = 0.2 L_light + 0.01 L_stop + 0.1 L_junction, each a binary cross-entropy (A.3)
 
 Batch conventions (the appendix writes every term for one sample):
-- L_pt is summed over the L waypoints and both coordinates, then averaged over the batch,
-  exactly as A.1 is written. (The reference implementation uses nn.L1Loss, a mean over
-  all 2L numbers, i.e. 1/(2L) of this.)
+- L_pt: A.1 is written as a sum over the L waypoints; the reference implementation, with
+  which the weights of table 6 were tuned, takes nn.L1Loss, the mean over all 2L numbers,
+  1/(2L) = 1/20 of the sum. We use the mean by default: with the sum, L_pt outweighs the
+  other terms 20x more and starves them (measured: overfitting one batch of 8 for 300
+  steps leaves the light BCE at 0.59 with the sum, 0.005 with the mean).
+  `waypoint_loss(..., reduction="sum")` is the formula as printed.
 - L_prob and L_meta pool the cells of every map in the batch before dividing by C_0 and
   C_1, so every positive cell weighs the same and a map with no object needs no special
   case (this is what the reference does).
@@ -39,12 +42,18 @@ LAMBDA_STOP = 0.01  # stop sign weight inside L_tf
 LAMBDA_JUNCTION = 0.1  # junction weight inside L_tf
 
 
-def waypoint_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """L_pt: sum over the L waypoints of the L1 norm of the error, mean over the batch.
+def waypoint_loss(pred: torch.Tensor, target: torch.Tensor, reduction: str = "mean") -> torch.Tensor:
+    """L_pt, the L1 error of the waypoints. pred, target: (B, L, 2) [m]. Returns a scalar [m].
 
-    pred, target: (B, L, 2) [m]. Returns a scalar [m].
+    reduction "mean": mean |error| over the B x L x 2 numbers (the reference, the default);
+    "sum": sum over the L waypoints of the L1 norm, mean over the batch (A.1 as printed).
     """
-    return (pred - target).abs().sum(dim=(1, 2)).mean()
+    err = (pred - target).abs()  # (B, L, 2)
+    if reduction == "mean":
+        return err.mean()
+    if reduction == "sum":
+        return err.sum(dim=(1, 2)).mean()
+    raise ValueError(f"reduction must be 'mean' or 'sum', got {reduction!r}")
 
 
 def positive_cells(target_density: torch.Tensor) -> torch.Tensor:

@@ -13,14 +13,18 @@ def density(B=1, R=4):
     return torch.zeros(B, R, R, 7)
 
 
-def test_waypoint_loss_sums_l1_over_waypoints_and_averages_over_batch():
+def test_waypoint_loss_mean_and_sum_forms():
     pred = torch.zeros(2, 3, 2)
     target = torch.zeros(2, 3, 2)
     target[0, 0] = torch.tensor([1.0, -2.0])  # |1| + |-2| = 3
     target[0, 2] = torch.tensor([0.5, 0.0])  # 0.5
     target[1, 1] = torch.tensor([0.0, 4.0])  # 4
-    # sample 0: 3.5, sample 1: 4 -> mean 3.75
-    assert losses.waypoint_loss(pred, target).item() == pytest.approx(3.75)
+    # "sum" (appendix A.1 as printed): sample 0: 3.5, sample 1: 4 -> mean over the batch 3.75
+    assert losses.waypoint_loss(pred, target, reduction="sum").item() == pytest.approx(3.75)
+    # "mean" (the reference's nn.L1Loss, the default): 7.5 / (2 * 3 * 2) numbers
+    assert losses.waypoint_loss(pred, target).item() == pytest.approx(7.5 / 12)
+    with pytest.raises(ValueError, match="reduction"):
+        losses.waypoint_loss(pred, target, reduction="max")
 
 
 def test_probability_loss_weighs_positives_and_negatives_equally():

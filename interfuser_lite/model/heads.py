@@ -18,15 +18,22 @@ class WaypointHead(nn.Module):
     displacement and then recover the exact position by accumulation").
     """
 
-    def __init__(self, d: int, hidden: int = 64):
+    def __init__(self, d: int, hidden: int = 64, initial_step_m: float = 2.0, goal_scale_m: float = 50.0):
         super().__init__()
+        self.goal_scale_m = goal_scale_m  # goal [m] / this keeps h0 O(1): the GRU carries h0 unsquashed
         self.goal_embedding = nn.Linear(2, hidden)  # the paper's 64-d GPS goal embedding
         self.gru = nn.GRU(d, hidden, num_layers=1, batch_first=True)
         self.to_displacement = nn.Linear(hidden, 2)
+        # Start from "straight ahead, one waypoint spacing per step": the labels are 2 m
+        # apart along the path, so the initial error is the path's bend only. From a zero
+        # start the first L_pt gradients are ~50x the others' and Adam's second-moment
+        # estimate (beta2 = 0.999) keeps the other tasks' steps small for ~1000 steps.
+        with torch.no_grad():
+            self.to_displacement.bias.copy_(torch.tensor([initial_step_m, 0.0]))
 
     def displacements(self, queries: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """queries: (B, L, D); goal: (B, 2) [m] ego frame. Returns (B, L, 2) [m] step displacements."""
-        h0 = self.goal_embedding(goal).unsqueeze(0)  # (1, B, hidden): one layer
+        h0 = self.goal_embedding(goal / self.goal_scale_m).unsqueeze(0)  # (1, B, hidden): one layer
         out, _ = self.gru(queries, h0)  # (B, L, hidden)
         return self.to_displacement(out)  # (B, L, 2)
 

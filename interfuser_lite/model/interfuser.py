@@ -90,7 +90,7 @@ class InterFuserLite(nn.Module):
         layer_args = (D, cfg.n_heads, cfg.ffn_dim, cfg.dropout, cfg.attention_dropout)
         self.encoder = Encoder(cfg.n_encoder_layers, *layer_args)
         self.decoder = Decoder(cfg.n_decoder_layers, *layer_args)
-        self.waypoint_head = WaypointHead(D, cfg.gru_hidden)
+        self.waypoint_head = WaypointHead(D, cfg.gru_hidden, cfg.waypoint_spacing_m, cfg.goal_scale_m)
         self.density_head = DensityHead(D, cfg.density_hidden, cfg.density_channels)
         self.traffic_head = TrafficHead(D, cfg.n_traffic)
 

@@ -1,0 +1,577 @@
+"""The trainer: `python -m interfuser_lite train ...` on a CPU, one GPU, or many with torchrun.
+
+    python -m interfuser_lite train --data datasets/minitown --val datasets/minitown-val \
+        --preset lite --epochs 4 --out runs/lite
+    torchrun --nproc_per_node 2 -m interfuser_lite train ...     # same code, DDP
+
+Recipe (paper appendix C, table 6; SPEC.md section 5): AdamW with weight decay 0.05, two
+learning rates - the CNN backbones at 0.4x the transformer's (paper: 1e-4 vs 2.5e-4) -
+a linear warm-up over the first 5/35 of the steps then a cosine decay, gradient clipping
+at norm 10, the paper's loss weights (`losses.py`), augmentation (random scaling 0.9-1.1,
+colour jitter) done by the data set. Everything is seeded: the same seed gives the same
+metrics on the same machine; `--resume` continues from `last.pt` at an epoch boundary.
+
+Distributed: DistributedDataParallel only when launched by torchrun (env RANK and
+WORLD_SIZE set); gloo on CPU, nccl on GPU. A plain `python -m` run never touches the
+process group (the reference calls it unconditionally and crashes on one GPU).
+
+A run directory holds: `last.pt`, `best.pt` (lowest validation loss; full checkpoints for
+--resume), `model.pt` (the best weights and config only, what `load_pretrained` reads),
+`metrics.json` (one entry per epoch), `log.txt`, `curves.png`, `config.json`.
+
+Validation metrics, the ones a driving researcher reads:
+- waypoint_l1_m: mean over waypoints of |dx| + |dy| [m] (the L1 distance of each point);
+  waypoint_mae_m (per coordinate, the reference's nn.L1Loss) and waypoint_ade_m (L2);
+- detection precision / recall / F1: objects decoded from the predicted density map with
+  the paper's two-threshold rule (`decode.decode_density`: prob > 0.9, or a 3x3 local
+  maximum over all 8 neighbours and > 0.5) matched one-to-one, greedily by distance, to
+  the ground-truth objects within 1.5 m; ground-truth objects are the distinct actor
+  centres (cell centre + offset) of the positive cells of the target map;
+- accuracy of light (not green), stop sign and junction (logit > 0 vs label).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import random
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+from interfuser_lite import fast_mode
+from interfuser_lite.losses import total_loss
+from interfuser_lite.model import PRESETS, SENSOR_SUBSETS, InterFuserLite, ModelConfig, count_parameters
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+PRETRAINED_PATH = REPO_ROOT / "datasets" / "pretrained" / "interfuser_lite.pt"
+PRETRAINED_COMMAND = (
+    "python -m interfuser_lite train --data datasets/minitown --val datasets/minitown-val "
+    "--preset lite --out runs/lite  (then copy runs/lite/model.pt to {path}; see "
+    "datasets/pretrained/README.md)"
+)
+CHECKPOINT_FORMAT = "interfuser_lite/checkpoint-v1"
+MATCH_RADIUS_M = 1.5  # a detection matches a ground-truth object within this distance
+WARMUP_FRACTION = 5 / 35  # paper: 5 warm-up epochs of 35
+MIN_LR_FRACTION = 0.01  # the cosine decays to 1% of the initial learning rate
+INPUT_KEYS = ("front", "left", "right", "focus", "lidar", "goal")
+TARGET_KEYS = ("waypoints", "density", "traffic")
+
+
+@dataclass
+class TrainConfig:
+    """Arguments of a training run (the CLI flags, one to one)."""
+
+    data: str | None = None  # training set root (a MinitownDataset directory)
+    val: str | None = None  # validation set root (held-out town and weathers)
+    preset: str = "lite"  # ModelConfig preset, see model.PRESETS
+    epochs: int = 4  # passes over the training set
+    out: str = "runs/lite"  # run directory
+    resume: bool = False  # continue from out/last.pt
+    batch_size: int = 32  # per process
+    lr: float = 1e-3  # transformer learning rate (the backbones get backbone_lr_ratio of it)
+    backbone_lr_ratio: float = 0.4  # paper: 1e-4 / 2.5e-4
+    weight_decay: float = 0.05  # paper table 6
+    grad_clip: float = 10.0  # max gradient norm, paper table 6
+    max_steps: int | None = None  # stop after this many optimizer steps (all epochs together)
+    workers: int = 2  # DataLoader worker processes
+    seed: int = 0
+    device: str = "auto"  # "auto" (cuda if available), "cpu", "cuda"
+    augment: bool = True  # random scaling and colour jitter in the training set
+    log_every: int = 25  # steps between training-loss log points
+    model_overrides: dict = field(default_factory=dict)  # ModelConfig fields (ablations)
+
+
+# ----------------------------------------------------------------------------- distributed
+def setup_distributed(device_pref: str = "auto") -> tuple[int, int, int, torch.device]:
+    """(rank, world_size, local_rank, device). Initialises a process group only under torchrun."""
+    use_cuda = torch.cuda.is_available() and device_pref != "cpu"
+    if device_pref == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda but no CUDA device is visible; use --device cpu")
+    distributed = int(os.environ.get("RANK", -1)) != -1 and int(os.environ.get("WORLD_SIZE", 1)) > 1
+    if not distributed:
+        return 0, 1, 0, torch.device("cuda" if use_cuda else "cpu")
+    import torch.distributed as dist
+
+    rank, world = int(os.environ["RANK"]), int(os.environ["WORLD_SIZE"])
+    local_rank = int(os.environ.get("LOCAL_RANK", 0))
+    if use_cuda:
+        torch.cuda.set_device(local_rank)
+        device = torch.device("cuda", local_rank)
+    else:
+        device = torch.device("cpu")
+        # share the machine's cores instead of every process grabbing all of them
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // int(os.environ.get("LOCAL_WORLD_SIZE", world))))
+    dist.init_process_group(backend="nccl" if use_cuda else "gloo")
+    return rank, world, local_rank, device
+
+
+def is_distributed() -> bool:
+    import torch.distributed as dist
+
+    return dist.is_available() and dist.is_initialized()
+
+
+# ----------------------------------------------------------------------------- optimisation
+def parameter_groups(model: InterFuserLite, lr: float, backbone_lr_ratio: float, weight_decay: float) -> list[dict]:
+    """AdamW groups: backbone vs transformer learning rate, x decay vs no decay.
+
+    Weight decay applies to weight matrices and kernels (dim >= 2) but not to biases,
+    norm parameters and the 1-D embeddings (the usual AdamW practice, as in nanoGPT).
+    """
+    groups: dict[tuple[bool, bool], list] = {}
+    for name, p in model.named_parameters():
+        if not p.requires_grad:
+            continue
+        backbone = name.startswith(("camera_backbone.", "lidar_backbone."))
+        decay = p.dim() >= 2 and "embedding" not in name and "query_position" not in name
+        groups.setdefault((backbone, decay), []).append(p)
+    out = []
+    for (backbone, decay), params in sorted(groups.items()):
+        base = lr * (backbone_lr_ratio if backbone else 1.0)
+        out.append({"params": params, "lr": base, "base_lr": base,
+                    "weight_decay": weight_decay if decay else 0.0,
+                    "name": ("backbone" if backbone else "transformer") + ("" if decay else "_no_decay")})
+    return out
+
+
+def lr_factor(step: int, total_steps: int, warmup_steps: int) -> float:
+    """Learning-rate multiplier at optimizer step `step` (0-based): linear warm-up, then cosine."""
+    if step < warmup_steps:
+        return (step + 1) / warmup_steps
+    progress = min(1.0, (step - warmup_steps) / max(1, total_steps - warmup_steps))
+    return MIN_LR_FRACTION + (1 - MIN_LR_FRACTION) * 0.5 * (1 + math.cos(math.pi * progress))
+
+
+def to_device(batch: dict, device: torch.device) -> dict:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items() if torch.is_tensor(v)}
+
+
+def train_step(model: nn.Module, batch: dict, optimizer: torch.optim.Optimizer, grad_clip: float) -> dict[str, float]:
+    """One optimizer step on one batch (already on the device). Returns the loss parts and grad norm."""
+    pred = model({k: batch[k] for k in INPUT_KEYS if k in batch})
+    loss, parts = total_loss(pred, {k: batch[k] for k in TARGET_KEYS})
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    parts["grad_norm"] = float(torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip))
+    optimizer.step()
+    return parts
+
+
+# ----------------------------------------------------------------------------- metrics
+def target_objects(density_si: np.ndarray, tol_m: float = 0.3) -> np.ndarray:
+    """Ground-truth object centres (M, 2) [m] ego frame from a target map (20, 20, 7) in SI units.
+
+    Every positive cell stores its actor's centre as cell centre + offset; cells of one
+    actor agree to float precision, so centres closer than tol_m are one object.
+    """
+    from interfuser_lite.labels import cell_centres
+
+    pos = density_si[..., 0] > 0
+    centres = cell_centres()[pos] + density_si[pos][:, 1:3]  # (K, 2)
+    objects: list[np.ndarray] = []
+    for c in centres:
+        if not any(np.hypot(*(c - o)) < tol_m for o in objects):
+            objects.append(c)
+    return np.array(objects).reshape(-1, 2)
+
+
+def match_count(pred_xy: np.ndarray, true_xy: np.ndarray, radius_m: float = MATCH_RADIUS_M) -> int:
+    """Number of one-to-one matches within radius_m, greedily closest pair first."""
+    if len(pred_xy) == 0 or len(true_xy) == 0:
+        return 0
+    dist = np.linalg.norm(pred_xy[:, None, :] - true_xy[None, :, :], axis=-1)  # (N, M)
+    used_p, used_t, matches = set(), set(), 0
+    for flat in np.argsort(dist, axis=None, kind="stable"):
+        i, j = divmod(int(flat), dist.shape[1])
+        if dist[i, j] > radius_m:
+            break
+        if i not in used_p and j not in used_t:
+            used_p.add(i)
+            used_t.add(j)
+            matches += 1
+    return matches
+
+
+@torch.no_grad()
+def evaluate(model: nn.Module, loader, device: torch.device, progress: bool = True) -> dict[str, float]:
+    """Validation loss parts and driving metrics (module docstring) over a whole loader."""
+    from tqdm.auto import tqdm
+
+    from interfuser_lite.decode import decode_density
+    from interfuser_lite.labels import denormalize_density
+
+    was_training = model.training
+    model.eval()
+    sums: dict[str, float] = {}
+    n = 0
+    tp = n_pred = n_true = 0
+    traffic_correct = np.zeros(3)
+    for batch in tqdm(loader, desc="validate", leave=False, disable=not progress):
+        batch = to_device(batch, device)
+        pred = model({k: batch[k] for k in INPUT_KEYS if k in batch})
+        _, parts = total_loss(pred, {k: batch[k] for k in TARGET_KEYS})
+        B = batch["waypoints"].shape[0]
+        err = (pred["waypoints"] - batch["waypoints"]).abs()  # (B, L, 2) [m]
+        parts["waypoint_l1_m"] = float(err.sum(-1).mean())
+        parts["waypoint_mae_m"] = float(err.mean())
+        parts["waypoint_ade_m"] = float((pred["waypoints"] - batch["waypoints"]).norm(dim=-1).mean())
+        for k, v in parts.items():
+            sums[k] = sums.get(k, 0.0) + v * B
+        n += B
+        traffic_correct += ((pred["traffic"] > 0).float() == batch["traffic"]).float().sum(0).cpu().numpy()
+        pred_si = denormalize_density(pred["density"].float()).cpu().numpy()
+        true_si = denormalize_density(batch["density"].float()).cpu().numpy()
+        for b in range(B):
+            det = decode_density(pred_si[b])
+            truth = target_objects(true_si[b])
+            tp += match_count(det.xy, truth)
+            n_pred += len(det)
+            n_true += len(truth)
+    model.train(was_training)
+    if n == 0:
+        raise ValueError("the validation set is empty")
+    metrics = {k: v / n for k, v in sums.items()}
+    precision = tp / n_pred if n_pred else 0.0
+    recall = tp / n_true if n_true else 0.0
+    metrics.update(
+        detection_precision=precision,
+        detection_recall=recall,
+        detection_f1=2 * precision * recall / (precision + recall) if precision + recall else 0.0,
+        detections=n_pred,
+        objects=n_true,
+        light_accuracy=traffic_correct[0] / n,
+        stop_accuracy=traffic_correct[1] / n,
+        junction_accuracy=traffic_correct[2] / n,
+        frames=n,
+    )
+    return {k: float(v) for k, v in metrics.items()}
+
+
+# ----------------------------------------------------------------------------- files
+def atomic_save(obj, path: Path) -> None:
+    """torch.save to path.tmp, then os.replace (a crash never leaves a half-written file)."""
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def atomic_write_text(text: str, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def plot_curves(history: dict, path: Path) -> None:
+    """Training loss per log interval, validation loss and metrics per epoch -> PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    steps = [r["step"] for r in history["train"]]
+    ax = axes[0]
+    for key, label in (("total", "total"), ("pt", "L_pt"), ("map", "L_map"), ("tf", "L_tf")):
+        ax.plot(steps, [r[key] for r in history["train"]], label=f"train {label}")
+    val = history["val"]
+    if val:
+        ax.plot([r["step"] for r in val], [r["total"] for r in val], "ko-", label="val total")
+    ax.set_yscale("log")
+    ax.set_xlabel("optimizer step")
+    ax.set_title("loss (paper weights: 0.4 L_pt + 0.4 L_map + L_tf)")
+    ax.legend(fontsize=8)
+    if val:
+        ep = [r["epoch"] for r in val]
+        axes[1].plot(ep, [r["waypoint_l1_m"] for r in val], "o-", label="waypoint L1 [m]")
+        axes[1].plot(ep, [r["waypoint_ade_m"] for r in val], "s-", label="waypoint L2 (ADE) [m]")
+        axes[1].axhline(0.5, color="grey", ls="--", lw=1)
+        axes[1].set_xlabel("epoch")
+        axes[1].set_title("validation waypoint error")
+        axes[1].legend(fontsize=8)
+        for key in ("detection_f1", "detection_precision", "detection_recall",
+                    "light_accuracy", "stop_accuracy", "junction_accuracy"):
+            axes[2].plot(ep, [r[key] for r in val], "o-", label=key)
+        axes[2].set_ylim(0, 1.02)
+        axes[2].set_xlabel("epoch")
+        axes[2].set_title("validation detection and traffic")
+        axes[2].legend(fontsize=8)
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".tmp")
+    fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+# ----------------------------------------------------------------------------- the loop
+def model_config_for(cfg: TrainConfig) -> ModelConfig:
+    if cfg.preset not in PRESETS:
+        raise ValueError(f"unknown preset {cfg.preset!r}; choose one of {sorted(PRESETS)}")
+    return PRESETS[cfg.preset].replace(**cfg.model_overrides)
+
+
+def open_dataset(root: str, augment: bool):
+    """MinitownDataset(root, augment=...) - imported here so the trainer imports without data.py."""
+    if not Path(root, "manifest.json").exists():
+        raise FileNotFoundError(
+            f"no data set at {root} (missing {root}/manifest.json); generate one with "
+            "`make data` or `python -m interfuser_lite generate ...`"
+        )
+    from interfuser_lite.data import MinitownDataset
+
+    return MinitownDataset(root, augment=augment)
+
+
+def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
+    """Run (or resume) a training run. Datasets default to MinitownDataset(cfg.data / cfg.val).
+
+    Returns {"best": best validation metrics (or None), "last": last epoch's, "out": run dir}.
+    """
+    from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
+    from tqdm.auto import tqdm
+
+    rank, world, local_rank, device = setup_distributed(cfg.device)
+    main_process = rank == 0
+    try:
+        random.seed(cfg.seed)
+        np.random.seed(cfg.seed)
+        torch.manual_seed(cfg.seed)
+        out = Path(cfg.out)
+        if main_process:
+            out.mkdir(parents=True, exist_ok=True)
+        if train_set is None:
+            if cfg.data is None:
+                raise ValueError("no training data: pass --data DIR")
+            train_set = open_dataset(cfg.data, augment=cfg.augment)
+        if val_set is None and cfg.val is not None:
+            val_set = open_dataset(cfg.val, augment=False)
+        if len(train_set) < cfg.batch_size * world:
+            raise ValueError(f"training set has {len(train_set)} frames, fewer than one batch "
+                             f"({cfg.batch_size} x {world} processes); lower --batch-size")
+
+        mcfg = model_config_for(cfg)
+        model = InterFuserLite(mcfg).to(device)
+        optimizer = torch.optim.AdamW(parameter_groups(model, cfg.lr, cfg.backbone_lr_ratio, cfg.weight_decay))
+        history = {"train": [], "val": []}
+        start_epoch, step, best = 0, 0, None
+        last_path = out / "last.pt"
+        if cfg.resume:
+            if not last_path.exists():
+                raise FileNotFoundError(f"--resume: no checkpoint at {last_path}; start without --resume")
+            ckpt = torch.load(last_path, map_location=device, weights_only=True)
+            if ModelConfig.from_dict(ckpt["config"]) != mcfg:
+                raise ValueError(f"--resume: {last_path} was trained with another model config; "
+                                 "use the same --preset and ablation flags, or a new --out")
+            model.load_state_dict(ckpt["model"])
+            optimizer.load_state_dict(ckpt["optimizer"])
+            start_epoch, step, best, history = ckpt["epoch"], ckpt["step"], ckpt["best"], ckpt["history"]
+            torch.set_rng_state(ckpt["torch_rng"])
+
+        raw_model = model
+        if world > 1:
+            from torch.nn.parallel import DistributedDataParallel as DDP
+
+            model = DDP(model, device_ids=[local_rank] if device.type == "cuda" else None)
+
+        generator = torch.Generator()
+        if world > 1:
+            sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True,
+                                         seed=cfg.seed, drop_last=True)
+        else:
+            sampler = RandomSampler(train_set, generator=generator)
+        pin = device.type == "cuda"
+        loader = DataLoader(train_set, batch_size=cfg.batch_size, sampler=sampler, drop_last=True,
+                            num_workers=cfg.workers, generator=generator, pin_memory=pin,
+                            persistent_workers=False)
+        val_loader = None
+        if val_set is not None and main_process:
+            val_loader = DataLoader(val_set, batch_size=cfg.batch_size, shuffle=False,
+                                    num_workers=cfg.workers, pin_memory=pin)
+        steps_per_epoch = len(loader)
+        total_steps = cfg.epochs * steps_per_epoch
+        if cfg.max_steps is not None:
+            total_steps = min(total_steps, cfg.max_steps)
+        warmup_steps = max(1, int(WARMUP_FRACTION * total_steps))
+
+        if main_process:
+            atomic_write_text(json.dumps({"train": asdict(cfg), "model": mcfg.to_dict(),
+                                          "parameters": count_parameters(raw_model), "world_size": world,
+                                          "device": str(device)}, indent=2), out / "config.json")
+            log(out, f"{'resume' if cfg.resume else 'start'}: preset {cfg.preset}, "
+                     f"{count_parameters(raw_model):,} parameters, {len(train_set)} training frames, "
+                     f"{steps_per_epoch} steps/epoch x {cfg.epochs} epochs = {total_steps} steps "
+                     f"(warm-up {warmup_steps}), {world} process(es) on {device}")
+
+        t_start = time.time()
+        last_metrics = None
+        for epoch in range(start_epoch, cfg.epochs):
+            if step >= total_steps:
+                break
+            generator.manual_seed(cfg.seed * 100_003 + epoch)  # order and augmentation depend on (seed, epoch)
+            if world > 1:
+                sampler.set_epoch(epoch)
+            model.train()
+            acc: dict[str, float] = {}
+            n_acc = 0
+            bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not main_process,
+                       mininterval=5.0, dynamic_ncols=True)
+            for batch in bar:
+                factor = lr_factor(step, total_steps, warmup_steps)
+                for g in optimizer.param_groups:
+                    g["lr"] = g["base_lr"] * factor
+                parts = train_step(model, to_device(batch, device), optimizer, cfg.grad_clip)
+                step += 1
+                for k, v in parts.items():
+                    acc[k] = acc.get(k, 0.0) + v
+                n_acc += 1
+                if step % cfg.log_every == 0 or step == total_steps:
+                    row = {k: v / n_acc for k, v in acc.items()}
+                    row.update(step=step, epoch=epoch + 1, lr=optimizer.param_groups[-1]["lr"],
+                               time_s=time.time() - t_start)
+                    history["train"].append(row)
+                    bar.set_postfix(loss=f"{row['total']:.3f}", pt=f"{row['pt']:.2f}", map=f"{row['map']:.3f}")
+                    acc, n_acc = {}, 0
+                if step >= total_steps:
+                    break
+            bar.close()
+
+            if main_process:
+                entry = {"epoch": epoch + 1, "step": step, "time_s": time.time() - t_start}
+                if val_loader is not None:
+                    entry.update(evaluate(raw_model, val_loader, device))
+                    history["val"].append(entry)
+                last_metrics = entry
+                improved = val_loader is not None and (best is None or entry["total"] < best["total"])
+                if improved or val_loader is None:
+                    best = entry
+                ckpt = {"format": CHECKPOINT_FORMAT, "config": mcfg.to_dict(), "model": raw_model.state_dict(),
+                        "optimizer": optimizer.state_dict(), "epoch": epoch + 1, "step": step, "best": best,
+                        "history": history, "train_config": json.loads(json.dumps(asdict(cfg))),
+                        "torch_rng": torch.get_rng_state()}
+                atomic_save(ckpt, last_path)
+                if improved or val_loader is None:
+                    atomic_save(ckpt, out / "best.pt")
+                    atomic_save({"format": CHECKPOINT_FORMAT, "config": mcfg.to_dict(),
+                                 "model": raw_model.state_dict(), "metrics": entry}, out / "model.pt")
+                atomic_write_text(json.dumps(history["val"] or [entry], indent=2), out / "metrics.json")
+                if history["train"]:
+                    plot_curves(history, out / "curves.png")
+                log(out, "epoch " + " ".join(f"{k}={_fmt(v)}" for k, v in entry.items()))
+            if world > 1:
+                import torch.distributed as dist
+
+                dist.barrier()
+        if main_process:
+            log(out, f"done: {step} steps in {time.time() - t_start:.0f} s; best epoch "
+                     f"{best['epoch'] if best else None}; run directory {out}")
+        return {"best": best, "last": last_metrics, "out": str(out), "steps": step}
+    finally:
+        if is_distributed():
+            import torch.distributed as dist
+
+            dist.destroy_process_group()
+
+
+def _fmt(v) -> str:
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def log(out: Path, line: str) -> None:
+    """Print a line and append it to out/log.txt (the run's human-readable log)."""
+    line = time.strftime("%Y-%m-%d %H:%M:%S ") + line
+    print(line, flush=True)
+    with open(out / "log.txt", "a") as f:
+        f.write(line + "\n")
+
+
+# ----------------------------------------------------------------------------- loading
+def load_pretrained(path: str | os.PathLike | None = None, map_location: str = "cpu") -> InterFuserLite:
+    """Load an InterFuserLite checkpoint (default: datasets/pretrained/interfuser_lite.pt), in eval mode.
+
+    Accepts the committed pretrained file or any run's model.pt / best.pt / last.pt; reads
+    with weights_only=True, rebuilds the model from the stored config (which must be a
+    valid ModelConfig) and loads the weights strictly (every key and shape must match).
+    """
+    path = Path(path) if path is not None else PRETRAINED_PATH
+    if not path.exists():
+        raise FileNotFoundError(f"no checkpoint at {path}; produce it with: "
+                                + PRETRAINED_COMMAND.format(path=PRETRAINED_PATH))
+    ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    if not isinstance(ckpt, dict) or "config" not in ckpt or "model" not in ckpt:
+        raise ValueError(f"{path} is not an interfuser_lite checkpoint (needs 'config' and 'model' entries)")
+    cfg = ModelConfig.from_dict(ckpt["config"])
+    model = InterFuserLite(cfg)
+    state = {k: (v.float() if v.is_floating_point() else v) for k, v in ckpt["model"].items()}
+    try:
+        model.load_state_dict(state, strict=True)
+    except RuntimeError as err:
+        raise ValueError(f"{path}: weights do not match its stored ModelConfig: {err}") from err
+    model.metrics = ckpt.get("metrics")  # validation metrics stored with the pretrained file
+    return model.eval()
+
+
+# ----------------------------------------------------------------------------- CLI
+def add_commands(subparsers) -> None:
+    """Register `train` on the package CLI."""
+    p = subparsers.add_parser("train", help="train InterFuserLite (CPU, GPU or torchrun)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    d = TrainConfig()
+    p.add_argument("--data", required=True, help="training set directory (with manifest.json)")
+    p.add_argument("--val", default=None, help="validation set directory")
+    p.add_argument("--preset", default=d.preset, choices=sorted(PRESETS))
+    p.add_argument("--epochs", type=int, default=d.epochs)
+    p.add_argument("--out", default=d.out, help="run directory")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--batch-size", type=int, default=d.batch_size, help="per process")
+    p.add_argument("--lr", type=float, default=d.lr, help="transformer learning rate")
+    p.add_argument("--max-steps", type=int, default=None, help="stop after this many steps")
+    p.add_argument("--workers", type=int, default=d.workers, help="DataLoader workers")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--device", default=d.device, choices=("auto", "cpu", "cuda"))
+    p.add_argument("--no-augment", action="store_true", help="turn off scaling and colour jitter")
+    p.add_argument("--log-every", type=int, default=d.log_every)
+    g = p.add_argument_group("ablations (paper tables 3 and 4)")
+    g.add_argument("--sensors", default=None, choices=sorted(SENSOR_SUBSETS), help="sensor subset")
+    g.add_argument("--no-sensor-embedding", action="store_true")
+    g.add_argument("--no-position-encoding", action="store_true")
+    g.add_argument("--concat-views", action="store_true")
+    g.add_argument("--view-mask", action="store_true")
+    p.set_defaults(func=_run_cli)
+
+
+def _run_cli(args: argparse.Namespace) -> int:
+    overrides = {}
+    if args.sensors:
+        overrides["sensors"] = SENSOR_SUBSETS[args.sensors]
+    if args.no_sensor_embedding:
+        overrides["use_sensor_embedding"] = False
+    if args.no_position_encoding:
+        overrides["use_position_encoding"] = False
+    if args.concat_views:
+        overrides["concat_views"] = True
+    if args.view_mask:
+        overrides["view_mask"] = True
+    max_steps = args.max_steps
+    if fast_mode() and max_steps is None:
+        max_steps = 5  # CI: a smoke run
+    cfg = TrainConfig(data=args.data, val=args.val, preset=args.preset, epochs=args.epochs, out=args.out,
+                      resume=args.resume, batch_size=args.batch_size, lr=args.lr, max_steps=max_steps,
+                      workers=args.workers, seed=args.seed, device=args.device, augment=not args.no_augment,
+                      log_every=args.log_every, model_overrides=overrides)
+    result = train(cfg)
+    if result["best"] is not None and int(os.environ.get("RANK", 0)) == 0:
+        keys = ("waypoint_l1_m", "detection_f1", "light_accuracy", "stop_accuracy", "junction_accuracy")
+        print(json.dumps({k: result["best"][k] for k in keys if k in result["best"]}))
+    return 0
+
+
+if __name__ == "__main__":
+    from interfuser_lite.__main__ import main
+
+    sys.exit(main(["train", *sys.argv[1:]]))

@@ -1,0 +1,281 @@
+"""The trainer: optimiser groups, schedule, overfitting, metrics, checkpoints, resume, torchrun."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from interfuser_lite import train as T
+from interfuser_lite.labels import cell_centres, normalize_density
+from interfuser_lite.model import PRESETS, InterFuserLite
+
+torch.set_num_threads(1)
+REPO = Path(__file__).resolve().parents[1]
+
+# Narrow but with the real token grids; a step of batch 8 takes a few milliseconds.
+TINY_OVERRIDES = dict(d_model=32, n_heads=2, ffn_dim=64, density_hidden=32, lite_widths=(8, 16, 24),
+                      lite_stem=8, n_encoder_layers=1, n_decoder_layers=1)
+TINY = PRESETS["lite"].replace(**TINY_OVERRIDES)
+
+SYNTHETIC_SOURCE = '''
+import numpy as np
+import torch
+from interfuser_lite.labels import cell_centres, normalize_density
+
+
+class SyntheticDataset(torch.utils.data.Dataset):
+    """Frames with the data set's keys and shapes; targets are a function of the inputs.
+
+    Labels are learnable from the inputs: one object drawn as a bright box in the LiDAR
+    BEV, the traffic bits added to the front image's channels, the path bending towards
+    the goal.
+    """
+
+    def __init__(self, n, seed=0):
+        self.n, self.seed = n, seed
+
+    def __len__(self):
+        return self.n
+
+    def __getitem__(self, i):
+        g = torch.Generator().manual_seed(self.seed * 10_000 + i)
+        r = np.random.default_rng(self.seed * 10_000 + i)
+        traffic = (r.random(3) < [0.5, 0.2, 0.3]).astype(np.float32)
+        item = {"front": torch.randn(3, 112, 112, generator=g) * 0.5 + torch.tensor(traffic)[:, None, None]}
+        for v in ("left", "right", "focus"):
+            item[v] = torch.randn(3, 64, 64, generator=g)
+        # one object; the LiDAR BEV (0.25 m cells, row 0 = 28 m ahead, column 0 = 14 m left) shows it
+        ci, cj = int(r.integers(2, 15)), int(r.integers(2, 18))
+        centre = cell_centres()[ci, cj] + r.uniform(-0.4, 0.4, 2)  # ego frame (x fwd, y left) [m]
+        lidar = torch.rand(3, 112, 112, generator=g) * 0.1
+        row, col = int((28 - centre[0]) / 0.25), int((14 - centre[1]) / 0.25)
+        lidar[:, max(0, row - 8) : row + 8, max(0, col - 4) : col + 4] = 1.0
+        item["lidar"] = lidar
+        dens = np.zeros((20, 20, 7), np.float32)
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                cc = cell_centres()[ci + di, cj + dj]
+                d = np.hypot(*(centre - cc))
+                dens[ci + di, cj + dj] = [np.sqrt(0.5 / max(0.5, d)), *(centre - cc), 0.3, 2.2, 0.9, 4.0]
+        item["density"] = torch.from_numpy(normalize_density(dens))
+        item["goal"] = torch.tensor([30.0, r.uniform(-10, 10)], dtype=torch.float32)
+        s = 2.0 * np.arange(1, 11)  # a path curving towards the goal
+        item["waypoints"] = torch.tensor(np.stack([s, item["goal"][1].item() / 900 * s**2], -1), dtype=torch.float32)
+        item["traffic"] = torch.from_numpy(traffic)
+        item["speed"] = torch.tensor(float(r.uniform(0, 6)))
+        return item
+'''
+exec(SYNTHETIC_SOURCE)  # the same class the torchrun subprocess test imports from a file
+
+
+def tiny_config(tmp_path: Path, **kw) -> T.TrainConfig:
+    base = dict(out=str(tmp_path / "run"), epochs=1, batch_size=4, workers=0, log_every=2, lr=2e-3,
+                model_overrides=dict(TINY_OVERRIDES), device="cpu")
+    base.update(kw)
+    return T.TrainConfig(**base)
+
+
+def test_parameter_groups_give_backbones_0_4x_the_lr():
+    model = InterFuserLite(TINY)
+    groups = T.parameter_groups(model, lr=1e-3, backbone_lr_ratio=0.4, weight_decay=0.05)
+    by_name = {g["name"]: g for g in groups}
+    assert by_name["backbone"]["lr"] == pytest.approx(4e-4)
+    assert by_name["transformer"]["lr"] == pytest.approx(1e-3)
+    assert by_name["transformer"]["weight_decay"] == 0.05 and by_name["transformer_no_decay"]["weight_decay"] == 0
+    n = sum(p.numel() for g in groups for p in g["params"])
+    assert n == sum(p.numel() for p in model.parameters())  # every parameter exactly once
+    backbone_ids = {id(p) for g in groups if g["name"].startswith("backbone") for p in g["params"]}
+    assert backbone_ids == {id(p) for m in (model.camera_backbone, model.lidar_backbone) for p in m.parameters()}
+
+
+def test_lr_schedule_warms_up_linearly_then_decays_by_cosine():
+    total, warm = 100, 10
+    f = [T.lr_factor(s, total, warm) for s in range(total)]
+    assert f[0] == pytest.approx(0.1) and f[9] == pytest.approx(1.0)
+    assert all(a < b for a, b in zip(f[:10], f[1:10]))
+    assert all(a >= b for a, b in zip(f[10:], f[11:]))
+    assert f[-1] < 0.02 and T.lr_factor(total, total, warm) == pytest.approx(T.MIN_LR_FRACTION)
+
+
+def test_batch_of_8_overfits_to_near_zero_loss():
+    torch.manual_seed(0)
+    data = SyntheticDataset(8)
+    batch = torch.utils.data.default_collate([data[i] for i in range(8)])
+    model = InterFuserLite(TINY)
+    optimizer = torch.optim.AdamW(T.parameter_groups(model, 1e-2, 0.4, 0.0))
+    steps = 250  # ~20 s of CPU: per-step overhead, not image size, dominates at this width
+    for step in range(steps):
+        for g in optimizer.param_groups:  # the trainer's schedule: warm-up, cosine
+            g["lr"] = g["base_lr"] * T.lr_factor(step, steps, 10)
+        parts = T.train_step(model, batch, optimizer, grad_clip=10.0)
+        if step == 0:
+            first = parts
+    print(f"overfit: loss {first['total']:.3f} -> {parts['total']:.4f}", parts)
+    assert parts["total"] < 0.08 * first["total"] and parts["total"] < 0.2
+    assert parts["pt"] < 0.05  # [m] mean |error| per coordinate
+    assert parts["tf"] < 0.01
+    assert parts["meta"] < 0.1 * first["meta"]
+    assert parts["prob"] < 0.75 * first["prob"]  # the density map starts to localise the objects
+
+
+def test_target_objects_and_matching():
+    dens = np.zeros((20, 20, 7), np.float32)
+    centre = np.array([5.2, -1.3])  # ego frame: 5.2 m ahead, 1.3 m right
+    for i, j in [(12, 10), (12, 11), (13, 10)]:
+        dens[i, j, 0] = 1.0
+        dens[i, j, 1:3] = centre - cell_centres()[i, j]
+    dens[0, 0, 0] = 0.7
+    dens[0, 0, 1:3] = [0.2, 0.1]
+    objs = T.target_objects(dens)
+    assert objs.shape == (2, 2)
+    assert np.allclose(sorted(objs.tolist()), sorted([centre.tolist(), (cell_centres()[0, 0] + [0.2, 0.1]).tolist()]))
+    pred = np.array([[5.0, -1.0], [5.5, -1.5], [10.0, 9.0]])
+    assert T.match_count(pred, objs) == 1  # two near the same object: one match, one false positive
+    assert T.match_count(pred, objs, radius_m=8.0) == 2  # (10, 9) now reaches (17.7, 9.6)
+    assert T.match_count(np.zeros((0, 2)), objs) == 0
+
+
+def test_evaluate_reports_driving_metrics():
+    model = InterFuserLite(TINY)
+    loader = torch.utils.data.DataLoader(SyntheticDataset(6), batch_size=3)
+    m = T.evaluate(model, loader, torch.device("cpu"), progress=False)
+    for key in ("total", "waypoint_l1_m", "waypoint_mae_m", "waypoint_ade_m", "detection_precision",
+                "detection_recall", "detection_f1", "light_accuracy", "stop_accuracy", "junction_accuracy"):
+        assert key in m and np.isfinite(m[key])
+    assert m["objects"] == 6 and m["frames"] == 6
+    assert 0 <= m["light_accuracy"] <= 1
+    assert m["waypoint_mae_m"] <= m["waypoint_l1_m"] <= 2 * m["waypoint_mae_m"] + 1e-6
+
+
+def test_train_writes_run_dir_and_checkpoint_round_trip(tmp_path):
+    cfg = tiny_config(tmp_path, max_steps=4)
+    result = T.train(cfg, train_set=SyntheticDataset(16), val_set=SyntheticDataset(4, seed=1))
+    out = Path(result["out"])
+    for name in ("last.pt", "best.pt", "model.pt", "metrics.json", "log.txt", "curves.png", "config.json"):
+        assert (out / name).exists(), name
+    assert not list(out.glob("*.tmp"))
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics[0]["step"] == 4 and "detection_f1" in metrics[0]
+    assert (out / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # round trip: the loaded model predicts what the saved metrics say
+    model = T.load_pretrained(out / "model.pt")
+    assert not model.training and model.cfg == PRESETS["lite"].replace(**TINY_OVERRIDES)
+    loader = torch.utils.data.DataLoader(SyntheticDataset(4, seed=1), batch_size=4)
+    again = T.evaluate(model, loader, torch.device("cpu"), progress=False)
+    assert again["total"] == pytest.approx(metrics[0]["total"], rel=1e-5)
+    ckpt = torch.load(out / "last.pt", weights_only=True)
+    for k, v in model.state_dict().items():
+        torch.testing.assert_close(v, ckpt["model"][k])
+
+
+def test_same_seed_same_metrics_and_resume_continues(tmp_path):
+    # two epochs straight vs one epoch then --resume: the first epochs agree (same seed, same
+    # metrics) and the resumed run ends with the same weights
+    straight = T.train(tiny_config(tmp_path / "c", epochs=2), SyntheticDataset(8), SyntheticDataset(4, seed=1))
+    T.train(tiny_config(tmp_path / "d", epochs=1), SyntheticDataset(8), SyntheticDataset(4, seed=1))
+    first = json.loads((tmp_path / "d" / "run" / "metrics.json").read_text())
+    both = json.loads((tmp_path / "c" / "run" / "metrics.json").read_text())
+    assert first[0] == {**both[0], "time_s": first[0]["time_s"]}
+    resumed = T.train(tiny_config(tmp_path / "d", epochs=2, resume=True), SyntheticDataset(8), SyntheticDataset(4, seed=1))
+    assert resumed["steps"] == straight["steps"] == 4
+    sa = torch.load(tmp_path / "c" / "run" / "last.pt", weights_only=True)["model"]
+    sb = torch.load(tmp_path / "d" / "run" / "last.pt", weights_only=True)["model"]
+    for k in sa:
+        torch.testing.assert_close(sa[k], sb[k], rtol=1e-5, atol=1e-6)
+    log = (tmp_path / "d" / "run" / "log.txt").read_text()
+    assert "resume" in log
+    assert len(json.loads((tmp_path / "d" / "run" / "metrics.json").read_text())) == 2
+
+
+def test_resume_without_checkpoint_and_bad_inputs_are_clear(tmp_path):
+    with pytest.raises(FileNotFoundError, match="last.pt"):
+        T.train(tiny_config(tmp_path, resume=True), SyntheticDataset(8))
+    with pytest.raises(ValueError, match="preset"):
+        T.train(tiny_config(tmp_path, preset="huge"), SyntheticDataset(8))
+    with pytest.raises(FileNotFoundError, match="manifest.json"):
+        T.train(tiny_config(tmp_path, data=str(tmp_path / "nothing")))
+    with pytest.raises(ValueError, match="batch"):
+        T.train(tiny_config(tmp_path, batch_size=32), SyntheticDataset(8))
+
+
+def test_load_pretrained_missing_file_names_path_and_command(tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"nope\.pt.*interfuser_lite train"):
+        T.load_pretrained(tmp_path / "nope.pt")
+    torch.save({"model": {}}, tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match="config"):
+        T.load_pretrained(tmp_path / "bad.pt")
+    # a config that does not fit the weights
+    state = InterFuserLite(TINY).state_dict()
+    torch.save({"config": PRESETS["lite"].to_dict(), "model": state}, tmp_path / "mismatch.pt")
+    with pytest.raises(ValueError, match="do not match"):
+        T.load_pretrained(tmp_path / "mismatch.pt")
+
+
+def test_cli_registers_train_command():
+    from interfuser_lite.__main__ import build_parser
+
+    args = build_parser().parse_args(["train", "--data", "d", "--val", "v", "--epochs", "2", "--out", "runs/x",
+                                      "--resume", "--batch-size", "8", "--lr", "1e-4", "--max-steps", "7",
+                                      "--workers", "0", "--view-mask", "--sensors", "F+LR"])
+    assert args.func is T._run_cli and args.epochs == 2 and args.max_steps == 7 and args.view_mask
+
+
+def test_cli_reports_missing_data_in_one_line():
+    proc = subprocess.run([sys.executable, "-m", "interfuser_lite", "train", "--data", "/nonexistent/set"],
+                          capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert proc.returncode == 2
+    assert "manifest.json" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_torchrun_two_cpu_processes(tmp_path):
+    """DDP with gloo: two processes train a few steps and rank 0 writes the run directory."""
+    script = tmp_path / "ddp_run.py"
+    script.write_text(SYNTHETIC_SOURCE + textwrap.dedent(f"""
+        import json, sys
+        import torch
+        import torch.distributed as dist
+        from interfuser_lite import train as T
+        cfg = T.TrainConfig(out={str(tmp_path / 'run')!r}, epochs=1, batch_size=2, workers=0, log_every=1,
+                            max_steps=3, device="cpu", model_overrides={TINY_OVERRIDES!r})
+        seen = []
+        orig = T.train_step
+        def spy(model, batch, opt, clip):
+            seen.append(type(model).__name__)
+            return orig(model, batch, opt, clip)
+        T.train_step = spy
+        result = T.train(cfg, SyntheticDataset(16), SyntheticDataset(2, seed=1))
+        print("RESULT", json.dumps({{"steps": result["steps"], "model": seen[0]}}))
+    """))
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(REPO))
+    env.pop("RANK", None)
+    # `python -m torch.distributed.run` is torchrun; --standalone picks a free port
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", str(script)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    results = [json.loads(line.split("RESULT ", 1)[1]) for line in proc.stdout.splitlines() if "RESULT " in line]
+    assert len(results) == 2  # both ranks finished
+    assert all(r["steps"] == 3 and r["model"] == "DistributedDataParallel" for r in results)
+    assert (tmp_path / "run" / "last.pt").exists()
+    cfg = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert cfg["world_size"] == 2
+
+
+def test_single_process_never_touches_the_process_group(tmp_path, monkeypatch):
+    import torch.distributed as dist
+
+    for var in ("RANK", "WORLD_SIZE", "LOCAL_RANK"):
+        monkeypatch.delenv(var, raising=False)
+
+    def boom(*a, **k):
+        raise AssertionError("init_process_group called in a single-process run")
+
+    monkeypatch.setattr(dist, "init_process_group", boom)
+    T.train(tiny_config(tmp_path, max_steps=1), SyntheticDataset(4))
+    assert not dist.is_initialized()
