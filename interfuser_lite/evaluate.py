@@ -37,6 +37,28 @@ TABLE_COLUMNS = [("DS", "DS"), ("RC", "RC"), ("IS", "IS"),
                  ("collision_static_per_km", "Coll. static"), ("collision_pedestrian_per_km", "Coll. pedestrian"),
                  ("collision_vehicle_per_km", "Coll. vehicle"), ("red_light_per_km", "Red light"),
                  ("agent_blocked_per_km", "Agent blocked")]
+CONTROLLERS = ("lp", "reference", "none")   # speed rules of the safety controller (control.py)
+
+
+def _interfuser_agent(checkpoint: str | None = None, controller: str = "lp", safety_factor: float = 1.0,
+                      keep_records: bool = False, keep_views: bool = False, views_every: int = 1, **_) -> Agent:
+    """InterFuserAgent with the learned model (sensor observations); checkpoint None = the pretrained file."""
+    from interfuser_lite.agent import InterFuserAgent
+
+    return InterFuserAgent(checkpoint, perception="model", controller=controller, safety_factor=safety_factor,
+                           keep_records=keep_records, keep_views=keep_views, views_every=views_every)
+
+
+def _oracle_agent(controller: str = "lp", safety_factor: float = 1.0, keep_records: bool = False, **_) -> Agent:
+    """InterFuserAgent with ground-truth perception (density map, traffic, route waypoints)."""
+    from interfuser_lite.agent import InterFuserAgent
+
+    return InterFuserAgent(perception="oracle", controller=controller, safety_factor=safety_factor,
+                           keep_records=keep_records)
+
+
+AGENTS["interfuser"] = _interfuser_agent
+AGENTS["oracle"] = _oracle_agent
 
 
 def register_agent(name: str, factory: Callable[..., Agent]) -> None:
@@ -101,11 +123,19 @@ def parse_seeds(text: str) -> list[int]:
 
 def drive(town: str, route: str, agent_name: str, seed: int = 0, out: str | Path | None = None,
           weather: str = "clear_noon", events: bool = True, animate: bool = True,
-          gif_every: int = GIF_EVERY_STEPS, agent_options: dict | None = None) -> RouteResult:
-    """Run one route; with `out`, write metrics.json, drive.gif and last_frame.png there."""
+          gif_every: int = GIF_EVERY_STEPS, agent_options: dict | None = None,
+          mind_map: bool = False, max_steps: int | None = None) -> RouteResult:
+    """Run one route; with `out`, write metrics.json, drive.gif and last_frame.png there.
+
+    mind_map: also write mind_map.gif, the safety mind map every `gif_every` steps (agents
+    that keep `records`: interfuser, oracle; beside the camera views for interfuser).
+    max_steps: stop early (smoke tests); the metrics are then those of the partial drive.
+    """
     load_town(town)
     make_route(town, route, seed)
     get_weather(weather)
+    if mind_map:
+        agent_options = {**(agent_options or {}), "keep_records": True, "keep_views": True, "views_every": gif_every}
     agent = make_agent(agent_name, **(agent_options or {}))
     scenes = []
 
@@ -114,7 +144,7 @@ def drive(town: str, route: str, agent_name: str, seed: int = 0, out: str | Path
             scenes.append(obs.scene if obs.scene is not None else world.scene())
 
     result = run_route(town, route, agent, seed, weather, sensor_rig=_sensor_rig_for(agent), on_step=on_step,
-                       events=events)
+                       events=events, max_steps=max_steps)
     result.metrics["agent"] = agent_name
     if out is not None:
         out = Path(out)
@@ -132,12 +162,22 @@ def drive(town: str, route: str, agent_name: str, seed: int = 0, out: str | Path
                                                    f"RC {m['RC']:.1f} IS {m['IS']:.2f} ({m['end_reason']})")
             viz.save_figure(fig, out / "last_frame.png")
             plt.close(fig)
+        if mind_map:
+            records = getattr(agent, "records", None)
+            if not records:
+                raise ValueError(f"agent {agent_name!r} keeps no controller records; --mind-map needs "
+                                 "--agent interfuser or --agent oracle")
+            from interfuser_lite import viz
+
+            views = getattr(agent, "views", None)
+            viz.animate_mind_map(records, out / "mind_map.gif", views=views or None, every=gif_every)
     return result
 
 
 def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds: list[int] | None = None,
              out: str | Path | None = None, weather: str = "clear_noon", events: bool = True,
-             max_routes: int | None = None, agent_options: dict | None = None, progress: bool = True) -> dict:
+             max_routes: int | None = None, agent_options: dict | None = None, progress: bool = True,
+             max_steps: int | None = None) -> dict:
     """Every (route, seed): per-route metrics and the aggregate (see world/metrics.py).
 
     Returns {"agent", "town", "routes", "seeds", "weather", "aggregate", "results"} and, with
@@ -155,9 +195,13 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
     jobs = [(seed, n) for seed in seeds for n in names]
     for seed, name in tqdm(jobs, desc=f"evaluate {agent_name}", disable=not progress):
         agent = make_agent(agent_name, **(agent_options or {}))
-        r = run_route(town, name, agent, seed, weather, sensor_rig=_sensor_rig_for(agent), events=events)
+        r = run_route(town, name, agent, seed, weather, sensor_rig=_sensor_rig_for(agent), events=events,
+                      max_steps=max_steps)
         results.append(r.metrics)
-    report = {"agent": agent_name, "town": town, "routes": names, "seeds": seeds, "weather": weather,
+    label = agent_name
+    if agent_name in ("interfuser", "oracle") and agent_options and agent_options.get("controller"):
+        label = f"{agent_name} ({agent_options['controller']})"  # one row per controller in the tables
+    report = {"agent": agent_name, "label": label, "town": town, "routes": names, "seeds": seeds, "weather": weather,
               "events": events, "aggregate": aggregate(results), "results": results}
     if out is not None:
         out = Path(out)
@@ -178,7 +222,7 @@ def results_table(reports: list[dict]) -> str:
         for key, _title in TABLE_COLUMNS:
             digits = 2 if key in ("IS",) or key.endswith("_per_km") else 1
             cells.append(f"{mean[key]:.{digits}f} ± {std[key]:.{digits}f}")
-        lines.append(f"| {rep['agent']} | " + " | ".join(cells) + " |")
+        lines.append(f"| {rep.get('label', rep['agent'])} | " + " | ".join(cells) + " |")
     r0 = reports[0]
     lines.append("")
     lines.append(f"{r0['town']}, routes {', '.join(r0['routes'])}; seeds {', '.join(map(str, r0['seeds']))}; "
@@ -188,9 +232,24 @@ def results_table(reports: list[dict]) -> str:
 
 
 # ---- CLI ----------------------------------------------------------------------------------
+def _agent_options(args: argparse.Namespace) -> dict:
+    """Options of the interfuser / oracle agents from the CLI (other agents ignore them)."""
+    return {"checkpoint": args.checkpoint, "controller": args.controller, "safety_factor": args.safety_factor}
+
+
+def _add_agent_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--checkpoint", default=None,
+                   help="--agent interfuser: model checkpoint (default: the committed pretrained file)")
+    p.add_argument("--controller", default="lp", choices=CONTROLLERS,
+                   help="--agent interfuser/oracle: speed rule: lp (the paper's LP), reference, none")
+    p.add_argument("--safety-factor", type=float, default=1.0,
+                   help="--agent interfuser/oracle: f of the paper: s_bar = 2 f, v_max = 6.5 / f")
+
+
 def _cmd_drive(args: argparse.Namespace) -> int:
     result = drive(args.town, args.route, args.agent, args.seed, args.out, args.weather, not args.no_events,
-                   animate=not args.no_animation)
+                   animate=not args.no_animation, agent_options=_agent_options(args), mind_map=args.mind_map,
+                   max_steps=args.max_steps)
     m = result.metrics
     print(json.dumps({k: m[k] for k in ("town", "route", "seed", "agent", "DS", "RC", "IS", "end_reason",
                                          "duration_s", "completed_m")} | {"events": len(m["events"])}))
@@ -199,7 +258,8 @@ def _cmd_drive(args: argparse.Namespace) -> int:
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     rep = evaluate(args.agent, args.town, args.routes, parse_seeds(args.seeds), args.out, args.weather,
-                   not args.no_events, args.max_routes)
+                   not args.no_events, args.max_routes, agent_options=_agent_options(args),
+                   max_steps=args.max_steps)
     print(results_table([rep]))
     return 0
 
@@ -214,6 +274,9 @@ def add_commands(subparsers) -> None:
     p.add_argument("--out", default="runs/drive")
     p.add_argument("--no-events", action="store_true", help="disable the adversarial events")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF and PNG")
+    p.add_argument("--max-steps", type=int, default=None, help="stop after this many 1/20 s steps")
+    p.add_argument("--mind-map", action="store_true", help="also write mind_map.gif (interfuser / oracle agents)")
+    _add_agent_options(p)
     p.set_defaults(func=_cmd_drive)
     q = subparsers.add_parser("evaluate", help="evaluate an agent on a route set over seeds")
     q.add_argument("--agent", default="expert")
@@ -224,4 +287,6 @@ def add_commands(subparsers) -> None:
     q.add_argument("--out", default="runs/evaluate")
     q.add_argument("--no-events", action="store_true")
     q.add_argument("--max-routes", type=int, default=None)
+    q.add_argument("--max-steps", type=int, default=None, help="stop each route after this many steps")
+    _add_agent_options(q)
     q.set_defaults(func=_cmd_evaluate)
