@@ -199,3 +199,64 @@ def test_cli_check_runs_as_a_module():
     done = subprocess.run([sys.executable, "-m", "interfuser_lite", "course", "build", "--check"],
                           cwd=REPO, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
+
+
+# ---------------------------------------------------------------- task 6: lesson frames (course.samples)
+def _fake_sample(root: Path) -> None:
+    """A two-shard sample in the data set's format, raw sensors kept for frames 0 and 2 of each shard."""
+    import numpy as np
+
+    from interfuser_lite.data import ACTOR_DTYPE
+
+    shards = []
+    for k in range(2):
+        n, raw = 3, np.array([0, 2], np.int32)
+        actors = np.zeros(4 + k, ACTOR_DTYPE)
+        actors["frame"] = [0, 2, 2, 2, 1][: 4 + k]
+        actors["x_ego"], actors["length"], actors["width"] = 10.0, 4.0, 2.0
+        pts = [np.full((5 + j, 4), 10 * k + j, np.float16) for j in range(2)]
+        arrays = {"raw_frame": raw, "rgb_front": np.full((2, 300, 400, 3), k, np.uint8),
+                  "rgb_left": np.zeros((2, 300, 400, 3), np.uint8), "rgb_right": np.zeros((2, 300, 400, 3), np.uint8),
+                  "lidar_points": np.concatenate(pts), "lidar_offsets": np.array([0, 5, 11]),
+                  "actors": actors, "ego_pose": np.zeros((n, 3)), "t_s": np.arange(n) * 0.5,
+                  "town": np.array(f"town0{k + 1}"), "weather": np.array("clear_noon")}
+        np.savez(root / f"shard-{k:05d}.npz", **arrays)
+        shards.append({"file": f"shard-{k:05d}.npz", "frames": n})
+    (root / "manifest.json").write_text(json.dumps({"config": {"raw": True}, "shards": shards}))
+
+
+def test_sample_frames_index_the_frames_with_raw_sensors(tmp_path):
+    from interfuser_lite.course import samples
+
+    _fake_sample(tmp_path)
+    f = samples.sample_frame(3, tmp_path)          # shard 1, raw slot 1 = frame 2
+    assert f["town"] == "town02" and f["t_s"] == 1.0 and f["rgb_front"].shape == (300, 400, 3)
+    assert f["lidar"].dtype.name == "float32" and f["lidar"].shape == (6, 4) and f["lidar"][0, 0] == 11
+    assert len(f["actors"]) == 3 and set(f["actors"]["frame"]) == {2}
+    assert samples.busiest_index(tmp_path) in (1, 3)  # frame 2 of either shard holds 3 actors
+    with pytest.raises(ValueError, match="4 frames with raw sensors"):
+        samples.sample_frame(4, tmp_path)
+
+
+def test_expert_drive_records_frames_and_boxes_are_drawn():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from interfuser_lite.course import samples
+
+    frames = samples.expert_drive(frames=2, sensors=False)
+    assert len(frames) == 2 and frames[1]["t_s"] == pytest.approx(0.5)
+    from interfuser_lite.data import ACTOR_DTYPE
+
+    actors = np.zeros(3, ACTOR_DTYPE)
+    actors["x_ego"], actors["y_ego"] = [10.0, 40.0, 5.0], [2.0, 0.0, -20.0]   # in, too far, too far right
+    actors["length"], actors["width"] = 4.0, 2.0
+    fig, ax = plt.subplots()
+    assert samples.draw_actor_boxes(ax, actors) == 1
+    (box,) = ax.patches
+    xy = box.get_xy()[:4]                      # the polygon repeats its first vertex
+    assert np.allclose(xy[:, 1].mean(), 10.0) and np.allclose(xy[:, 0].mean(), -2.0)   # 2 m left -> x_plot -2
+    plt.close(fig)

@@ -9,6 +9,7 @@ vertical axis metres ahead).
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ import numpy as np
 from interfuser_lite.course.build import REPO_ROOT
 
 SAMPLE_DIR = REPO_ROOT / "datasets" / "sample"
+MANIFEST = "manifest.json"
 RAW_KEYS = ("rgb_front", "rgb_left", "rgb_right")
 # The drive used when no sample is there (and by lesson 00): a short training route.
 DRIVE_TOWN, DRIVE_ROUTE, DRIVE_SEED, DRIVE_WEATHER = "town02", "short-01", 0, "clear_noon"
@@ -24,33 +26,48 @@ SAVE_EVERY_STEPS = 10     # 20 Hz simulation -> frames at 2 Hz, as the data set 
 KIND_COLOURS = {"car": "#4fc3f7", "truck": "#ba68c8", "bicycle": "#ffb74d", "pedestrian": "#f06292"}
 
 
-def _sample_frame(root: Path, index: int) -> dict | None:
-    """Frame `index` of the sample data set with raw fields, or None when there is none."""
-    from interfuser_lite import data
+def _read(path: Path, keys: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+    """Arrays of one shard (a plain .npz; `interfuser_lite.data` documents the format). Reading
+    it with numpy alone keeps the lessons free of the torch import that `data` brings."""
+    with np.load(path, allow_pickle=False) as npz:
+        return {k: npz[k] for k in (keys if keys is not None else npz.files)}
 
-    if not (root / data.MANIFEST).is_file():
+
+def _raw_index(root: Path) -> list[tuple[dict, int, int]] | None:
+    """(shard entry, raw slot, frame in shard) for every frame of the sample that kept raw sensors.
+
+    The committed sample keeps raw images and point clouds of every `raw_every`-th frame
+    only (the shard's `raw_frame` array says which); None when there is no such sample.
+    """
+    if not (root / MANIFEST).is_file():
         return None
-    manifest = data.load_manifest(root)
-    if "lidar_points" not in manifest["fields"] and not manifest.get("config", {}).get("raw"):
+    manifest = json.loads((root / MANIFEST).read_text())
+    if not manifest.get("config", {}).get("raw"):
         return None
-    total = sum(s["frames"] for s in manifest["shards"])
-    if not 0 <= index < total:
-        raise ValueError(f"frame index {index} out of range: {root} holds {total} frames")
+    out = []
     for entry in manifest["shards"]:
-        if index < entry["frames"]:
-            arrays = data.read_shard(root / entry["file"])
-            j = index
-            break
-        index -= entry["frames"]
+        raw_frame = _read(root / entry["file"], ("raw_frame",))["raw_frame"]
+        out += [(entry, slot, int(j)) for slot, j in enumerate(raw_frame)]
+    return out
+
+
+def _sample_frame(root: Path, index: int) -> dict | None:
+    """Raw frame `index` of the sample data set (see `_raw_index`), or None when there is no sample."""
+    frames = _raw_index(root)
+    if frames is None:
+        return None
+    if not 0 <= index < len(frames):
+        raise ValueError(f"frame index {index} out of range: {root} holds {len(frames)} frames with raw sensors")
+    entry, slot, j = frames[index]
+    arrays = _read(root / entry["file"])
     off = arrays["lidar_offsets"]
-    actors = arrays["actors"][arrays["actors"]["frame"] == j]
     return {
-        **{k: arrays[k][j] for k in RAW_KEYS},
-        "lidar": arrays["lidar_points"][off[j]:off[j + 1]].astype(np.float32),
-        "actors": actors,
+        **{k: arrays[k][slot] for k in RAW_KEYS},
+        "lidar": arrays["lidar_points"][off[slot]:off[slot + 1]].astype(np.float32),
+        "actors": arrays["actors"][arrays["actors"]["frame"] == j],
         "ego_pose": arrays["ego_pose"][j],
         "town": str(arrays["town"]), "weather": str(arrays["weather"]), "t_s": float(arrays["t_s"][j]),
-        "source": str(root),
+        "source": f"{root.name}/{entry['file']} frame {j}",
     }
 
 
@@ -98,15 +115,15 @@ def _in_bev(actors: np.ndarray, ahead_m: float = 28.0, half_width_m: float = 14.
 
 def busiest_index(root: str | Path | None = None) -> int:
     """The frame (of the sample, or of the simulated drive) with the most actors in the BEV grid."""
-    from interfuser_lite import data
-
     root = Path(root) if root is not None else SAMPLE_DIR
-    if _sample_frame(root, 0) is not None:
-        manifest = data.load_manifest(root)
-        counts: list[int] = []
-        for entry in manifest["shards"]:
-            actors = data.read_shard(root / entry["file"], keys=("actors",))["actors"]
-            counts += [_in_bev(actors[actors["frame"] == j]) for j in range(entry["frames"])]
+    frames = _raw_index(root)
+    if frames is not None:
+        counts, actors_of = [], {}
+        for entry, _slot, j in frames:
+            if entry["file"] not in actors_of:
+                actors_of[entry["file"]] = _read(root / entry["file"], ("actors",))["actors"]
+            actors = actors_of[entry["file"]]
+            counts.append(_in_bev(actors[actors["frame"] == j]))
         return int(np.argmax(counts))
     frames = expert_drive(frames=BUSY_SEARCH_FRAMES, sensors=False)
     return int(np.argmax([_in_bev(f["actors"]) for f in frames]))
