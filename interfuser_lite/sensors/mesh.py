@@ -4,9 +4,9 @@
 same arrays. It produces
 - ground layers: flat polygons at z = 0 (road, sidewalks, crosswalks, lane markings),
   in the order they are painted;
-- quads: every visible-able 3D face (box faces of actors, poles, lamp housings;
-  building walls and roofs; decals such as lamps, headlights, sign faces), each with an
-  outward normal, a base colour, a shading factor and a draw-order key;
+- quads: every 3D face a camera may see (box faces of actors, poles, lamp housings;
+  building walls, roofs and window bands; decals such as lamps, headlights, sign faces),
+  each with an outward normal and a shaded base colour, sorted in draw order;
 - boxes and building footprints for the LiDAR's ray casting.
 
 Frames: everything here is in the ego frame of `world/geometry.py` (x forward, y left,
