@@ -30,6 +30,7 @@ LESSON = "01_lidar_bev.ipynb"
 SERVER_START_S = 60.0   # [s] JupyterLab start on a busy 2-core machine
 RUN_ALL_S = 100.0       # [s] all cells of lesson 01 (fast mode) plus the first widget render
 REDRAW_S = 40.0         # [s] the slider's redraw
+TOTAL_S = 170.0         # [s] the whole test, server start included: every wait takes what is left of it
 
 pytestmark = pytest.mark.browser
 
@@ -124,19 +125,33 @@ def _wait_changed(locator, before: bytes, timeout_s: float) -> bytes:
     return before
 
 
+class _Budget:
+    """What is left of TOTAL_S: each wait gets min(its own limit, the rest), so the test stays bounded."""
+
+    def __init__(self, total_s: float):
+        self.end = time.monotonic() + total_s
+
+    def ms(self, limit_s: float) -> float:
+        left = self.end - time.monotonic()
+        if left <= 1.0:
+            pytest.fail(f"the browser test ran out of its {TOTAL_S:.0f} s budget")
+        return min(limit_s, left) * 1000.0
+
+
 def test_lesson01_slider_redraws_the_bev_in_jupyterlab(jupyter_lab, tmp_path):
     from playwright.sync_api import sync_playwright
 
     base, token = jupyter_lab
+    budget = _Budget(TOTAL_S - SERVER_START_S)
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
         try:
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
-            page.set_default_timeout(RUN_ALL_S * 1000)
+            page.set_default_timeout(budget.ms(RUN_ALL_S))
             page.goto(f"{base}/lab/tree/{LESSON}?token={token}")
-            page.wait_for_selector(".jp-NotebookPanel .jp-Cell", timeout=SERVER_START_S * 1000)
+            page.wait_for_selector(".jp-NotebookPanel .jp-Cell", timeout=budget.ms(SERVER_START_S))
             page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']",
-                                   timeout=SERVER_START_S * 1000)
+                                   timeout=budget.ms(SERVER_START_S))
             time.sleep(2.0)  # the kernel reports idle a moment before the notebook accepts commands
             # Run all cells from the Run menu, as a learner would.
             page.locator(".lm-MenuBar-itemLabel", has_text="Run").first.click()
@@ -144,14 +159,14 @@ def test_lesson01_slider_redraws_the_bev_in_jupyterlab(jupyter_lab, tmp_path):
 
             slider = page.locator(".widget-slider .noUi-handle").first
             try:
-                slider.wait_for(state="attached", timeout=RUN_ALL_S * 1000)
+                slider.wait_for(state="attached", timeout=budget.ms(RUN_ALL_S))
             except Exception:
                 page.screenshot(path=str(tmp_path / "no_slider.png"))
                 raise
             cell = page.locator(".jp-CodeCell", has=page.locator(".widget-slider")).first
             cell.scroll_into_view_if_needed()
             figure = cell.locator(".jp-OutputArea-output img").first
-            figure.wait_for(state="visible", timeout=RUN_ALL_S * 1000)
+            figure.wait_for(state="visible", timeout=budget.ms(RUN_ALL_S))
             time.sleep(1.0)
             # The figure only: the slider's own value label changes too, and must not count.
             area = figure
@@ -161,8 +176,20 @@ def test_lesson01_slider_redraws_the_bev_in_jupyterlab(jupyter_lab, tmp_path):
             slider.focus()
             for _ in range(3):
                 page.keyboard.press("ArrowRight")
-            after = _wait_changed(area, before, REDRAW_S)
+            after = _wait_changed(area, before, budget.ms(REDRAW_S) / 1000.0)
             (tmp_path / "after.png").write_bytes(after)
             assert after != before, f"the figure did not change after moving the slider (screenshots in {tmp_path})"
         finally:
             browser.close()
+
+
+def test_missing_browser_skips_unless_required(monkeypatch, tmp_path):
+    import _pytest.outcomes
+
+    monkeypatch.setattr(sys.modules[__name__], "CHROMIUM", tmp_path / "no-chromium")
+    monkeypatch.delenv("INTERFUSER_REQUIRE_BROWSER", raising=False)
+    with pytest.raises(_pytest.outcomes.Skipped, match="no-chromium not found"):
+        _require_or_skip()
+    monkeypatch.setenv("INTERFUSER_REQUIRE_BROWSER", "1")
+    with pytest.raises(_pytest.outcomes.Failed, match="INTERFUSER_REQUIRE_BROWSER=1"):
+        _require_or_skip()
