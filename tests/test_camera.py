@@ -259,3 +259,25 @@ def test_every_weather_preset_renders_its_own_look():
     for i, a in enumerate(names):
         for b in names[i + 1:]:
             assert np.abs(images[a].astype(int) - images[b].astype(int)).mean() > 2.0, (a, b)
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.sampled_from(["front", "left", "right"]), st.floats(0.5, 60.0), st.floats(-1.0, 1.0), st.floats(-0.7, 0.7))
+def test_property_projection_inverts_along_the_ray(name, depth, a, b):
+    # A point at `depth` in front of the camera with lateral/vertical slopes a, b (inside the FOV):
+    # its pixel, pushed back through the pinhole at the same depth, gives the point again.
+    cam = RIG[name]
+    th = math.tan(math.radians(50))
+    left, up = a * th * depth, b * th * 0.75 * depth
+    c, s = math.cos(cam.yaw_rad), math.sin(cam.yaw_rad)
+    p = np.array([[cam.x_m + c * depth - s * left, cam.y_m + s * depth + c * left, cam.z_m + up]])
+    uv, d = cam.project(p)
+    assert d[0] == pytest.approx(depth)
+    if abs(a) < 0.99 and abs(b) < 0.99:
+        assert cam.in_image(uv, d)[0]
+    back_left = (cam.cx - uv[0, 0]) / cam.fx * depth
+    back_up = (cam.cy - uv[0, 1]) / cam.fx * depth
+    assert back_left == pytest.approx(left, abs=1e-9) and back_up == pytest.approx(up, abs=1e-9)

@@ -134,3 +134,27 @@ def test_actor_overlapping_the_sensor_is_ignored():
     pts = sweep(sc, np.random.default_rng(0))
     rng_m = np.linalg.norm(pts[:, :3] - np.array([LIDAR_X_M, 0.0, LIDAR_Z_M], np.float32), axis=1)
     assert rng_m.min() > 4.0
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.floats(6.0, 35.0), st.floats(-10.0, 10.0), st.floats(-math.pi, math.pi))
+def test_property_box_hits_lie_on_the_box(x, y, yaw):
+    # Noise-free casting against one rotated car: every return nearer than the ground's lies on
+    # the surface of the box (in its frame: on a side face or the roof, within 1e-6 m).
+    sc = scene_with([ActorState(1, CAR, x, y - 1.75, yaw, 0.0, 4.5, 1.9, 1.5, (200, 30, 30))])
+    dist, _ = cast_scene(sc)
+    ground = np.where(ELEVATIONS_RAD < 0, LIDAR_Z_M / np.tan(-np.minimum(ELEVATIONS_RAD, -1e-9)), np.inf)[:, None]
+    beam, col = np.nonzero(dist < ground - 1e-9)
+    assert len(beam) > 0
+    d = dist[beam, col]
+    px = LIDAR_X_M + d * np.cos(AZIMUTHS_RAD[col]) - x
+    py = d * np.sin(AZIMUTHS_RAD[col]) - y
+    pz = LIDAR_Z_M + d * np.tan(ELEVATIONS_RAD[beam])
+    lx = np.cos(yaw) * px + np.sin(yaw) * py
+    ly = -np.sin(yaw) * px + np.cos(yaw) * py
+    inside = (np.abs(lx) <= 2.25 + 1e-6) & (np.abs(ly) <= 0.95 + 1e-6) & (pz >= -1e-6) & (pz <= 1.5 + 1e-6)
+    on_face = (np.abs(np.abs(lx) - 2.25) < 1e-6) | (np.abs(np.abs(ly) - 0.95) < 1e-6) | (np.abs(pz - 1.5) < 1e-6)
+    assert inside.all() and on_face.all()
