@@ -149,7 +149,8 @@ def call(fn: Callable, *args: Any, time_limit_s: float = DEFAULT_TIME_LIMIT_S,
     thread.join(time_limit_s)
     if thread.is_alive():
         raise CheckFailure("timeout", f"{name} ran for more than {time_limit_s:g} s on a small case "
-                                      f"(a Python loop over every point? numpy can do it in one call).")
+                                      f"(a Python loop over every point? numpy can do it in one call). If it "
+                                      f"never ends, it keeps running in the background: restart the kernel.")
     if "error" in box:
         err = box["error"]
         if isinstance(err, NotImplementedError):
