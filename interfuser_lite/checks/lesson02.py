@@ -116,6 +116,17 @@ def _check_project(fn):
             "((width - 1) / 2, (height - 1) / 2), not (width / 2, height / 2).": _uv_variant(cam, pts, centre_offset=0.5),
         }
         _expect_projection(got, cam, pts, what, variants)
+    # Invariant: moving a point twice as far from the lens along its ray keeps its pixel and doubles its depth.
+    cam = rig["left"]
+    pts = _scene_points(3, 50)
+    lens = np.array([cam.x_m, cam.y_m, cam.z_m])
+    far = lens + 2.0 * (pts - lens)
+    (uv1, d1), (uv2, d2) = (call(fn, p, cam, what='project_points(points, RIG["left"])') for p in (pts, far))
+    ok = np.asarray(d1) > 0
+    expect(np.allclose(np.asarray(uv1)[ok], np.asarray(uv2)[ok], atol=PIXEL_ATOL)
+           and np.allclose(np.asarray(d2)[ok], 2 * np.asarray(d1)[ok], atol=1e-6), "wrong_values",
+           "a point twice as far from the lens along the same ray must land on the same pixel with twice the "
+           "depth: divide by the depth (forward), not by a constant or the distance.")
 
 
 # ---------------------------------------------------------------- task 2
