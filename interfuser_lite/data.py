@@ -889,7 +889,7 @@ def contact_sheet(frame: dict[str, np.ndarray], path: str | Path | None = None, 
     near = labels.GRID_AHEAD_M - labels.GRID_SIZE * labels.CELL_M
     overlay = np.zeros((*dm.shape[:2], 4))
     overlay[..., :3] = (0.1, 0.75, 1.0)                 # cyan cells, opacity = probability
-    overlay[..., 3] = 0.75 * dm[..., 0]
+    overlay[..., 3] = 0.5 * dm[..., 0]
     ax.imshow(overlay, extent=(-half, half, near, labels.GRID_AHEAD_M), interpolation="nearest")
     ax.add_patch(plt.Rectangle((-half, near), 2 * half, labels.GRID_SIZE * labels.CELL_M, fill=False,
                                ec="cyan", lw=0.8, ls="--"))
