@@ -177,8 +177,11 @@ def drive(town: str, route: str, agent_name: str, seed: int = 0, out: str | Path
 def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds: list[int] | None = None,
              out: str | Path | None = None, weather: str = "clear_noon", events: bool = True,
              max_routes: int | None = None, agent_options: dict | None = None, progress: bool = True,
-             max_steps: int | None = None) -> dict:
+             max_steps: int | None = None, workers: int = 1) -> dict:
     """Every (route, seed): per-route metrics and the aggregate (see world/metrics.py).
+
+    workers > 1 runs routes in that many processes (same results, in the same order: every
+    route is deterministic on its own).
 
     Returns {"agent", "town", "routes", "seeds", "weather", "aggregate", "results"} and, with
     `out`, writes results.json and results.md there.
@@ -191,13 +194,17 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
     seeds = [0, 1, 2] if seeds is None else list(seeds)
     get_weather(weather)
     make_agent(agent_name, **(agent_options or {}))   # validate before the long loop
-    results = []
-    jobs = [(seed, n) for seed in seeds for n in names]
-    for seed, name in tqdm(jobs, desc=f"evaluate {agent_name}", disable=not progress):
-        agent = make_agent(agent_name, **(agent_options or {}))
-        r = run_route(town, name, agent, seed, weather, sensor_rig=_sensor_rig_for(agent), events=events,
-                      max_steps=max_steps)
-        results.append(r.metrics)
+    jobs = [(agent_name, agent_options, town, name, seed, weather, events, max_steps)
+            for seed in seeds for name in names]
+    bar = dict(total=len(jobs), desc=f"evaluate {agent_name}", disable=not progress)
+    if workers > 1 and len(jobs) > 1:
+        import multiprocessing as mp
+
+        # fork: workers inherit the registry (and any agents registered at run time)
+        with mp.get_context("fork").Pool(min(workers, len(jobs))) as pool:
+            results = list(tqdm(pool.imap(_run_job, jobs), **bar))
+    else:
+        results = [_run_job(job) for job in tqdm(jobs, **bar)]
     label = agent_name
     if agent_name in ("interfuser", "oracle") and agent_options and agent_options.get("controller"):
         label = f"{agent_name} ({agent_options['controller']})"  # one row per controller in the tables
@@ -209,6 +216,15 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
         _atomic_write(out / "results.json", json.dumps(report, indent=2))
         _atomic_write(out / "results.md", results_table([report]))
     return report
+
+
+def _run_job(job: tuple) -> dict:
+    """One (route, seed) of `evaluate`: a fresh agent, the route's metrics."""
+    agent_name, agent_options, town, name, seed, weather, events, max_steps = job
+    agent = make_agent(agent_name, **(agent_options or {}))
+    r = run_route(town, name, agent, seed, weather, sensor_rig=_sensor_rig_for(agent), events=events,
+                  max_steps=max_steps)
+    return r.metrics
 
 
 def results_table(reports: list[dict]) -> str:
@@ -259,7 +275,7 @@ def _cmd_drive(args: argparse.Namespace) -> int:
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     rep = evaluate(args.agent, args.town, args.routes, parse_seeds(args.seeds), args.out, args.weather,
                    not args.no_events, args.max_routes, agent_options=_agent_options(args),
-                   max_steps=args.max_steps)
+                   max_steps=args.max_steps, workers=args.workers)
     print(results_table([rep]))
     return 0
 
@@ -288,5 +304,6 @@ def add_commands(subparsers) -> None:
     q.add_argument("--no-events", action="store_true")
     q.add_argument("--max-routes", type=int, default=None)
     q.add_argument("--max-steps", type=int, default=None, help="stop each route after this many steps")
+    q.add_argument("--workers", type=int, default=1, help="routes run in parallel processes")
     _add_agent_options(q)
     q.set_defaults(func=_cmd_evaluate)

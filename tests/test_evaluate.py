@@ -62,3 +62,9 @@ def test_registry_accepts_new_agents():
         ev.AGENTS.pop("slow_naive")
     with pytest.raises(ValueError, match="expert, .*naive"):
         ev.make_agent("nobody")
+
+
+def test_parallel_evaluate_matches_serial():
+    kw = dict(agent_name="expert", town="town01", routes="short-00,short-01", seeds=[0], max_steps=60,
+              progress=False)
+    assert ev.evaluate(**kw, workers=2)["results"] == ev.evaluate(**kw, workers=1)["results"]

@@ -38,13 +38,25 @@ class LightSystem:
         self.junctions = {j.junction_id: (len(j.approaches), j.light_offset_s) for j in junctions
                           if j.control == "lights"}
         self._forced: dict[int, tuple[int, float, float]] = {}   # jid -> (approach, t_from, t_until)
+        self._memo_t: float | None = None       # states are asked many times per step: memoise
+        self._memo: dict[tuple[int, int], str] = {}
 
     def force_green(self, junction_id: int, approach: int, t_from: float, t_until: float) -> None:
         """From t_from to t_until [s] the approach shows green and every other approach red."""
         self._forced[junction_id] = (approach, t_from, t_until)
+        self._memo_t = None
 
     def state(self, junction_id: int, approach: int, t_s: float) -> str:
         """State of one approach at t_s [s]. Raises KeyError for a junction without lights."""
+        if t_s != self._memo_t:
+            self._memo_t, self._memo = t_s, {}
+        key = (junction_id, approach)
+        state = self._memo.get(key)
+        if state is None:
+            state = self._memo[key] = self._state(junction_id, approach, t_s)
+        return state
+
+    def _state(self, junction_id: int, approach: int, t_s: float) -> str:
         n, offset = self.junctions[junction_id]
         forced = self._forced.get(junction_id)
         if forced is not None and forced[1] <= t_s < forced[2] + YELLOW_S + ALL_RED_S:
