@@ -754,6 +754,32 @@ def raw_indices(root: str | Path) -> list[int]:
     return out
 
 
+def summarize(root: str | Path) -> dict:
+    """Label statistics of data set `root` (for the data card): frames and bytes, frames per
+    town and weather, rate of each traffic label, density-map occupancy, speed."""
+    ds = MinitownDataset(root, split="eval")
+    towns: dict[str, int] = {}
+    weathers: dict[str, int] = {}
+    traffic, occupied, speed = [], [], []
+    for s, entry in enumerate(ds.shards):
+        towns[entry["town"]] = towns.get(entry["town"], 0) + entry["frames"]
+        weathers[entry["weather"]] = weathers.get(entry["weather"], 0) + entry["frames"]
+        a = ds.shard_arrays(s)
+        traffic.append(np.asarray(a["traffic"]))
+        occupied.append((np.asarray(a["density_map"][..., 0]) > 0).sum(axis=(1, 2)))
+        speed.append(np.asarray(a["speed"]))
+    traffic, occupied, speed = np.concatenate(traffic), np.concatenate(occupied), np.concatenate(speed)
+    return {
+        "frames": len(ds), "shards": len(ds.shards),
+        "megabytes": round(sum((ds.root / e["file"]).stat().st_size for e in ds.shards) / 1e6, 1),
+        "frames_per_town": towns, "frames_per_weather": weathers,
+        "traffic_positive_rate": {n: round(float(traffic[:, i].mean()), 4) for i, n in enumerate(labels.TRAFFIC_NAMES)},
+        "occupied_cells_mean": round(float(occupied.mean()), 2),
+        "frames_with_objects": round(float((occupied > 0).mean()), 4),
+        "speed_mps_mean": round(float(speed.mean()), 2), "stationary_frames": round(float((speed < 0.1).mean()), 4),
+    }
+
+
 # ----------------------------------------------------------------------------- CLI
 def parse_towns(text: str) -> list[str]:
     from interfuser_lite.world.towns import TOWNS

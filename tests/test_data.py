@@ -338,3 +338,10 @@ def test_open_shard_memory_maps_stored_members(tmp_path):
     assert not data.open_shard(tmp_path / "stored.npz", ("a",))["a"].flags.owndata   # a view, not a copy
     with pytest.raises(KeyError, match="zz"):
         data.open_shard(tmp_path / "stored.npz", ("zz",))
+
+
+def test_summarize(synthetic_set):
+    st = data.summarize(synthetic_set)
+    assert st["frames"] == 12 and sum(st["frames_per_town"].values()) == 12
+    assert set(st["traffic_positive_rate"]) == set(labels.TRAFFIC_NAMES)
+    assert st["frames_with_objects"] == 1.0
