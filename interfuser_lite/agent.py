@@ -145,6 +145,10 @@ class InterFuserAgent:
         return wp, dens, traffic
 
     # ------------------------------------------------------------------ the seam
+    def wants_sensors(self, t_s: float) -> bool:
+        """True when run_step at time t_s will run perception (so a caller can skip rendering)."""
+        return self._record is None or t_s >= self._next_perception_t - 1e-9
+
     def run_step(self, obs: Observation) -> Control:
         t = float(obs.t_s)
         dt = DT_S if self._last_t is None else max(t - self._last_t, 1e-6)
@@ -154,7 +158,7 @@ class InterFuserAgent:
         else:
             ego_xy, ego_yaw = np.asarray(obs.gps_xy, dtype=np.float64), float(obs.compass_rad)
         speed = float(obs.speed_mps)
-        if self._record is None or t >= self._next_perception_t - 1e-9:
+        if self.wants_sensors(t):
             wp, dens, traffic = self.perceive_model(obs) if self.perception == "model" else self.perceive_oracle(obs)
             self._record = self.controller.plan_speed(dens, wp, ego_xy, ego_yaw, speed, t)
             self._traffic = traffic

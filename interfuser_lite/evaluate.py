@@ -89,7 +89,22 @@ def _sensor_rig_for(agent: Agent):
         return None
     from interfuser_lite.sensors import SensorRig
 
-    return SensorRig()
+    rig = SensorRig()
+    wants = getattr(agent, "wants_sensors", None)  # agents that perceive below 20 Hz say when
+    return rig if wants is None else _OnDemandRig(rig, wants)
+
+
+class _OnDemandRig:
+    """Renders only at the steps the agent will perceive (InterFuserAgent: 10 Hz), and hands
+    back the last frame in between (the agent reuses its last outputs there): half the cost."""
+
+    def __init__(self, rig, wants_sensors: Callable[[float], bool]):
+        self.rig, self.wants, self.last = rig, wants_sensors, None
+
+    def __call__(self, scene):
+        if self.last is None or self.wants(scene.t_s):
+            self.last = self.rig(scene)
+        return self.last
 
 
 def _atomic_write(path: Path, text: str) -> None:

@@ -111,3 +111,19 @@ def test_mind_map_figure_and_animation(tmp_path):
     assert path.exists() and path.stat().st_size > 1000
     with pytest.raises(ValueError, match="record"):
         viz.animate_mind_map([], tmp_path / "empty.gif")
+
+
+def test_on_demand_rig_renders_only_when_the_agent_perceives():
+    from types import SimpleNamespace
+
+    from interfuser_lite.evaluate import _OnDemandRig
+
+    agent = InterFuserAgent(perception="oracle")
+    rendered = []
+    rig = _OnDemandRig(lambda scene: rendered.append(scene.t_s) or {"t": scene.t_s}, agent.wants_sensors)
+    agent.reset(None)
+    from interfuser_lite.world.runner import run_route
+
+    run_route("town05", "short-00", agent, seed=0, max_steps=6,
+              on_step=lambda world, obs, control: rig(SimpleNamespace(t_s=world.t_s + 0.05)))
+    assert np.allclose(rendered, [0.05, 0.1, 0.2, 0.3])  # first call, then at the 10 Hz perception steps
