@@ -15,9 +15,9 @@ Distributed: DistributedDataParallel only when launched by torchrun (env RANK an
 WORLD_SIZE set); gloo on CPU, nccl on GPU. A plain `python -m` run never touches the
 process group (the reference calls it unconditionally and crashes on one GPU).
 
-A run directory holds: `last.pt`, `best.pt` (lowest validation loss; full checkpoints for
---resume), `model.pt` (the best weights and config only, what `load_pretrained` reads),
-`metrics.json` (one entry per epoch), `log.txt`, `curves.png`, `config.json`.
+A run directory holds: `last.pt`, `best.pt` (lowest validation loss; full checkpoints;
+`--resume` continues from last.pt, mid-epoch too, with the same data order), `model.pt` (the best weights and config only, what `load_pretrained` reads),
+`metrics.json` (one entry per validation), `log.txt`, `curves.png`, `config.json`.
 
 Validation metrics, the ones a driving researcher reads:
 - waypoint_l1_m: mean over waypoints of |dx| + |dy| [m] (the L1 distance of each point);
@@ -85,6 +85,8 @@ class TrainConfig:
     device: str = "auto"  # "auto" (cuda if available), "cpu", "cuda"
     augment: bool = True  # random scaling and colour jitter in the training set
     log_every: int = 25  # steps between training-loss log points
+    val_every: int = 0  # also validate and checkpoint every this many steps (0: at epoch ends only)
+    threads: int | None = None  # torch CPU threads (None: torch's default)
     model_overrides: dict = field(default_factory=dict)  # ModelConfig fields (ablations)
 
 
@@ -302,7 +304,7 @@ def plot_curves(history: dict, path: Path) -> None:
         axes[2].set_xlabel("epoch")
         axes[2].set_title("validation detection and traffic")
         axes[2].legend(fontsize=8)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.05, right=0.98, bottom=0.13, top=0.9, wspace=0.25)  # (tight_layout is slow)
     tmp = path.with_name(path.name + ".tmp")
     fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)
@@ -316,7 +318,7 @@ def model_config_for(cfg: TrainConfig) -> ModelConfig:
     return PRESETS[cfg.preset].replace(**cfg.model_overrides)
 
 
-def open_dataset(root: str, augment: bool):
+def open_dataset(root: str, augment: bool, seed: int = 0):
     """MinitownDataset(root, augment=...) - imported here so the trainer imports without data.py."""
     if not Path(root, "manifest.json").exists():
         raise FileNotFoundError(
@@ -325,20 +327,50 @@ def open_dataset(root: str, augment: bool):
         )
     from interfuser_lite.data import MinitownDataset
 
-    return MinitownDataset(root, augment=augment)
+    return MinitownDataset(root, augment=augment, seed=seed)
+
+
+class EpochSampler(torch.utils.data.Sampler):
+    """This process's share of one epoch's seeded permutation, optionally skipping batches.
+
+    The order of epoch e is randperm(n) seeded by (seed, e), so a run resumed mid-epoch
+    sees exactly the frames it would have seen; under DDP rank r takes every world-th
+    index (the DistributedSampler rule), cut to whole batches so every rank steps alike.
+    """
+
+    def __init__(self, n: int, batch_size: int, seed: int, rank: int = 0, world: int = 1):
+        self.n, self.batch_size, self.seed, self.rank, self.world = n, batch_size, seed, rank, world
+        self.batches_per_epoch = n // world // batch_size
+        self.epoch, self.skip_batches = 0, 0
+
+    def set_epoch(self, epoch: int, skip_batches: int = 0) -> None:
+        self.epoch, self.skip_batches = epoch, skip_batches
+
+    def __iter__(self):
+        g = torch.Generator().manual_seed(self.seed * 100_003 + self.epoch)
+        perm = torch.randperm(self.n, generator=g)
+        mine = perm[self.rank :: self.world][: self.batches_per_epoch * self.batch_size]
+        return iter(mine[self.skip_batches * self.batch_size :].tolist())
+
+    def __len__(self) -> int:
+        return (self.batches_per_epoch - self.skip_batches) * self.batch_size
 
 
 def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
     """Run (or resume) a training run. Datasets default to MinitownDataset(cfg.data / cfg.val).
 
-    Returns {"best": best validation metrics (or None), "last": last epoch's, "out": run dir}.
+    Validation and checkpoints happen at the end of every epoch and, with val_every > 0,
+    every val_every steps. Returns {"best": best validation entry (or the last one without
+    a validation set), "last": the last entry, "out": run dir, "steps": optimizer steps}.
     """
-    from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
+    from torch.utils.data import DataLoader
     from tqdm.auto import tqdm
 
     rank, world, local_rank, device = setup_distributed(cfg.device)
     main_process = rank == 0
     try:
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
         random.seed(cfg.seed)
         np.random.seed(cfg.seed)
         torch.manual_seed(cfg.seed)
@@ -348,7 +380,7 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
         if train_set is None:
             if cfg.data is None:
                 raise ValueError("no training data: pass --data DIR")
-            train_set = open_dataset(cfg.data, augment=cfg.augment)
+            train_set = open_dataset(cfg.data, augment=cfg.augment, seed=cfg.seed)
         if val_set is None and cfg.val is not None:
             val_set = open_dataset(cfg.val, augment=False)
         if len(train_set) < cfg.batch_size * world:
@@ -359,7 +391,7 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
         model = InterFuserLite(mcfg).to(device)
         optimizer = torch.optim.AdamW(parameter_groups(model, cfg.lr, cfg.backbone_lr_ratio, cfg.weight_decay))
         history = {"train": [], "val": []}
-        start_epoch, step, best = 0, 0, None
+        epoch, batches_done, step, best = 0, 0, 0, None
         last_path = out / "last.pt"
         if cfg.resume:
             if not last_path.exists():
@@ -370,7 +402,8 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
                                  "use the same --preset and ablation flags, or a new --out")
             model.load_state_dict(ckpt["model"])
             optimizer.load_state_dict(ckpt["optimizer"])
-            start_epoch, step, best, history = ckpt["epoch"], ckpt["step"], ckpt["best"], ckpt["history"]
+            epoch, batches_done, step = ckpt["epoch"], ckpt["batches_done"], ckpt["step"]
+            best, history = ckpt["best"], ckpt["history"]
             torch.set_rng_state(ckpt["torch_rng"])
 
         raw_model = model
@@ -379,21 +412,15 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
 
             model = DDP(model, device_ids=[local_rank] if device.type == "cuda" else None)
 
-        generator = torch.Generator()
-        if world > 1:
-            sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True,
-                                         seed=cfg.seed, drop_last=True)
-        else:
-            sampler = RandomSampler(train_set, generator=generator)
+        sampler = EpochSampler(len(train_set), cfg.batch_size, cfg.seed, rank, world)
         pin = device.type == "cuda"
         loader = DataLoader(train_set, batch_size=cfg.batch_size, sampler=sampler, drop_last=True,
-                            num_workers=cfg.workers, generator=generator, pin_memory=pin,
-                            persistent_workers=False)
+                            num_workers=cfg.workers, pin_memory=pin, persistent_workers=False)
         val_loader = None
         if val_set is not None and main_process:
             val_loader = DataLoader(val_set, batch_size=cfg.batch_size, shuffle=False,
                                     num_workers=cfg.workers, pin_memory=pin)
-        steps_per_epoch = len(loader)
+        steps_per_epoch = sampler.batches_per_epoch
         total_steps = cfg.epochs * steps_per_epoch
         if cfg.max_steps is not None:
             total_steps = min(total_steps, cfg.max_steps)
@@ -402,75 +429,85 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
         if main_process:
             atomic_write_text(json.dumps({"train": asdict(cfg), "model": mcfg.to_dict(),
                                           "parameters": count_parameters(raw_model), "world_size": world,
-                                          "device": str(device)}, indent=2), out / "config.json")
-            log(out, f"{'resume' if cfg.resume else 'start'}: preset {cfg.preset}, "
+                                          "device": str(device), "threads": torch.get_num_threads()},
+                                         indent=2), out / "config.json")
+            log(out, f"{'resume at step ' + str(step) if cfg.resume else 'start'}: preset {cfg.preset}, "
                      f"{count_parameters(raw_model):,} parameters, {len(train_set)} training frames, "
-                     f"{steps_per_epoch} steps/epoch x {cfg.epochs} epochs = {total_steps} steps "
-                     f"(warm-up {warmup_steps}), {world} process(es) on {device}")
+                     f"{steps_per_epoch} steps/epoch x {cfg.epochs} epochs -> {total_steps} steps "
+                     f"(warm-up {warmup_steps}), {world} process(es) on {device}, "
+                     f"{torch.get_num_threads()} threads")
+        t_start = time.time() - (history["train"][-1]["time_s"] if history["train"] else 0.0)
 
-        t_start = time.time()
-        last_metrics = None
-        for epoch in range(start_epoch, cfg.epochs):
-            if step >= total_steps:
-                break
-            generator.manual_seed(cfg.seed * 100_003 + epoch)  # order and augmentation depend on (seed, epoch)
+        def validate_and_checkpoint(epoch: int, batches_done: int, plot: bool = True) -> dict:
+            """Rank 0: validate, save last (and best), metrics, curves; all ranks meet after."""
+            nonlocal best
+            entry = {"epoch": round(epoch + batches_done / steps_per_epoch, 4), "step": step,
+                     "time_s": round(time.time() - t_start, 1)}
+            if main_process:
+                if val_loader is not None:
+                    entry.update(evaluate(raw_model, val_loader, device))
+                    history["val"].append(entry)
+                improved = val_loader is None or best is None or entry["total"] < best["total"]
+                if improved:
+                    best = entry
+                ckpt = {"format": CHECKPOINT_FORMAT, "config": mcfg.to_dict(), "model": raw_model.state_dict(),
+                        "optimizer": optimizer.state_dict(), "epoch": epoch, "batches_done": batches_done,
+                        "step": step, "best": best, "history": history,
+                        "train_config": json.loads(json.dumps(asdict(cfg))), "torch_rng": torch.get_rng_state()}
+                atomic_save(ckpt, last_path)
+                if improved:
+                    atomic_save(ckpt, out / "best.pt")
+                    atomic_save({"format": CHECKPOINT_FORMAT, "config": mcfg.to_dict(),
+                                 "model": raw_model.state_dict(), "metrics": entry}, out / "model.pt")
+                atomic_write_text(json.dumps(history["val"] or [entry], indent=2), out / "metrics.json")
+                if plot and history["train"]:
+                    plot_curves(history, out / "curves.png")
+                log(out, "validation " + " ".join(f"{k}={_fmt(v)}" for k, v in entry.items()))
             if world > 1:
-                sampler.set_epoch(epoch)
+                import torch.distributed as dist
+
+                dist.barrier()
+            return entry
+
+        last_entry = None
+        while epoch < cfg.epochs and step < total_steps:
+            sampler.set_epoch(epoch, skip_batches=batches_done)
+            if hasattr(train_set, "set_epoch"):  # MinitownDataset seeds augmentation by (seed, epoch, index)
+                train_set.set_epoch(epoch)
             model.train()
             acc: dict[str, float] = {}
             n_acc = 0
             bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not main_process,
-                       mininterval=5.0, dynamic_ncols=True)
+                       initial=batches_done, total=steps_per_epoch, mininterval=5.0, dynamic_ncols=True)
             for batch in bar:
-                factor = lr_factor(step, total_steps, warmup_steps)
                 for g in optimizer.param_groups:
-                    g["lr"] = g["base_lr"] * factor
+                    g["lr"] = g["base_lr"] * lr_factor(step, total_steps, warmup_steps)
                 parts = train_step(model, to_device(batch, device), optimizer, cfg.grad_clip)
                 step += 1
+                batches_done += 1
                 for k, v in parts.items():
                     acc[k] = acc.get(k, 0.0) + v
                 n_acc += 1
                 if step % cfg.log_every == 0 or step == total_steps:
                     row = {k: v / n_acc for k, v in acc.items()}
-                    row.update(step=step, epoch=epoch + 1, lr=optimizer.param_groups[-1]["lr"],
-                               time_s=time.time() - t_start)
+                    row.update(step=step, epoch=epoch + batches_done / steps_per_epoch,
+                               lr=optimizer.param_groups[-1]["lr"], time_s=time.time() - t_start)
                     history["train"].append(row)
-                    bar.set_postfix(loss=f"{row['total']:.3f}", pt=f"{row['pt']:.2f}", map=f"{row['map']:.3f}")
+                    bar.set_postfix(loss=f"{row['total']:.3f}", pt=f"{row['pt']:.3f}", map=f"{row['map']:.3f}")
                     acc, n_acc = {}, 0
-                if step >= total_steps:
+                if step >= total_steps or batches_done == steps_per_epoch:
                     break
+                if cfg.val_every and step % cfg.val_every == 0:
+                    last_entry = validate_and_checkpoint(epoch, batches_done, plot=step % (4 * cfg.val_every) == 0)
+                    model.train()
             bar.close()
-
-            if main_process:
-                entry = {"epoch": epoch + 1, "step": step, "time_s": time.time() - t_start}
-                if val_loader is not None:
-                    entry.update(evaluate(raw_model, val_loader, device))
-                    history["val"].append(entry)
-                last_metrics = entry
-                improved = val_loader is not None and (best is None or entry["total"] < best["total"])
-                if improved or val_loader is None:
-                    best = entry
-                ckpt = {"format": CHECKPOINT_FORMAT, "config": mcfg.to_dict(), "model": raw_model.state_dict(),
-                        "optimizer": optimizer.state_dict(), "epoch": epoch + 1, "step": step, "best": best,
-                        "history": history, "train_config": json.loads(json.dumps(asdict(cfg))),
-                        "torch_rng": torch.get_rng_state()}
-                atomic_save(ckpt, last_path)
-                if improved or val_loader is None:
-                    atomic_save(ckpt, out / "best.pt")
-                    atomic_save({"format": CHECKPOINT_FORMAT, "config": mcfg.to_dict(),
-                                 "model": raw_model.state_dict(), "metrics": entry}, out / "model.pt")
-                atomic_write_text(json.dumps(history["val"] or [entry], indent=2), out / "metrics.json")
-                if history["train"]:
-                    plot_curves(history, out / "curves.png")
-                log(out, "epoch " + " ".join(f"{k}={_fmt(v)}" for k, v in entry.items()))
-            if world > 1:
-                import torch.distributed as dist
-
-                dist.barrier()
+            if batches_done == steps_per_epoch:
+                epoch, batches_done = epoch + 1, 0
+            last_entry = validate_and_checkpoint(epoch, batches_done)
         if main_process:
-            log(out, f"done: {step} steps in {time.time() - t_start:.0f} s; best epoch "
-                     f"{best['epoch'] if best else None}; run directory {out}")
-        return {"best": best, "last": last_metrics, "out": str(out), "steps": step}
+            log(out, f"done: {step} steps in {time.time() - t_start:.0f} s; best at step "
+                     f"{best['step'] if best else None}; run directory {out}")
+        return {"best": best, "last": last_entry, "out": str(out), "steps": step}
     finally:
         if is_distributed():
             import torch.distributed as dist
@@ -536,6 +573,9 @@ def add_commands(subparsers) -> None:
     p.add_argument("--device", default=d.device, choices=("auto", "cpu", "cuda"))
     p.add_argument("--no-augment", action="store_true", help="turn off scaling and colour jitter")
     p.add_argument("--log-every", type=int, default=d.log_every)
+    p.add_argument("--val-every", type=int, default=d.val_every,
+                   help="also validate + checkpoint every N steps (resume continues mid-epoch)")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     g = p.add_argument_group("ablations (paper tables 3 and 4)")
     g.add_argument("--sensors", default=None, choices=sorted(SENSOR_SUBSETS), help="sensor subset")
     g.add_argument("--no-sensor-embedding", action="store_true")
@@ -563,7 +603,8 @@ def _run_cli(args: argparse.Namespace) -> int:
     cfg = TrainConfig(data=args.data, val=args.val, preset=args.preset, epochs=args.epochs, out=args.out,
                       resume=args.resume, batch_size=args.batch_size, lr=args.lr, max_steps=max_steps,
                       workers=args.workers, seed=args.seed, device=args.device, augment=not args.no_augment,
-                      log_every=args.log_every, model_overrides=overrides)
+                      log_every=args.log_every, val_every=args.val_every, threads=args.threads,
+                      model_overrides=overrides)
     result = train(cfg)
     if result["best"] is not None and int(os.environ.get("RANK", 0)) == 0:
         keys = ("waypoint_l1_m", "detection_f1", "light_accuracy", "stop_accuracy", "junction_accuracy")

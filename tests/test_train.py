@@ -175,23 +175,54 @@ def test_train_writes_run_dir_and_checkpoint_round_trip(tmp_path):
         torch.testing.assert_close(v, ckpt["model"][k])
 
 
-def test_same_seed_same_metrics_and_resume_continues(tmp_path):
-    # two epochs straight vs one epoch then --resume: the first epochs agree (same seed, same
-    # metrics) and the resumed run ends with the same weights
-    straight = T.train(tiny_config(tmp_path / "c", epochs=2), SyntheticDataset(8), SyntheticDataset(4, seed=1))
-    T.train(tiny_config(tmp_path / "d", epochs=1), SyntheticDataset(8), SyntheticDataset(4, seed=1))
-    first = json.loads((tmp_path / "d" / "run" / "metrics.json").read_text())
-    both = json.loads((tmp_path / "c" / "run" / "metrics.json").read_text())
-    assert first[0] == {**both[0], "time_s": first[0]["time_s"]}
-    resumed = T.train(tiny_config(tmp_path / "d", epochs=2, resume=True), SyntheticDataset(8), SyntheticDataset(4, seed=1))
-    assert resumed["steps"] == straight["steps"] == 4
-    sa = torch.load(tmp_path / "c" / "run" / "last.pt", weights_only=True)["model"]
-    sb = torch.load(tmp_path / "d" / "run" / "last.pt", weights_only=True)["model"]
+def test_same_seed_same_metrics_and_resume_mid_epoch_continues(tmp_path, monkeypatch):
+    # 12 frames, batch 4: 3 steps per epoch, 2 epochs; checkpoints every 2 steps and at epoch ends
+    kw = dict(epochs=2, val_every=2)
+    train_set, val_set = SyntheticDataset(12), SyntheticDataset(4, seed=1)
+    straight = T.train(tiny_config(tmp_path / "a", **kw), train_set, val_set)
+    again = T.train(tiny_config(tmp_path / "b", **kw), train_set, val_set)
+    ma = json.loads((tmp_path / "a" / "run" / "metrics.json").read_text())
+    mb = json.loads((tmp_path / "b" / "run" / "metrics.json").read_text())
+    assert [m["step"] for m in ma] == [2, 3, 4, 6]
+    assert [{**m, "time_s": 0} for m in ma] == [{**m, "time_s": 0} for m in mb]  # same seed, same metrics
+
+    # a crash during step 5 (mid-epoch 2, after the step-4 checkpoint), then --resume
+    real_step = T.train_step
+    calls = {"n": 0}
+
+    def crashing_step(*args):
+        calls["n"] += 1
+        if calls["n"] == 5:
+            raise KeyboardInterrupt("simulated crash")
+        return real_step(*args)
+
+    monkeypatch.setattr(T, "train_step", crashing_step)
+    with pytest.raises(KeyboardInterrupt):
+        T.train(tiny_config(tmp_path / "c", **kw), train_set, val_set)
+    monkeypatch.setattr(T, "train_step", real_step)
+    assert torch.load(tmp_path / "c" / "run" / "last.pt", weights_only=True)["step"] == 4
+    resumed = T.train(tiny_config(tmp_path / "c", resume=True, **kw), train_set, val_set)
+    assert resumed["steps"] == straight["steps"] == 6
+    sa = torch.load(tmp_path / "a" / "run" / "last.pt", weights_only=True)["model"]
+    sc = torch.load(tmp_path / "c" / "run" / "last.pt", weights_only=True)["model"]
     for k in sa:
-        torch.testing.assert_close(sa[k], sb[k], rtol=1e-5, atol=1e-6)
-    log = (tmp_path / "d" / "run" / "log.txt").read_text()
-    assert "resume" in log
-    assert len(json.loads((tmp_path / "d" / "run" / "metrics.json").read_text())) == 2
+        torch.testing.assert_close(sa[k], sc[k], rtol=1e-5, atol=1e-6)
+    mc = json.loads((tmp_path / "c" / "run" / "metrics.json").read_text())
+    assert [m["step"] for m in mc] == [2, 3, 4, 6]
+    assert mc[-1]["total"] == pytest.approx(ma[-1]["total"], rel=1e-5)
+    assert "resume at step 4" in (tmp_path / "c" / "run" / "log.txt").read_text()
+
+
+def test_epoch_sampler_splits_ranks_and_skips():
+    full = list(T.EpochSampler(20, 3, seed=0))
+    assert len(full) == 18 and len(set(full)) == 18  # 6 whole batches of a permutation
+    s = T.EpochSampler(20, 3, seed=0)
+    s.set_epoch(0, skip_batches=2)
+    assert list(s) == full[6:]
+    s.set_epoch(1)
+    assert list(s) != full  # a new order each epoch
+    r0, r1 = list(T.EpochSampler(20, 3, 0, rank=0, world=2)), list(T.EpochSampler(20, 3, 0, rank=1, world=2))
+    assert len(r0) == len(r1) == 9 and not set(r0) & set(r1)
 
 
 def test_resume_without_checkpoint_and_bad_inputs_are_clear(tmp_path):
@@ -279,3 +310,20 @@ def test_single_process_never_touches_the_process_group(tmp_path, monkeypatch):
     monkeypatch.setattr(dist, "init_process_group", boom)
     T.train(tiny_config(tmp_path, max_steps=1), SyntheticDataset(4))
     assert not dist.is_initialized()
+
+
+SAMPLE = REPO / "datasets" / "sample"
+
+
+@pytest.mark.skipif(not (SAMPLE / "manifest.json").exists(), reason="the committed sample data set is not there")
+def test_cli_trains_on_the_real_sample_data_set(tmp_path):
+    """The CLI end to end on MinitownDataset (the committed 100-frame sample): 2 steps + validation."""
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "interfuser_lite", "train", "--data", str(SAMPLE), "--val", str(SAMPLE),
+           "--out", str(out), "--max-steps", "2", "--batch-size", "4", "--workers", "0", "--threads", "1"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=300,
+                          env=dict(os.environ, INTERFUSER_FAST="0"))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics[-1]["step"] == 2 and metrics[-1]["frames"] > 0 and metrics[-1]["objects"] > 0
+    T.load_pretrained(out / "model.pt")
