@@ -441,8 +441,6 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, resume: boo
     carries on (a shard that fails verification is generated again).
     `driver(cfg, chunk) -> arrays` replaces `drive_chunk` (tests; a module-level function).
     """
-    from tqdm import tqdm
-
     from interfuser_lite.world.towns import TOWNS
 
     for t in cfg.towns:
@@ -455,6 +453,42 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, resume: boo
         raise ValueError(f"--frames must be >= 1, got {cfg.frames}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    lock = _lock_folder(out)
+    try:
+        return _generate_locked(cfg, out, workers, resume, progress, driver)
+    finally:
+        (out / LOCK_FILE).unlink(missing_ok=True)
+        lock.close()
+
+
+LOCK_FILE = ".generate.lock"
+
+
+def _lock_folder(out: Path):
+    """An exclusive lock on `out` for this process (released by the OS if it dies), so two
+    `generate` runs never write the same folder."""
+    import fcntl
+
+    f = open(out / LOCK_FILE, "a+")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.seek(0)
+        pid = f.read().strip() or "?"
+        f.close()
+        raise ValueError(f"another `generate` (pid {pid}) is writing to {out}; wait for it to finish "
+                         f"or stop it, then run again with --resume") from None
+    f.seek(0)
+    f.truncate()
+    f.write(str(os.getpid()))
+    f.flush()
+    return f
+
+
+def _generate_locked(cfg: GenerateConfig, out: Path, workers: int, resume: bool, progress: bool,
+                     driver) -> dict:
+    from tqdm import tqdm
+
     for stray in list(out.glob("*.part")) + list(out.glob("*.tmp")):
         stray.unlink()   # leftovers of a killed run: never part of the data set
 

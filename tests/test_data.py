@@ -345,3 +345,16 @@ def test_summarize(synthetic_set):
     assert st["frames"] == 12 and sum(st["frames_per_town"].values()) == 12
     assert set(st["traffic_positive_rate"]) == set(labels.TRAFFIC_NAMES)
     assert st["frames_with_objects"] == 1.0
+
+
+def test_second_generate_on_the_same_folder_is_refused(tmp_path):
+    out = tmp_path / "ds"
+    out.mkdir()
+    lock = data._lock_folder(out)
+    try:
+        with pytest.raises(ValueError, match=r"another `generate` \(pid \d+\) is writing"):
+            data.generate(cfg(), out, driver=synthetic_driver, progress=False)
+    finally:
+        lock.close()
+    data.generate(cfg(), out, driver=synthetic_driver, progress=False)   # free again
+    assert not (out / data.LOCK_FILE).exists()
