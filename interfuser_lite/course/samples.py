@@ -21,6 +21,7 @@ MANIFEST = "manifest.json"
 RAW_KEYS = ("rgb_front", "rgb_left", "rgb_right")
 # The drive used when no sample is there (and by lesson 00): a short training route.
 DRIVE_TOWN, DRIVE_ROUTE, DRIVE_SEED, DRIVE_WEATHER = "town02", "short-01", 0, "clear_noon"
+CLEAR_WEATHERS = ("clear_noon", "cloudy")
 BUSY_SEARCH_FRAMES = 16   # frames searched for the busiest one when no index is given
 SAVE_EVERY_STEPS = 10     # 20 Hz simulation -> frames at 2 Hz, as the data set saves them
 KIND_COLOURS = {"car": "#4fc3f7", "truck": "#ba68c8", "bicycle": "#ffb74d", "pedestrian": "#f06292"}
@@ -113,8 +114,9 @@ def _in_bev(actors: np.ndarray, ahead_m: float = 28.0, half_width_m: float = 14.
     return int(((actors["x_ego"] >= 0) & (actors["x_ego"] <= ahead_m) & (np.abs(actors["y_ego"]) <= half_width_m)).sum())
 
 
-def busiest_index(root: str | Path | None = None) -> int:
-    """The frame (of the sample, or of the simulated drive) with the most actors in the BEV grid."""
+def busiest_index(root: str | Path | None = None, clear_weather: bool = False) -> int:
+    """The frame (of the sample, or of the simulated drive) with the most actors in the BEV grid;
+    with clear_weather, the busiest of those in CLEAR_WEATHERS (camera figures read best there)."""
     root = Path(root) if root is not None else SAMPLE_DIR
     frames = _raw_index(root)
     if frames is not None:
@@ -123,13 +125,14 @@ def busiest_index(root: str | Path | None = None) -> int:
             if entry["file"] not in actors_of:
                 actors_of[entry["file"]] = _read(root / entry["file"], ("actors",))["actors"]
             actors = actors_of[entry["file"]]
-            counts.append(_in_bev(actors[actors["frame"] == j]))
+            bonus = 1000 if clear_weather and entry.get("weather") in CLEAR_WEATHERS else 0
+            counts.append(_in_bev(actors[actors["frame"] == j]) + bonus)
         return int(np.argmax(counts))
     frames = expert_drive(frames=BUSY_SEARCH_FRAMES, sensors=False)
     return int(np.argmax([_in_bev(f["actors"]) for f in frames]))
 
 
-def sample_frame(index: int | None = None, root: str | Path | None = None) -> dict:
+def sample_frame(index: int | None = None, root: str | Path | None = None, clear_weather: bool = False) -> dict:
     """Frame `index` (default: the busiest, see `busiest_index`) with raw sensors and true actors.
 
     Returns {"rgb_front", "rgb_left", "rgb_right": (300, 400, 3) uint8, "lidar": (N, 4)
@@ -137,7 +140,7 @@ def sample_frame(index: int | None = None, root: str | Path | None = None) -> di
     "weather", "t_s", "source"}.
     """
     if index is None:
-        index = busiest_index(root)
+        index = busiest_index(root, clear_weather)
     frame = _sample_frame(Path(root) if root is not None else SAMPLE_DIR, index)
     if frame is not None:
         return frame
