@@ -17,8 +17,6 @@ from interfuser_lite.course import build, execute
 REPO = Path(__file__).resolve().parents[1]
 SOLUTIONS = sorted((REPO / "solutions").glob("*.ipynb"))
 LESSONS = sorted((REPO / "lessons").glob("*.ipynb"))
-FAST_MODE_LIMIT_S = 120.0  # [s] per notebook on a busy 2-core machine; each takes well under a minute alone
-
 pytestmark = pytest.mark.notebooks
 
 
@@ -40,7 +38,7 @@ def _ids(paths):
 
 def _assert_ran(done: execute.Executed) -> list[tuple[str, str]]:
     assert done.error is None, f"{done.path.name} failed:\n{done.error}"
-    assert done.seconds < FAST_MODE_LIMIT_S, f"{done.path.name} took {done.seconds:.0f} s in fast mode"
+    # No time assertion here (a shared machine makes it flaky): benchmarks/course_notebooks.py measures it.
     results = execute.check_results(done.nb)
     source = json.loads(done.path.read_text())
     assert len(results) == execute.check_calls(source), (
