@@ -37,9 +37,9 @@ import hashlib
 import json
 import os
 import time
+import multiprocessing
 import zipfile
 from collections import OrderedDict
-import multiprocessing
 from dataclasses import asdict, dataclass, field
 from itertools import count
 from pathlib import Path
@@ -53,7 +53,6 @@ from interfuser_lite.world.weather import WEATHER_SPLITS, WEATHERS
 
 FORMAT = "interfuser_lite.minitown"
 FORMAT_VERSION = 1
-SIM_HZ = 20                     # [Hz] world step rate
 SAVE_EVERY_STEPS = 10           # 20 Hz simulation -> frames at 2 Hz (SPEC.md section 3)
 MAX_CHUNK_FRAMES = 200          # [frames] per route run (100 s of driving): many short
                                 # drives give more towns/weathers/events per 1000 frames
@@ -263,12 +262,9 @@ def load_manifest(root: str | Path) -> dict:
     return manifest
 
 
-def check_shard(root: Path, entry: dict, manifest: dict, arrays: dict[str, np.ndarray] | None = None) -> None:
-    """Raise ValueError/FileNotFoundError naming the shard and the problem; else return.
-
-    Checks the file's sha256 against the manifest, then (if `arrays` are given) that every
-    per-frame field has the manifest's shape and dtype and the shard's frame count.
-    """
+def check_shard(root: Path, entry: dict, manifest: dict) -> None:
+    """Raise FileNotFoundError/ValueError naming the shard when it is missing or its sha256
+    differs from the manifest's (corrupt, truncated, or from another run); else return."""
     path = root / entry["file"]
     hint = _fix_hint(root, manifest.get("config"))
     if not path.is_file():
@@ -277,17 +273,21 @@ def check_shard(root: Path, entry: dict, manifest: dict, arrays: dict[str, np.nd
     if digest != entry["sha256"]:
         raise ValueError(f"shard {path} is corrupt or truncated: its sha256 is {digest[:12]}..., the "
                          f"manifest says {entry['sha256'][:12]}...; {hint}")
-    if arrays is None:
-        return
+
+
+def check_fields(root: Path, entry: dict, fields: dict, arrays: dict[str, np.ndarray], config: dict | None) -> None:
+    """Raise ValueError naming the shard and the array when one of `fields` (manifest
+    {name: {"shape", "dtype"}}) is absent from `arrays` or has another shape or dtype."""
+    path = root / entry["file"]
     n = entry["frames"]
-    for name, spec in manifest["fields"].items():
+    hint = _fix_hint(root, config)
+    for name, spec in fields.items():
         if name not in arrays:
-            raise ValueError(f"shard {path} has no array {name!r} (it has {sorted(arrays)}); {hint}")
-        want_shape, want_dtype = (n, *spec["shape"]), spec["dtype"]
-        a = arrays[name]
-        if a.shape != want_shape or a.dtype != np.dtype(want_dtype):
-            raise ValueError(f"shard {path}: {name} is {a.dtype}{list(a.shape)}, the manifest says "
-                             f"{want_dtype}{list(want_shape)}; {hint}")
+            raise ValueError(f"shard {path} has no array {name!r}; {hint}")
+        want = (n, *spec["shape"])
+        if arrays[name].shape != want or arrays[name].dtype != np.dtype(spec["dtype"]):
+            raise ValueError(f"shard {path}: {name} is {arrays[name].dtype}{list(arrays[name].shape)}, "
+                             f"the manifest says {spec['dtype']}{list(want)}; {hint}")
 
 
 # ----------------------------------------------------------------------------- generation
@@ -661,7 +661,7 @@ class MinitownDataset(Dataset):
             raise ValueError(f"shard {path} cannot be read ({type(err).__name__}: {err}); "
                              f"{_fix_hint(self.root, self.manifest.get('config'))}") from None
         fields = {k: v for k, v in self.manifest["fields"].items() if k in _ITEM_KEYS}
-        _check_fields(self.root, path, entry, fields, arrays, self.manifest.get("config"))
+        check_fields(self.root, entry, fields, arrays, self.manifest.get("config"))
         self._open[s] = arrays
         while len(self._open) > self.max_open_shards:
             self._open.popitem(last=False)
@@ -685,18 +685,6 @@ class MinitownDataset(Dataset):
         item["density"] = torch.from_numpy(labels.normalize_density(a["density_map"][j]))
         item["traffic"] = torch.from_numpy(a["traffic"][j].copy())
         return item
-
-
-def _check_fields(root: Path, path: Path, entry: dict, fields: dict, arrays: dict, config: dict | None) -> None:
-    n = entry["frames"]
-    hint = _fix_hint(root, config)
-    for name, spec in fields.items():
-        if name not in arrays:
-            raise ValueError(f"shard {path} has no array {name!r}; {hint}")
-        want = (n, *spec["shape"])
-        if arrays[name].shape != want or arrays[name].dtype != np.dtype(spec["dtype"]):
-            raise ValueError(f"shard {path}: {name} is {arrays[name].dtype}{list(arrays[name].shape)}, "
-                             f"the manifest says {spec['dtype']}{list(want)}; {hint}")
 
 
 def augment_image(img: "torch.Tensor", rng: np.random.Generator) -> "torch.Tensor":
