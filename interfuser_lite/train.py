@@ -26,8 +26,14 @@ Validation metrics, the ones a driving researcher reads:
   the paper's two-threshold rule (`decode.decode_density`: prob > 0.9, or a 3x3 local
   maximum over all 8 neighbours and > 0.5) matched one-to-one, greedily by distance, to
   the ground-truth objects within 1.5 m; ground-truth objects are the distinct actor
-  centres (cell centre + offset) of the positive cells of the target map;
-- accuracy of light (not green), stop sign and junction (logit > 0 vs label).
+  centres (cell centre + offset) of the positive cells of the target map. The paper's
+  rule fires criterion 1 in every cell with prob > 0.9, so one object can give two
+  detections (the second counts as a false positive): decoded from the ground-truth map
+  itself, the rule scores precision 0.73, recall 0.97, F1 0.83 on minitown. The
+  `detection_*_merged` metrics also merge detections within 1 m (`decode_density(...,
+  merge_m=1.0)`): the ground truth then scores F1 0.98;
+- accuracy of light (not green), stop sign and junction (logit > 0 vs label), and the
+  balanced accuracy (rare labels: "always no" scores the negative rate) with the label rate.
 """
 from __future__ import annotations
 
@@ -58,6 +64,7 @@ PRETRAINED_COMMAND = (
 )
 CHECKPOINT_FORMAT = "interfuser_lite/checkpoint-v1"
 MATCH_RADIUS_M = 1.5  # a detection matches a ground-truth object within this distance
+MERGE_RADIUS_M = 1.0  # "_merged" metrics: detections within 1 m of a likelier one are one object
 WARMUP_FRACTION = 5 / 35  # paper: 5 warm-up epochs of 35
 MIN_LR_FRACTION = 0.01  # the cosine decays to 1% of the initial learning rate
 INPUT_KEYS = ("front", "left", "right", "focus", "lidar", "goal")
@@ -87,6 +94,7 @@ class TrainConfig:
     log_every: int = 25  # steps between training-loss log points
     val_every: int = 0  # also validate and checkpoint every this many steps (0: at epoch ends only)
     threads: int | None = None  # torch CPU threads (None: torch's default)
+    time_budget_min: float | None = None  # end by this wall time: the schedule follows elapsed time
     model_overrides: dict = field(default_factory=dict)  # ModelConfig fields (ablations)
 
 
@@ -149,6 +157,26 @@ def lr_factor(step: int, total_steps: int, warmup_steps: int) -> float:
         return (step + 1) / warmup_steps
     progress = min(1.0, (step - warmup_steps) / max(1, total_steps - warmup_steps))
     return MIN_LR_FRACTION + (1 - MIN_LR_FRACTION) * 0.5 * (1 + math.cos(math.pi * progress))
+
+
+def schedule_progress(step: int, total_steps: int, elapsed_s: float, budget_s: float | None) -> float:
+    """Fraction of the run done: by steps, or by wall time when a budget is set (whichever is further).
+
+    With a time budget the learning rate follows the clock, so the cosine ends on time
+    whatever the machine's load - at the price of step-exact reproducibility.
+    """
+    progress = step / total_steps
+    if budget_s:
+        progress = max(progress, elapsed_s / budget_s)
+    return min(progress, 1.0)
+
+
+def lr_factor_at(progress: float, warmup_fraction: float = WARMUP_FRACTION) -> float:
+    """lr_factor as a function of the fraction of the run done (time-budget runs)."""
+    if progress < warmup_fraction:
+        return max(progress / warmup_fraction, 0.01)
+    q = (progress - warmup_fraction) / (1 - warmup_fraction)
+    return MIN_LR_FRACTION + (1 - MIN_LR_FRACTION) * 0.5 * (1 + math.cos(math.pi * min(q, 1.0)))
 
 
 def to_device(batch: dict, device: torch.device) -> dict:
@@ -214,7 +242,9 @@ def evaluate(model: nn.Module, loader, device: torch.device, progress: bool = Tr
     sums: dict[str, float] = {}
     n = 0
     tp = n_pred = n_true = 0
+    tp_merged = n_pred_merged = 0
     traffic_correct = np.zeros(3)
+    traffic_tp, traffic_pos, traffic_tn = np.zeros(3), np.zeros(3), np.zeros(3)
     for batch in tqdm(loader, desc="validate", leave=False, disable=not progress):
         batch = to_device(batch, device)
         pred = model({k: batch[k] for k in INPUT_KEYS if k in batch})
@@ -227,7 +257,12 @@ def evaluate(model: nn.Module, loader, device: torch.device, progress: bool = Tr
         for k, v in parts.items():
             sums[k] = sums.get(k, 0.0) + v * B
         n += B
-        traffic_correct += ((pred["traffic"] > 0).float() == batch["traffic"]).float().sum(0).cpu().numpy()
+        said = (pred["traffic"] > 0).cpu().numpy()
+        truth_tf = batch["traffic"].cpu().numpy() > 0.5
+        traffic_correct += (said == truth_tf).sum(0)
+        traffic_tp += (said & truth_tf).sum(0)
+        traffic_tn += (~said & ~truth_tf).sum(0)
+        traffic_pos += truth_tf.sum(0)
         pred_si = denormalize_density(pred["density"].float()).cpu().numpy()
         true_si = denormalize_density(batch["density"].float()).cpu().numpy()
         for b in range(B):
@@ -236,23 +271,36 @@ def evaluate(model: nn.Module, loader, device: torch.device, progress: bool = Tr
             tp += match_count(det.xy, truth)
             n_pred += len(det)
             n_true += len(truth)
+            merged = decode_density(pred_si[b], merge_m=MERGE_RADIUS_M)
+            tp_merged += match_count(merged.xy, truth)
+            n_pred_merged += len(merged)
     model.train(was_training)
     if n == 0:
         raise ValueError("the validation set is empty")
     metrics = {k: v / n for k, v in sums.items()}
     precision = tp / n_pred if n_pred else 0.0
     recall = tp / n_true if n_true else 0.0
+    precision_m = tp_merged / n_pred_merged if n_pred_merged else 0.0
+    recall_m = tp_merged / n_true if n_true else 0.0
     metrics.update(
+        detection_precision_merged=precision_m,
+        detection_recall_merged=recall_m,
+        detection_f1_merged=2 * precision_m * recall_m / (precision_m + recall_m) if precision_m + recall_m else 0.0,
         detection_precision=precision,
         detection_recall=recall,
         detection_f1=2 * precision * recall / (precision + recall) if precision + recall else 0.0,
         detections=n_pred,
         objects=n_true,
-        light_accuracy=traffic_correct[0] / n,
-        stop_accuracy=traffic_correct[1] / n,
-        junction_accuracy=traffic_correct[2] / n,
         frames=n,
     )
+    # Accuracy, and balanced accuracy (mean of the recall on positives and on negatives):
+    # stop signs and junctions are rare, so "always no" already scores a high accuracy.
+    for k, name in enumerate(("light", "stop", "junction")):
+        recall_pos = traffic_tp[k] / traffic_pos[k] if traffic_pos[k] else float("nan")
+        recall_neg = traffic_tn[k] / (n - traffic_pos[k]) if n - traffic_pos[k] else float("nan")
+        metrics[f"{name}_accuracy"] = traffic_correct[k] / n
+        metrics[f"{name}_balanced_accuracy"] = 0.5 * (recall_pos + recall_neg)
+        metrics[f"{name}_positive_rate"] = traffic_pos[k] / n
     return {k: float(v) for k, v in metrics.items()}
 
 
@@ -297,7 +345,7 @@ def plot_curves(history: dict, path: Path) -> None:
         axes[1].set_xlabel("epoch")
         axes[1].set_title("validation waypoint error")
         axes[1].legend(fontsize=8)
-        for key in ("detection_f1", "detection_precision", "detection_recall",
+        for key in ("detection_f1", "detection_f1_merged", "detection_precision", "detection_recall",
                     "light_accuracy", "stop_accuracy", "junction_accuracy"):
             axes[2].plot(ep, [r[key] for r in val], "o-", label=key)
         axes[2].set_ylim(0, 1.02)
@@ -469,8 +517,21 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
                 dist.barrier()
             return entry
 
+        budget_s = 60 * cfg.time_budget_min if cfg.time_budget_min else None
+
+        def out_of_time() -> bool:
+            """Rank 0's clock decides for every rank (a split decision would hang DDP)."""
+            if budget_s is None:
+                return False
+            stop = torch.tensor([float(time.time() - t_start >= budget_s)])
+            if world > 1:
+                import torch.distributed as dist
+
+                dist.broadcast(stop, src=0)
+            return bool(stop.item())
+
         last_entry = None
-        while epoch < cfg.epochs and step < total_steps:
+        while epoch < cfg.epochs and step < total_steps and not out_of_time():
             sampler.set_epoch(epoch, skip_batches=batches_done)
             if hasattr(train_set, "set_epoch"):  # MinitownDataset seeds augmentation by (seed, epoch, index)
                 train_set.set_epoch(epoch)
@@ -480,8 +541,12 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
             bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not main_process,
                        initial=batches_done, total=steps_per_epoch, mininterval=5.0, dynamic_ncols=True)
             for batch in bar:
+                if budget_s is None:
+                    factor = lr_factor(step, total_steps, warmup_steps)
+                else:
+                    factor = lr_factor_at(schedule_progress(step, total_steps, time.time() - t_start, budget_s))
                 for g in optimizer.param_groups:
-                    g["lr"] = g["base_lr"] * lr_factor(step, total_steps, warmup_steps)
+                    g["lr"] = g["base_lr"] * factor
                 parts = train_step(model, to_device(batch, device), optimizer, cfg.grad_clip)
                 step += 1
                 batches_done += 1
@@ -496,6 +561,8 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
                     bar.set_postfix(loss=f"{row['total']:.3f}", pt=f"{row['pt']:.3f}", map=f"{row['map']:.3f}")
                     acc, n_acc = {}, 0
                 if step >= total_steps or batches_done == steps_per_epoch:
+                    break
+                if out_of_time():
                     break
                 if cfg.val_every and step % cfg.val_every == 0:
                     last_entry = validate_and_checkpoint(epoch, batches_done, plot=step % (4 * cfg.val_every) == 0)
@@ -576,6 +643,8 @@ def add_commands(subparsers) -> None:
     p.add_argument("--val-every", type=int, default=d.val_every,
                    help="also validate + checkpoint every N steps (resume continues mid-epoch)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--time-budget-min", type=float, default=None,
+                   help="stop after this many minutes; the lr schedule follows the clock (not step-reproducible)")
     g = p.add_argument_group("ablations (paper tables 3 and 4)")
     g.add_argument("--sensors", default=None, choices=sorted(SENSOR_SUBSETS), help="sensor subset")
     g.add_argument("--no-sensor-embedding", action="store_true")
@@ -604,6 +673,7 @@ def _run_cli(args: argparse.Namespace) -> int:
                       resume=args.resume, batch_size=args.batch_size, lr=args.lr, max_steps=max_steps,
                       workers=args.workers, seed=args.seed, device=args.device, augment=not args.no_augment,
                       log_every=args.log_every, val_every=args.val_every, threads=args.threads,
+                      time_budget_min=args.time_budget_min,
                       model_overrides=overrides)
     result = train(cfg)
     if result["best"] is not None and int(os.environ.get("RANK", 0)) == 0:

@@ -154,6 +154,37 @@ def test_evaluate_reports_driving_metrics():
     assert m["waypoint_mae_m"] <= m["waypoint_l1_m"] <= 2 * m["waypoint_mae_m"] + 1e-6
 
 
+class OracleModel(torch.nn.Module):
+    """Answers with the targets of SyntheticDataset frames (looked up by the goal), traffic inverted on demand."""
+
+    def __init__(self, data, flip_traffic=False):
+        super().__init__()
+        self.items = {round(float(data[i]["goal"][1]), 5): data[i] for i in range(len(data))}
+        self.flip = flip_traffic
+
+    def forward(self, batch):
+        items = [self.items[round(float(g), 5)] for g in batch["goal"][:, 1]]
+        traffic = torch.stack([it["traffic"] for it in items])
+        traffic = 1 - traffic if self.flip else traffic
+        return {"waypoints": torch.stack([it["waypoints"] for it in items]),
+                "density": torch.stack([it["density"] for it in items]),
+                "traffic": (traffic * 2 - 1) * 10}  # confident logits
+
+
+def test_evaluate_on_the_ground_truth_scores_perfectly():
+    data = SyntheticDataset(10)
+    loader = torch.utils.data.DataLoader(data, batch_size=5)
+    m = T.evaluate(OracleModel(data), loader, torch.device("cpu"), progress=False)
+    assert m["waypoint_l1_m"] == 0 and m["waypoint_ade_m"] == 0
+    assert m["light_accuracy"] == m["stop_accuracy"] == m["junction_accuracy"] == 1
+    assert m["detection_recall"] == 1 and m["detection_precision"] >= 0.5  # two cells > 0.9 count twice
+    assert m["detection_f1_merged"] == 1
+    wrong = T.evaluate(OracleModel(data, flip_traffic=True), loader, torch.device("cpu"), progress=False)
+    assert wrong["light_accuracy"] == 0 and wrong["light_balanced_accuracy"] == 0
+    rate = np.mean([float(data[i]["traffic"][0]) for i in range(10)])
+    assert wrong["light_positive_rate"] == pytest.approx(rate)
+
+
 def test_train_writes_run_dir_and_checkpoint_round_trip(tmp_path):
     cfg = tiny_config(tmp_path, max_steps=4)
     result = T.train(cfg, train_set=SyntheticDataset(16), val_set=SyntheticDataset(4, seed=1))
@@ -327,3 +358,13 @@ def test_cli_trains_on_the_real_sample_data_set(tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics[-1]["step"] == 2 and metrics[-1]["frames"] > 0 and metrics[-1]["objects"] > 0
     T.load_pretrained(out / "model.pt")
+
+
+def test_time_budget_ends_the_run_on_time(tmp_path):
+    assert T.lr_factor_at(0.0) == pytest.approx(0.01) and T.lr_factor_at(T.WARMUP_FRACTION) == pytest.approx(1.0)
+    assert T.lr_factor_at(1.0) == pytest.approx(T.MIN_LR_FRACTION)
+    assert T.schedule_progress(10, 100, elapsed_s=30, budget_s=60) == 0.5  # the clock is further along
+    assert T.schedule_progress(80, 100, elapsed_s=30, budget_s=60) == 0.8
+    result = T.train(tiny_config(tmp_path, epochs=1000, time_budget_min=0.05), SyntheticDataset(8))
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert 0 < result["steps"] < 2000 and metrics[-1]["time_s"] < 3 * 60 * 0.05 + 5
