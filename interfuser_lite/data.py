@@ -900,10 +900,6 @@ def contact_sheet(frame: dict[str, np.ndarray], path: str | Path | None = None, 
     the set has them, else the model crops). Saves a PNG at `path` (atomically) when
     given; returns the matplotlib figure.
     """
-    import matplotlib
-
-    if path is not None:
-        matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
     from matplotlib.patches import Polygon
 

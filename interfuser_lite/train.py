@@ -320,9 +320,6 @@ def atomic_write_text(text: str, path: Path) -> None:
 
 def plot_curves(history: dict, path: Path) -> None:
     """Training loss per log interval, validation loss and metrics per epoch -> PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))

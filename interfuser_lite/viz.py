@@ -10,15 +10,14 @@ import os
 from pathlib import Path
 from typing import Sequence
 
-import matplotlib
+# No matplotlib.use() here: a headless process falls back to Agg by itself, and forcing it
+# would stop figures from showing inline in the lessons.
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.collections import PolyCollection
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.collections import PolyCollection  # noqa: E402
-
-from interfuser_lite.world.geometry import box_corners  # noqa: E402
-from interfuser_lite.world.scene import BICYCLE, GREEN, PEDESTRIAN, RED, TRUCK, YELLOW, Scene, StaticMap  # noqa: E402
+from interfuser_lite.world.geometry import box_corners
+from interfuser_lite.world.scene import BICYCLE, GREEN, PEDESTRIAN, RED, TRUCK, YELLOW, Scene, StaticMap
 
 # ---------------------------------------------------------------------------------------------
 # Top-down view of the world
