@@ -30,10 +30,11 @@ LAT_ACCEL_MPS2 = 2.0      # [m/s2] in curves
 BRAKE_PLAN_MPS2 = 2.0     # [m/s2] planned deceleration towards a slower point
 COMFORT_MPS2 = 3.5        # [m/s2] stop for a yellow light if this suffices
 HORIZON_S = 4.0           # [s] actor forecasts
-FORECAST_STEP_S = 0.5
+FORECAST_STEP_S = 0.25   # [s] fine enough that a crossing car (8 m/s) cannot skip the corridor
 LOOKAHEAD_PATH_M = 45.0   # [m] obstacles searched this far along the path
 CORRIDOR_MARGIN_M = 0.45  # [m] beyond the ego's half width
 REACH_SLACK_M = 12.0      # [m] a forecast intrusion counts if the ego could be there by then (+ slack)
+REACH_SPEED_MPS = 4.0     # [m/s] floor of the ego speed in that test, so slowing down does not hide it
 EXPERT_T_S = 1.2          # [s] time gap kept to a leader
 EXPERT_S0_M = 3.0         # [m] standstill gap to an actor
 LINE_S0_M = 0.8           # [m] standstill gap to a stop line
@@ -106,16 +107,29 @@ def path_obstacle(scene: Scene, path: np.ndarray, speed: float) -> tuple[float, 
     A = A[keep]
     if len(A) == 0:
         return np.inf, 0.0
+    # standing actors need no forecast; and only actors that can reach the path matter
+    reach_m = A[:, 3] * HORIZON_S + 8.0
+    lo, hi = p.min(0), p.max(0)
+    near = np.all((A[:, :2] > lo - reach_m[:, None]) & (A[:, :2] < hi + reach_m[:, None]), axis=1)
+    A = A[near]
+    if len(A) == 0:
+        return np.inf, 0.0
     t = np.arange(0.0, HORIZON_S + 1e-9, FORECAST_STEP_S)
+    moving = A[:, 3] > 0.2
+    A = np.concatenate([A[moving], A[~moving]])
+    n_mov = int(moving.sum())
     vel = A[:, 3:4] * np.stack([np.cos(A[:, 2]), np.sin(A[:, 2])], axis=1)          # (K, 2)
-    fut = A[:, None, :2] + vel[:, None, :] * t[None, :, None]                        # (K, T, 2)
-    d = np.linalg.norm(fut[:, :, None, :] - p[None, None, :, :], axis=-1)            # (K, T, P)
-    j = np.argmin(d, axis=2)                                                         # (K, T)
-    dmin = np.take_along_axis(d, j[..., None], axis=2)[..., 0]
+    fut = np.repeat(A[:, None, :2], len(t), axis=1)                                  # (K, T, 2)
+    fut[:n_mov] += vel[:n_mov, None, :] * t[None, :, None]
+    d2 = np.full((len(A), len(t), len(p)), np.inf)
+    d2[:n_mov] = ((fut[:n_mov, :, None, :] - p[None, None, :, :]) ** 2).sum(-1)      # (K_mov, T, P)
+    d2[n_mov:, 0] = ((A[n_mov:, None, :2] - p[None, :, :]) ** 2).sum(-1)              # standing: t = 0 only
+    j = np.argmin(d2, axis=2)                                                        # (K, T)
+    dmin = np.sqrt(np.take_along_axis(d2, j[..., None], axis=2)[..., 0])
     rel_h = A[:, 2:3] - ph[j]
     half_extent = np.abs(0.5 * A[:, 4:5] * np.sin(rel_h)) + np.abs(0.5 * A[:, 5:6] * np.cos(rel_h))
     inside = dmin < 0.5 * EGO_WIDTH_M + half_extent + CORRIDOR_MARGIN_M
-    reach = ps[j] <= speed * t[None, :] + REACH_SLACK_M
+    reach = ps[j] <= max(speed, REACH_SPEED_MPS) * t[None, :] + REACH_SLACK_M
     hit = inside & reach
     if not hit.any():
         return np.inf, 0.0

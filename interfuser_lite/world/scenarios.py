@@ -161,7 +161,8 @@ class JunctionIntruder(Event):
         ego_con = town.network.lanes[jc.connector]
         order = ["E", "N", "W", "S"]
         k = order.index(ego_arm)
-        left_arm, right_arm = order[(k + 1) % 4], order[(k - 1) % 4]   # seen from the approaching ego
+        # the ego drives towards order[k + 2]; the arm on its left lies 90 deg counter-clockwise
+        left_arm, right_arm = order[(k + 3) % 4], order[(k + 1) % 4]
         prefer = [left_arm, right_arm] if self.spec.params.get("from_left", True) else [right_arm, left_arm]
         for arm in prefer:
             appr = next((a for a in jn.approaches if a.arm == arm), None)
