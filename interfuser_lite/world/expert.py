@@ -21,7 +21,7 @@ import numpy as np
 
 from interfuser_lite.world.agent_api import PRIVILEGED, Observation
 from interfuser_lite.world.behaviour import idm_acceleration, stopping_distance
-from interfuser_lite.world.scene import GREEN, RED, YELLOW, Scene
+from interfuser_lite.world.scene import RED, YELLOW, Scene
 from interfuser_lite.world.vehicle import (ACCEL_MAX_MPS2, BRAKE_MAX_MPS2, DRAG_PER_S, EGO_LENGTH_M, EGO_WIDTH_M,
                                            STEER_MAX_RAD, WHEELBASE_M, Control)
 

@@ -150,6 +150,7 @@ class JunctionIntruder(Event):
         route = world.route
         self.crossing = min(route.junctions, key=lambda jc: abs(jc.s_in + 6.0 - spec.s_m))
         self.vehicle: int | None = None
+        self.held = False
         self.plan = self._plan(world)
 
     def _plan(self, world):
@@ -190,7 +191,8 @@ class JunctionIntruder(Event):
         fleet = world.fleet
         if self.state == "pending":
             d_e = p["conflict_route_s"] - world.ego_s
-            if self.spec.kind == RED_LIGHT_RUNNER and d_e < CROSS_TRIGGER_M + 40.0 and not getattr(self, "held", False):
+            if self.spec.kind == RED_LIGHT_RUNNER and d_e < CROSS_TRIGGER_M + 40.0 and not self.held:
+                # hold the ego's approach green so that it meets the runner on its green
                 world.lights.force_green(jc.junction_id, jc.approach, world.t_s, world.t_s + LIGHT_HOLD_S)
                 self.held = True
             if d_e > CROSS_TRIGGER_M:
@@ -203,7 +205,8 @@ class JunctionIntruder(Event):
             lane_in = world.town.network.lanes[p["lane_in"]]
             dist = v_i * t_e - p["conflict_s_on_con"]          # distance before the stop line
             s0 = float(np.clip(lane_in.length - dist, 2.0, lane_in.length - 1.0))
-            world.clear_vehicles_on([p["lane_in"], p["connector"]], s_from=s0 - 8.0 if True else 0.0)
+            # the intruder needs a free run to the junction: NPCs queued ahead of it leave the scene
+            world.clear_vehicles_on([p["lane_in"], p["connector"]], s_from=s0 - 8.0)
             succ = world.town.network.successors(p["connector"])
             self.vehicle = fleet.add(world.new_id(), "car", p["lane_in"], s0, v=v_i, v0=v_i,
                                      plan=[p["connector"]] + succ[:1], ignore_rules=True, color=(200, 40, 200))

@@ -23,7 +23,7 @@ import numpy as np
 
 from interfuser_lite.world.behaviour import idm_acceleration, stopping_distance
 from interfuser_lite.world.road import CONNECTOR
-from interfuser_lite.world.scene import BICYCLE, CAR, GREEN, RED, TRUCK, YELLOW, ActorState
+from interfuser_lite.world.scene import BICYCLE, CAR, RED, TRUCK, YELLOW, ActorState
 from interfuser_lite.world.towns import LIGHTS, STOP, Town
 
 LOOKAHEAD_M = 60.0        # [m] leader search distance

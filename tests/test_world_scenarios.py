@@ -1,0 +1,42 @@
+"""The four adversarial events: each triggers at its route point, the naive agent meets it,
+the expert handles it (world/scenarios.py)."""
+from __future__ import annotations
+
+import pytest
+
+from interfuser_lite.world.expert import ExpertAgent, NaiveAgent
+from interfuser_lite.world.routes import (CROSSING_TRAFFIC, LEAD_BRAKING, PEDESTRIAN_FROM_PARKED, RED_LIGHT_RUNNER,
+                                          make_route)
+from interfuser_lite.world.runner import observe
+from interfuser_lite.world.simulation import World
+
+# (town, route, kind): the route's first event is of that kind, within its first ~60 m
+CASES = [("town05", "short-00", PEDESTRIAN_FROM_PARKED, "collision_pedestrian"),
+         ("town05", "short-03", LEAD_BRAKING, "collision_vehicle"),
+         ("town02", "short-05", RED_LIGHT_RUNNER, "collision_vehicle"),
+         ("town02", "short-09", CROSSING_TRAFFIC, "collision_vehicle")]
+
+
+def run_past_first_event(town, route, agent):
+    w = World(town, route, seed=0, n_vehicles=0, n_pedestrians=0)
+    event = w.events[0]
+    agent.reset(w.route)
+    while not w.done and w.ego_s < event.spec.s_m + 15.0 and w.t_s < 90.0:
+        w.step(agent.run_step(observe(w, agent)))
+    return w, event
+
+
+@pytest.mark.parametrize("town, route, kind, collision", CASES)
+def test_event_challenges_the_naive_agent(town, route, kind, collision):
+    assert make_route(town, route, 0).events[0].kind == kind
+    w, event = run_past_first_event(town, route, NaiveAgent())
+    assert event.state != "pending" and event.t_trigger is not None
+    hits = [e for e in w.metrics()["events"] if e["kind"] == collision]
+    assert hits and int(hits[0]["detail"].split()[-1]) >= 200_000     # it hit the event's own actor
+
+
+@pytest.mark.parametrize("town, route, kind, collision", CASES)
+def test_expert_handles_the_event(town, route, kind, collision):
+    w, event = run_past_first_event(town, route, ExpertAgent())
+    assert event.state != "pending"
+    assert w.metrics()["events"] == [] and w.ego_s >= event.spec.s_m + 15.0
