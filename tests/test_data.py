@@ -358,3 +358,12 @@ def test_second_generate_on_the_same_folder_is_refused(tmp_path):
         lock.close()
     data.generate(cfg(), out, driver=synthetic_driver, progress=False)   # free again
     assert not (out / data.LOCK_FILE).exists()
+
+
+def test_resume_refuses_shards_of_other_code(tmp_path, monkeypatch):
+    out = tmp_path / "ds"
+    m = data.generate(cfg(), out, driver=synthetic_driver, progress=False)
+    assert m["config"]["code"] == data.code_fingerprint() != ""
+    monkeypatch.setattr(data, "code_fingerprint", lambda: "0123456789abcdef")
+    with pytest.raises(ValueError, match="another version of the code"):
+        data.generate(cfg(), out, resume=True, driver=synthetic_driver, progress=False)
