@@ -289,11 +289,12 @@ def test_cli_registers_train_command():
     assert args.func is T._run_cli and args.epochs == 2 and args.max_steps == 7 and args.view_mask
 
 
-def test_cli_reports_missing_data_in_one_line():
-    proc = subprocess.run([sys.executable, "-m", "interfuser_lite", "train", "--data", "/nonexistent/set"],
-                          capture_output=True, text=True, cwd=REPO, timeout=60)
-    assert proc.returncode == 2
-    assert "manifest.json" in proc.stderr and "Traceback" not in proc.stderr
+def test_cli_reports_missing_data_in_one_line(capsys):
+    from interfuser_lite.__main__ import main
+
+    assert main(["train", "--data", "/nonexistent/set"]) == 2
+    err = capsys.readouterr().err
+    assert "manifest.json" in err and "Traceback" not in err
 
 
 def test_torchrun_two_cpu_processes(tmp_path):
