@@ -6,8 +6,8 @@ conflict point, per-seed params) and triggered by the ego's progress along the r
 - pedestrian_from_parked: a parked car stands at the kerb just before s_m with a
   pedestrian (or cyclist) hidden in front of it; it steps out across the road when the
   ego's time to reach s_m equals the walker's time to reach the ego's lane centre.
-- lead_braking: a car appears 22 m ahead of the ego on the route, cruises at ~5 m/s and
-  brakes hard (6-8 m/s2) to a stop at s_m, waits 4 s, then drives on.
+- lead_braking: a car appears 30 m ahead of the ego on the route, cruises at ~5 m/s and
+  brakes hard (6-8 m/s2) to a stop at s_m, waits 8 s, then drives on.
 - red_light_runner: at a light junction, the ego's approach is held green; a car on a
   crossing approach runs its red light, timed to meet the ego at the conflict point.
 - crossing_traffic: the same at an uncontrolled junction: a car does not yield.
@@ -27,9 +27,10 @@ from interfuser_lite.world.towns import OPPOSITE, SHOULDER_M
 from interfuser_lite.world.vehicle import EGO_LENGTH_M
 
 MIN_TIMING_SPEED_MPS = 3.0    # [m/s] floor of the ego speed used to time an event
-LEAD_AHEAD_M = 22.0           # [m] where the braking lead appears, ahead of the ego centre
+LEAD_AHEAD_M = 30.0           # [m] where the braking lead appears, ahead of the ego centre (beyond
+                              #     the 20 m of the density-map labels, so labels never see it pop in)
 LEAD_SPAWN_BEFORE_M = 50.0    # [m] the lead appears when the ego is this far before s_m
-LEAD_HOLD_S = 4.0             # [s] the lead stays stopped this long
+LEAD_HOLD_S = 8.0             # [s] the lead stays stopped this long
 CROSS_TRIGGER_M = 45.0        # [m] junction events are timed when the ego is this far from the conflict
 LIGHT_HOLD_S = 14.0           # [s] how long the ego's approach is held green
 
