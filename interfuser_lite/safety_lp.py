@@ -105,17 +105,36 @@ class LPResult(NamedTuple):
 
 
 def _closed(v0: float, s1: float, s2: float, params: LPParams, form: Form) -> LPResult:
+    """The closed form of the module docstring, written with plain comparisons: this runs every
+    control step and min()/max() calls cost more than the arithmetic (`closed_form_batch` is
+    the same formula vectorised and easier to read)."""
     try:
         cT, D, v_max = params._fast[form]
     except KeyError:
         raise ValueError(f"form must be 'paper' or 'consistent', got {form!r}") from None
-    S1, S2 = s1 / cT, s2 / cT
-    lower = max(0.0, v0 - D)
-    upper = min(S1 - v0, v0 + D, v_max, 0.5 * (S2 - v0), (S2 - v0 + D) / 3.0)
+    S2v = s2 / cT - v0                      # S2 - v0
+    upper = s1 / cT - v0                    # S1 - v0
+    if v0 + D < upper:
+        upper = v0 + D
+    if v_max < upper:
+        upper = v_max
+    if 0.5 * S2v < upper:
+        upper = 0.5 * S2v
+    if (S2v + D) / 3.0 < upper:
+        upper = (S2v + D) / 3.0
+    lower = v0 - D if v0 > D else 0.0       # max(0, v0 - D)
     if lower > upper + FEAS_TOL:
         return LPResult(0.0, 0.0, False)
-    v1 = max(upper, lower)  # equal up to FEAS_TOL
-    v2 = max(min(v_max, v1 + D, S2 - v0 - 2.0 * v1), 0.0, v1 - D)
+    v1 = upper if upper > lower else lower  # equal up to FEAS_TOL
+    v2 = S2v - 2.0 * v1                     # the largest feasible v2: min(S2 - v0 - 2 v1, v1 + D, v_max) ...
+    if v1 + D < v2:
+        v2 = v1 + D
+    if v_max < v2:
+        v2 = v_max
+    if v2 < v1 - D:                         # ... then max(., v1 - D, 0)
+        v2 = v1 - D
+    if v2 < 0.0:
+        v2 = 0.0
     return LPResult(v1, v2, True)
 
 
