@@ -8,7 +8,8 @@ Prints one JSON object (medians):
 - one controller step (decode + track + safe distances + LP + PID) on a busy ground-truth
   density map (target <= 2 ms);
 - one InterFuserAgent perception step with the lite model (preprocessing + model + controller)
-  on 2 threads (target <= 40 ms), random weights unless the pretrained checkpoint exists.
+  on 2 threads (target <= 40 ms) and on 1 thread, random weights unless the pretrained
+  checkpoint exists; the control-only steps between (20 Hz) reuse the last outputs.
 
     python benchmarks/safety.py
 """
@@ -110,7 +111,7 @@ def bench_controller(steps: int = 400) -> dict:
             "target_controller_step_ms": 2.0}
 
 
-def bench_agent(steps: int = 30) -> dict:
+def bench_agent(steps: int = 30, threads: int = 2) -> dict:
     import torch
 
     from interfuser_lite.agent import InterFuserAgent
@@ -118,7 +119,7 @@ def bench_agent(steps: int = 30) -> dict:
     from interfuser_lite.train import PRETRAINED_PATH
     from interfuser_lite.world.agent_api import Observation
 
-    torch.set_num_threads(2)
+    torch.set_num_threads(threads)
     torch.manual_seed(0)
     model = str(PRETRAINED_PATH) if PRETRAINED_PATH.exists() else InterFuserLite(PRESETS["lite"])
     agent = InterFuserAgent(model, perception="model", controller="lp", keep_records=False)
@@ -132,17 +133,21 @@ def bench_agent(steps: int = 30) -> dict:
         t0 = time.perf_counter()
         agent.run_step(obs)
         (perception if k % 2 == 0 else control).append(time.perf_counter() - t0)
-    return {"agent_perception_step_ms": round(1e3 * float(np.median(perception[2:])), 2),
-            "agent_control_only_step_ms": round(1e3 * float(np.median(control[2:])), 3),
-            "agent_weights": "pretrained" if isinstance(model, str) else "random (no checkpoint yet)",
-            "torch_threads": torch.get_num_threads(), "target_agent_step_ms": 40.0}
+    n = torch.get_num_threads()
+    return {f"agent_perception_step_ms_{n}_threads": round(1e3 * float(np.median(perception[2:])), 2),
+            f"agent_control_only_step_ms_{n}_threads": round(1e3 * float(np.median(control[2:])), 3),
+            "agent_weights": "pretrained" if isinstance(model, str) else "random (no checkpoint yet)"}
 
 
 def main() -> dict:
     result = {"benchmark": "safety"}
     result.update(bench_lp())
     result.update(bench_controller())
-    result.update(bench_agent())
+    # 2 threads is the target's setting; on a 2-core machine shared with other work, OpenMP's
+    # spinning threads can make it far slower than 1 thread, so both are reported.
+    result.update(bench_agent(threads=1))
+    result.update(bench_agent(threads=2))
+    result["target_agent_step_ms"] = 40.0
     print(json.dumps(result))
     return result
 
