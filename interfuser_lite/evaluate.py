@@ -41,9 +41,21 @@ CONTROLLERS = ("lp", "reference", "none")   # speed rules of the safety controll
 
 
 def _interfuser_agent(checkpoint: str | None = None, controller: str = "lp", safety_factor: float = 1.0,
-                      keep_records: bool = False, keep_views: bool = False, views_every: int = 1, **_) -> Agent:
-    """InterFuserAgent with the learned model (sensor observations); checkpoint None = the pretrained file."""
+                      keep_records: bool = False, keep_views: bool = False, views_every: int = 1,
+                      threads: int | None = 1, **_) -> Agent:
+    """InterFuserAgent with the learned model (sensor observations); checkpoint None = the pretrained file.
+
+    threads: torch intra-op threads for the model (None leaves torch's default). One is the
+    default: a batch-1 forward gains little from more, and OpenMP threads that spin on a
+    core another process holds slow it down badly (measured here: 1.5 s instead of 25 ms
+    per forward with 2 threads while a training run used one of the 2 cores).
+    """
+    import torch
+
     from interfuser_lite.agent import InterFuserAgent
+
+    if threads is not None:
+        torch.set_num_threads(int(threads))
 
     return InterFuserAgent(checkpoint, perception="model", controller=controller, safety_factor=safety_factor,
                            keep_records=keep_records, keep_views=keep_views, views_every=views_every)
@@ -265,7 +277,8 @@ def results_table(reports: list[dict]) -> str:
 # ---- CLI ----------------------------------------------------------------------------------
 def _agent_options(args: argparse.Namespace) -> dict:
     """Options of the interfuser / oracle agents from the CLI (other agents ignore them)."""
-    return {"checkpoint": args.checkpoint, "controller": args.controller, "safety_factor": args.safety_factor}
+    return {"checkpoint": args.checkpoint, "controller": args.controller, "safety_factor": args.safety_factor,
+            "threads": args.threads}
 
 
 def _add_agent_options(p: argparse.ArgumentParser) -> None:
@@ -275,6 +288,8 @@ def _add_agent_options(p: argparse.ArgumentParser) -> None:
                    help="--agent interfuser/oracle: speed rule: lp (the paper's LP), reference, none")
     p.add_argument("--safety-factor", type=float, default=1.0,
                    help="--agent interfuser/oracle: f of the paper: s_bar = 2 f, v_max = 6.5 / f")
+    p.add_argument("--threads", type=int, default=1,
+                   help="--agent interfuser: torch threads per process (1: batch-1 inference; see evaluate.py)")
 
 
 def _cmd_drive(args: argparse.Namespace) -> int:
