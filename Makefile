@@ -22,8 +22,11 @@ $(SAMPLE): | $(STAMP)
 
 setup: $(STAMP) $(SAMPLE)
 
+# Jupyter refuses to run as root unless told (containers, CI machines); a normal user needs nothing.
+LAB_FLAGS := $(if $(filter 0,$(shell id -u)),--allow-root)
+
 lab: setup
-	$(VENV)/bin/jupyter lab --notebook-dir=lessons
+	$(VENV)/bin/jupyter lab --notebook-dir=lessons $(LAB_FLAGS)
 
 test: setup
 	INTERFUSER_FAST=1 $(PY) -m pytest -q -ra
