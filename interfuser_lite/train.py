@@ -479,8 +479,10 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
             log(out, f"{'resume at step ' + str(step) if cfg.resume else 'start'}: preset {cfg.preset}, "
                      f"{count_parameters(raw_model):,} parameters, {len(train_set)} training frames, "
                      f"{steps_per_epoch} steps/epoch x {cfg.epochs} epochs -> {total_steps} steps "
-                     f"(warm-up {warmup_steps}), {world} process(es) on {device}, "
-                     f"{torch.get_num_threads()} threads")
+                     + (f"(warm-up {warmup_steps}), " if not cfg.time_budget_min else
+                        f"or {cfg.time_budget_min:g} min, whichever ends first (the schedule follows the "
+                        f"clock: warm-up over the first {WARMUP_FRACTION:.0%}), ")
+                     + f"{world} process(es) on {device}, {torch.get_num_threads()} threads")
         t_start = time.time() - (history["train"][-1]["time_s"] if history["train"] else 0.0)
 
         def validate_and_checkpoint(epoch: int, batches_done: int, plot: bool = True) -> dict:

@@ -369,3 +369,16 @@ def test_time_budget_ends_the_run_on_time(tmp_path):
     result = T.train(tiny_config(tmp_path, epochs=1000, time_budget_min=0.05), SyntheticDataset(8))
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert 0 < result["steps"] < 2000 and metrics[-1]["time_s"] < 3 * 60 * 0.05 + 5
+
+
+def test_committed_pretrained_checkpoint_loads():
+    """datasets/pretrained/interfuser_lite.pt: small, weights_only, the lite preset, with its metrics."""
+    assert T.PRETRAINED_PATH.stat().st_size <= 20 * 2**20
+    model = T.load_pretrained()
+    assert not model.training and model.cfg == PRESETS["lite"]
+    assert model.metrics["frames"] == 2000 and 0 < model.metrics["waypoint_l1_m"] < 2
+    batch = {k: v[None] for k, v in SyntheticDataset(1)[0].items()}
+    with torch.no_grad():
+        out = model(batch)
+    assert out["waypoints"].shape == (1, 10, 2) and torch.isfinite(out["density"]).all()
+    assert out["waypoints"][0, -1, 0] > 5  # a trained model drives forward (20 m along the path)
