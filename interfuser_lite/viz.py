@@ -107,8 +107,6 @@ def _frame(ax: plt.Axes, scene: Scene, view_m: float | None) -> None:
 def animate_drive(scenes: Sequence[Scene], path: str | Path, fps: int = 10, view_m: float = 45.0,
                   captions: Sequence[str] | None = None, dpi: int = 80) -> Path:
     """Write a top-down GIF of a drive (one frame per scene) with matplotlib's PillowWriter."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
-
     if not scenes:
         raise ValueError("animate_drive needs at least one scene")
     path = Path(path)
@@ -126,7 +124,14 @@ def animate_drive(scenes: Sequence[Scene], path: str | Path, fps: int = 10, view
         ax.set_title(f"t = {sc.t_s:5.1f} s  v = {sc.ego.speed_mps:4.1f} m/s  {cap}", fontsize=8)
         return state["artists"]
 
-    anim = FuncAnimation(fig, update, frames=len(scenes), blit=False)
+    return _save_gif(fig, update, len(scenes), path, fps, dpi)
+
+
+def _save_gif(fig: plt.Figure, update, n_frames: int, path: Path, fps: float, dpi: int) -> Path:
+    """Render `update(k)` for k < n_frames into a GIF at `path`, atomically; closes `fig`."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    anim = FuncAnimation(fig, update, frames=n_frames, blit=False)
     tmp = path.with_name(path.stem + ".tmp" + path.suffix)
     anim.save(str(tmp), writer=PillowWriter(fps=fps), dpi=dpi)
     plt.close(fig)
@@ -237,8 +242,6 @@ def animate_mind_map(records: Sequence, path: str | Path, views: Sequence[dict |
                      every: int = 10, fps: int = 10, dpi: int = 70) -> Path:
     """GIF of the mind map, one frame per `every` records (20 Hz records: every=10 shows one
     frame per 0.5 s). views: one dict of camera views per record (or None entries), or None."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
-
     idx = list(range(0, len(records), max(int(every), 1)))
     if not idx:
         raise ValueError("animate_mind_map needs at least one record (run the agent with keep_records=True)")
@@ -251,9 +254,4 @@ def animate_mind_map(records: Sequence, path: str | Path, views: Sequence[dict |
         _mind_map_layout(fig, records[idx[k]], views[idx[k]] if with_views else None)
         return []
 
-    anim = FuncAnimation(fig, update, frames=len(idx), blit=False)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    anim.save(str(tmp), writer=PillowWriter(fps=fps), dpi=dpi)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return _save_gif(fig, update, len(idx), path, fps, dpi)
