@@ -3,7 +3,10 @@
 Target (issue 3): 20,000 frames in <= 15 min with 2 workers, i.e. >= 22.2 frames/s.
 Generates a short training-style set (four train towns, train weathers, crops + labels,
 no raw sensors) into a temporary folder, twice, and prints one JSON object with the
-median rate. `--frames` / `--workers` / `--repeats` change the budget.
+median rate. `--frames` / `--workers` / `--repeats` change the budget. Keep `--frames`
+in the thousands: a run ends by cutting its last shard and throwing away the route runs
+the workers started ahead (up to 2 x workers x 200 frames), which a short run pays for
+with a large share of its time (600 frames: about 60 ms of CPU a frame instead of 38).
 
 The machine's cores are often shared, so the wall-clock rate depends on the load; the
 JSON also gives the CPU time per saved frame (all processes) and the rate that implies
@@ -32,7 +35,7 @@ def _cpu_s() -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--frames", type=int, default=400)
+    ap.add_argument("--frames", type=int, default=3000)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=2)
     args = ap.parse_args()

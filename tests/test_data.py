@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -367,3 +368,28 @@ def test_resume_refuses_shards_of_other_code(tmp_path, monkeypatch):
     monkeypatch.setattr(data, "code_fingerprint", lambda: "0123456789abcdef")
     with pytest.raises(ValueError, match="another version of the code"):
         data.generate(cfg(), out, resume=True, driver=synthetic_driver, progress=False)
+
+
+# ----------------------------------------------------------------------------- the committed sample
+SAMPLE = Path(__file__).resolve().parents[1] / "datasets" / "sample"
+REGENERATE = "rm -rf datasets/sample && python -m interfuser_lite sample --out datasets/sample"
+
+
+def test_committed_sample_was_made_by_this_code():
+    # The lessons and the data card read the committed sample; if world/, sensors/ or labels
+    # changed since it was made, a learner regenerating it would get other frames.
+    manifest = data.load_manifest(SAMPLE)
+    want = asdict(replace(data.sample_config(), code=data.code_fingerprint()))
+    assert manifest["config"] == want, f"datasets/sample is stale (made by other code or options): {REGENERATE}"
+    assert manifest["complete"] and manifest["total_frames"] == data.SAMPLE_FRAMES
+    for entry in manifest["shards"]:
+        data.check_shard(SAMPLE, entry, manifest)
+
+
+def test_committed_sample_first_shard_regenerates_byte_for_byte(tmp_path):
+    _needs_rig()
+    # Same seed, same bytes: the first route run of the sample config, made afresh.
+    first = data.load_manifest(SAMPLE)["shards"][0]
+    m = data.generate(replace(data.sample_config(), frames=first["frames"]), tmp_path / "s", workers=1, progress=False)
+    assert m["shards"][0]["sha256"] == first["sha256"], f"datasets/sample does not regenerate: {REGENERATE}"
+
