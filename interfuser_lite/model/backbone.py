@@ -14,6 +14,14 @@ import torch
 import torch.nn as nn
 
 
+def skip_projection(c_in: int, c_out: int, stride: int) -> nn.Module | None:
+    """A 1x1 conv + BN on the skip path when the block changes the shape (ResNet option B);
+    None (the identity) when it does not."""
+    if stride == 1 and c_in == c_out:
+        return None
+    return nn.Sequential(nn.Conv2d(c_in, c_out, 1, stride=stride, bias=False), nn.BatchNorm2d(c_out))
+
+
 class BasicBlock(nn.Module):
     """Two 3x3 convolutions with a residual connection; `expansion` = 1 (ResNet-18/34)."""
 
@@ -27,12 +35,7 @@ class BasicBlock(nn.Module):
         self.conv2 = nn.Conv2d(c_mid, c_out, 3, padding=1, bias=False)
         self.bn2 = nn.BatchNorm2d(c_out)
         self.relu = nn.ReLU(inplace=True)
-        # A 1x1 projection on the skip path when the shape changes (ResNet option B).
-        self.downsample = None
-        if stride != 1 or c_in != c_out:
-            self.downsample = nn.Sequential(
-                nn.Conv2d(c_in, c_out, 1, stride=stride, bias=False), nn.BatchNorm2d(c_out)
-            )
+        self.downsample = skip_projection(c_in, c_out, stride)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         identity = x if self.downsample is None else self.downsample(x)
@@ -56,11 +59,7 @@ class Bottleneck(nn.Module):
         self.conv3 = nn.Conv2d(c_mid, c_out, 1, bias=False)
         self.bn3 = nn.BatchNorm2d(c_out)
         self.relu = nn.ReLU(inplace=True)
-        self.downsample = None
-        if stride != 1 or c_in != c_out:
-            self.downsample = nn.Sequential(
-                nn.Conv2d(c_in, c_out, 1, stride=stride, bias=False), nn.BatchNorm2d(c_out)
-            )
+        self.downsample = skip_projection(c_in, c_out, stride)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         identity = x if self.downsample is None else self.downsample(x)
