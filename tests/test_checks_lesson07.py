@@ -1,0 +1,152 @@
+"""Lesson 07's checks (interfuser_lite.checks.lesson07) are tested like code.
+
+Each check passes the reference, reports not attempted on the stub, and fails each
+plausible wrong answer below with its intended outcome and message.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from interfuser_lite import decode
+from interfuser_lite.checks import lesson07
+
+
+def _stub(*args, **kwargs):
+    raise NotImplementedError("Lesson 07, task 1: a stub")
+
+
+# ---------------------------------------------------------------- local maxima
+def _maxima(neighbours=8, before=">", after=">=", wrap=False, skip=None):
+    offsets = [(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if (di, dj) != (0, 0)]
+    if neighbours == 4:
+        offsets = [(-1, 0), (1, 0), (0, -1), (0, 1)]
+    if skip is not None:
+        offsets.remove(skip)
+
+    def local_maxima(prob):
+        H, W = prob.shape
+        padded = np.pad(prob, 1, constant_values=-np.inf)
+        out = np.ones_like(prob, dtype=bool)
+        for di, dj in offsets:
+            nb = np.roll(prob, (-di, -dj), axis=(0, 1)) if wrap else padded[1 + di:1 + di + H, 1 + dj:1 + dj + W]
+            op = before if (di < 0 or (di == 0 and dj < 0)) else after
+            out &= (prob > nb) if op == ">" else (prob >= nb)
+        return out
+    return local_maxima
+
+
+def _object_cells(kind):
+    def object_cells(prob, threshold1=0.9, threshold2=0.5):
+        is_max = decode.local_maxima(prob)
+        if kind == "and":
+            return (prob > threshold1) & ((prob > threshold2) & is_max)
+        if kind == "ge":
+            return (prob >= threshold1) | ((prob >= threshold2) & is_max)
+        if kind == "ge2":
+            return (prob > threshold1) | ((prob >= threshold2) & is_max)
+        if kind == "swapped":
+            return (prob > threshold2) | ((prob > threshold1) & is_max)
+        if kind == "no_max":
+            return (prob > threshold1) | (prob > threshold2)
+        if kind == "only2":
+            return (prob > threshold2) & is_max
+        if kind == "defaults":   # ignores the thresholds passed in
+            return (prob > 0.9) | ((prob > 0.5) & is_max)
+        raise AssertionError(kind)
+    return object_cells
+
+
+def _object_cells_reference(prob, threshold1=0.9, threshold2=0.5):
+    return (prob > threshold1) | ((prob > threshold2) & decode.local_maxima(prob))
+
+
+# ---------------------------------------------------------------- cell boxes
+def _cell_boxes_reference(density_si, rows, cols):
+    cells = density_si[rows, cols]
+    x = 17.5 - rows + cells[:, 1]
+    y = 9.5 - cols + cells[:, 2]
+    hl, hw = np.abs(cells[:, 4]), np.abs(cells[:, 5])
+    scale = np.where(2 * hw < 1.2, 2.0, 1.0)
+    return np.stack([x, y, cells[:, 3], 2 * hl * scale, 2 * hw * scale], axis=1)
+
+
+def _cell_boxes(kind):
+    def cell_boxes(density_si, rows, cols):
+        cells = density_si[rows, cols]
+        ox, oy = (cells[:, 2], cells[:, 1]) if kind == "offsets_swapped" else (cells[:, 1], cells[:, 2])
+        x = 17.5 - rows + ox
+        y = (cols - 9.5 if kind == "y_right" else 9.5 - cols) + oy
+        heading = -cells[:, 3] if kind == "heading_flipped" else cells[:, 3]
+        hl, hw = (cells[:, 4], cells[:, 5]) if kind == "no_abs" else (np.abs(cells[:, 4]), np.abs(cells[:, 5]))
+        small = 2 * np.abs(cells[:, 5]) < 1.2
+        scale = {"no_enlarge": np.ones_like(hl), "enlarge_all": np.full_like(hl, 2.0)}.get(kind, np.where(small, 2.0, 1.0))
+        k = 1.0 if kind == "half" else 2.0
+        out = np.stack([x, y, heading, k * hl * scale, k * hw * scale], axis=1)
+        if kind == "list":
+            return out.tolist()
+        return out
+    return cell_boxes
+
+
+CASES = {
+    "local_maxima": (decode.local_maxima, [
+        (_maxima(neighbours=4), "wrong_values", "include the diagonals"),
+        (_maxima(before=">=", after=">="), "wrong_values", "BOTH maxima"),
+        (_maxima(before=">", after=">"), "wrong_values", "NEITHER a maximum"),
+        (_maxima(before=">=", after=">"), "wrong_values", "keeps the LAST"),
+        (_maxima(wrap=True), "wrong_values", "wraps around"),
+        (_maxima(skip=(1, 1)), "wrong_values", "checks 7"),
+        (_maxima(skip=(-1, 1)), "wrong_values", "checks 7"),
+    ]),
+    "object_cells": (_object_cells_reference, [
+        (_object_cells("and"), "wrong_values", "joined the two criteria with AND"),
+        (_object_cells("ge"), "wrong_values", "strict (`>`)"),
+        (_object_cells("ge2"), "wrong_values", "criterion 2 is strict"),
+        (_object_cells("swapped"), "wrong_values", "thresholds swapped"),
+        (_object_cells("no_max"), "wrong_values", "local maximum as well"),
+        (_object_cells("only2"), "wrong_values", "criterion 1 is missing"),
+        (_object_cells("defaults"), "wrong_values", "off by more than"),
+    ]),
+    "cell_boxes": (_cell_boxes_reference, [
+        (_cell_boxes("offsets_swapped"), "wrong_values", "offsets are added to the wrong axes"),
+        (_cell_boxes("heading_flipped"), "wrong_values", "heading has the wrong sign"),
+        (_cell_boxes("y_right"), "wrong_values", "your y points right"),
+        (_cell_boxes("half"), "wrong_values", "HALF the length"),
+        (_cell_boxes("no_enlarge"), "wrong_values", "enlarged x2"),
+        (_cell_boxes("enlarge_all"), "wrong_values", "cars are enlarged too"),
+        (_cell_boxes("no_abs"), "wrong_values", "np.abs"),
+        (_cell_boxes("list"), "wrong_type", "np.asarray"),
+    ]),
+}
+
+
+def test_every_exercise_has_cases():
+    assert set(CASES) == set(lesson07.lesson.exercises)
+    assert all(len(wrongs) >= 3 for _, wrongs in CASES.values())
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_check_passes_the_reference_and_reports_the_stub(name):
+    result = getattr(lesson07.check, name)(CASES[name][0])
+    assert result.outcome == "correct", str(result)
+    assert getattr(lesson07.check, name)(_stub).outcome == "not_attempted"
+
+
+@pytest.mark.parametrize("name,fn,outcome,phrase", [
+    pytest.param(name, fn, outcome, phrase, id=f"{name}.wrong{i}")
+    for name, (_, wrongs) in CASES.items() for i, (fn, outcome, phrase) in enumerate(wrongs)])
+def test_check_fails_a_plausible_wrong_answer(name, fn, outcome, phrase):
+    result = getattr(lesson07.check, name)(fn)
+    assert result.outcome == outcome, str(result)
+    assert phrase in result.message, str(result)
+
+
+def test_library_decoder_agrees_with_the_exercises():
+    """The lesson's three steps composed are decode.decode_density (on a seeded map)."""
+    m, rows, cols = lesson07._box_map(11, 30)
+    m[..., 0] = np.round(np.random.default_rng(0).uniform(0, 1, (20, 20)) * 20) / 20
+    hit = _object_cells_reference(m[..., 0])
+    r, c = np.nonzero(hit)
+    det = decode.decode_density(m)
+    np.testing.assert_allclose(det.boxes(), _cell_boxes_reference(m, r, c), atol=1e-9)
