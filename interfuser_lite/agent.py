@@ -6,6 +6,10 @@
     perception="oracle" (observation_kind "privileged"): the same three outputs from the
         ground truth (`labels.oracle_perception(scene)`, waypoints from the route), also at
         10 Hz, so that the controller can be measured alone.
+    perception="model-waypoints" / "model-objects" (observation_kind "privileged+sensors"):
+        diagnosis mixes - the model's waypoints with the true objects and traffic, or the
+        true waypoints with the model's objects and traffic - to tell route following from
+        perception when a learned driver fails (benchmarks/diagnose_driver.py).
 
 Control runs every world step (20 Hz): between perception steps the last outputs are
 reused (`control.SafetyController.act`). controller = "lp" (the paper), "reference"
@@ -24,12 +28,13 @@ import numpy as np
 from interfuser_lite import labels
 from interfuser_lite.control import SPEED_RULES, ControllerConfig, SafetyController, StepRecord
 from interfuser_lite.safety_lp import LPParams
-from interfuser_lite.world.agent_api import PRIVILEGED, SENSORS, Control, Observation
+from interfuser_lite.world.agent_api import BOTH, PRIVILEGED, SENSORS, Control, Observation
 from interfuser_lite.world.geometry import world_to_ego
 from interfuser_lite.world.vehicle import DT_S, EGO_LENGTH_M, EGO_WIDTH_M
 
 PERCEPTION_HZ = 10.0   # [Hz] model (or oracle) rate; the world and the controller run at 20 Hz
-PERCEPTIONS = ("model", "oracle")
+PERCEPTIONS = ("model", "oracle", "model-waypoints", "model-objects")
+_OBSERVATION_KIND = {"model": SENSORS, "oracle": PRIVILEGED, "model-waypoints": BOTH, "model-objects": BOTH}
 
 
 class InterFuserAgent:
@@ -67,7 +72,7 @@ class InterFuserAgent:
         if not perception_hz > 0:
             raise ValueError(f"perception_hz must be > 0, got {perception_hz}")
         self.perception, self.controller_name = perception, controller
-        self.observation_kind = SENSORS if perception == "model" else PRIVILEGED
+        self.observation_kind = _OBSERVATION_KIND[perception]
         self.params = LPParams.from_safety_factor(safety_factor)
         cfg = replace(config or ControllerConfig(), lp_form=lp_form, lp_solver=lp_solver)
         self.controller = SafetyController(controller, self.params, cfg, EGO_LENGTH_M, EGO_WIDTH_M)
@@ -76,7 +81,7 @@ class InterFuserAgent:
         self.keep_records, self.keep_views = keep_records, keep_views
         self.views_every = max(int(views_every), 1)
         self.model = None
-        if perception == "model":
+        if perception != "oracle":
             self.model = self._load_model(checkpoint)
         self.reset(None)
 
@@ -144,6 +149,17 @@ class InterFuserAgent:
         traffic = torch.sigmoid(out["traffic"][0]).double().cpu().numpy()
         return wp, dens, traffic
 
+    def perceive(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(waypoints, density SI, traffic probs) by self.perception (see the module docstring)."""
+        if self.perception == "model":
+            return self.perceive_model(obs)
+        if self.perception == "oracle":
+            return self.perceive_oracle(obs)
+        model_out, true_out = self.perceive_model(obs), self.perceive_oracle(obs)
+        if self.perception == "model-waypoints":
+            return model_out[0], true_out[1], true_out[2]
+        return true_out[0], model_out[1], model_out[2]           # model-objects
+
     # ------------------------------------------------------------------ the seam
     def wants_sensors(self, t_s: float) -> bool:
         """True when run_step at time t_s will run perception (so a caller can skip rendering)."""
@@ -153,13 +169,13 @@ class InterFuserAgent:
         t = float(obs.t_s)
         dt = DT_S if self._last_t is None else max(t - self._last_t, 1e-6)
         self._last_t = t
-        if self.perception == "oracle" and obs.scene is not None:
+        if self.perception != "model" and obs.scene is not None:
             ego_xy, ego_yaw = obs.scene.ego.xy, obs.scene.ego.yaw_rad
         else:
             ego_xy, ego_yaw = np.asarray(obs.gps_xy, dtype=np.float64), float(obs.compass_rad)
         speed = float(obs.speed_mps)
         if self.wants_sensors(t):
-            wp, dens, traffic = self.perceive_model(obs) if self.perception == "model" else self.perceive_oracle(obs)
+            wp, dens, traffic = self.perceive(obs)
             self._record = self.controller.plan_speed(dens, wp, ego_xy, ego_yaw, speed, t)
             self._traffic = traffic
             self._next_perception_t = t + self.period_s if self._next_perception_t is None \

@@ -307,6 +307,7 @@ class GenerateConfig:
     save_every_steps: int = SAVE_EVERY_STEPS
     max_chunk_frames: int = MAX_CHUNK_FRAMES
     split_height_m: float = 0.2         # LiDAR BEV split height [m] (bev.SPLIT_HEIGHT_M)
+    recovery_noise_hz: float = 0.0      # steering perturbations per second (world.expert.NoisyExpert); 0 = clean expert
     compress_level: int = COMPRESS_LEVEL
     code: str = ""                      # fingerprint of the generating code (set by generate)
     format: str = FORMAT
@@ -380,7 +381,7 @@ def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
     from interfuser_lite.preprocess import get_preset
     from interfuser_lite.sensors import SensorRig
     from interfuser_lite.world import runner
-    from interfuser_lite.world.expert import ExpertAgent
+    from interfuser_lite.world.expert import ExpertAgent, NoisyExpert
 
     grid = get_preset(cfg.preset).bev_grid
     rig = SensorRig(seed=chunk.seed)
@@ -414,7 +415,10 @@ def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
     # fewer frames than a chunk never needs more: the world is deterministic, so a shorter
     # run is the start of the longer one).
     limit = min(cfg.max_chunk_frames, cfg.frames)
-    runner.run_route(chunk.town, chunk.route, ExpertAgent(), seed=chunk.seed, weather=chunk.weather,
+    # Recovery data: the perturbed expert drifts off the lane centre and steers back, while the
+    # labels stay the route seen from where the car is (world/expert.py, NoisyExpert).
+    expert = NoisyExpert(cfg.recovery_noise_hz, chunk.seed) if cfg.recovery_noise_hz > 0 else ExpertAgent()
+    runner.run_route(chunk.town, chunk.route, expert, seed=chunk.seed, weather=chunk.weather,
                      on_step=on_step, max_steps=(limit - 1) * cfg.save_every_steps + 1)
     specs = frame_fields(cfg.preset)
     out = {k: np.asarray(v, dtype=specs[k][1]).reshape(len(v), *specs[k][0]) for k, v in frames.items()}
@@ -865,7 +869,8 @@ def sample_config() -> GenerateConfig:
 
 def _cmd_generate(args: argparse.Namespace) -> int:
     cfg = GenerateConfig(towns=parse_towns(args.towns), weathers=parse_weathers(args.weathers),
-                         frames=args.frames, seed=args.seed, raw=args.raw)
+                         frames=args.frames, seed=args.seed, raw=args.raw,
+                         recovery_noise_hz=args.recovery_noise_hz)
     if fast_mode():
         cfg.frames = min(cfg.frames, 40)
     before = {}
@@ -906,6 +911,9 @@ def add_commands(subparsers) -> None:
     g.add_argument("--workers", type=int, default=2, help="worker processes (does not change the bytes)")
     g.add_argument("--resume", action="store_true", help="continue a killed run in --out")
     g.add_argument("--raw", action="store_true", help="also keep raw 400x300 images and point clouds")
+    g.add_argument("--recovery-noise-hz", type=float, default=0.0,
+                   help="recovery data: steering perturbations of the expert per second (default 0: the "
+                        "clean expert, as in the paper; the shipped checkpoint's training set uses 0.5)")
     g.set_defaults(func=_cmd_generate)
     s = subparsers.add_parser("sample", help="make the small committed sample (100 frames, raw sensors)")
     s.add_argument("--out", default="datasets/sample")

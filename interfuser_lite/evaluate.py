@@ -20,7 +20,7 @@ from typing import Callable
 from tqdm.auto import tqdm
 
 from interfuser_lite import fast_mode
-from interfuser_lite.world.agent_api import SENSORS, Agent
+from interfuser_lite.world.agent_api import BOTH, SENSORS, Agent
 from interfuser_lite.world.expert import ExpertAgent, NaiveAgent
 from interfuser_lite.world.metrics import aggregate
 from interfuser_lite.world.routes import make_route, route_names
@@ -42,7 +42,7 @@ CONTROLLERS = ("lp", "reference", "none")   # speed rules of the safety controll
 
 def _interfuser_agent(checkpoint: str | None = None, controller: str = "lp", safety_factor: float = 1.0,
                       keep_records: bool = False, keep_views: bool = False, views_every: int = 1,
-                      threads: int | None = 1, **_) -> Agent:
+                      threads: int | None = 1, perception: str = "model", **_) -> Agent:
     """InterFuserAgent with the learned model (sensor observations); checkpoint None = the pretrained file.
 
     threads: torch intra-op threads for the model (None leaves torch's default). One is the
@@ -57,8 +57,16 @@ def _interfuser_agent(checkpoint: str | None = None, controller: str = "lp", saf
     if threads is not None:
         torch.set_num_threads(int(threads))
 
-    return InterFuserAgent(checkpoint, perception="model", controller=controller, safety_factor=safety_factor,
+    return InterFuserAgent(checkpoint, perception=perception, controller=controller, safety_factor=safety_factor,
                            keep_records=keep_records, keep_views=keep_views, views_every=views_every)
+
+
+def _mixed_agent(perception: str) -> Callable[..., Agent]:
+    """A diagnosis mix of learned and true perception (agent.py): model waypoints + true objects
+    and traffic ("model-waypoints"), or true waypoints + model objects and traffic ("model-objects")."""
+    def factory(**options) -> Agent:
+        return _interfuser_agent(**options, perception=perception)
+    return factory
 
 
 def _oracle_agent(controller: str = "lp", safety_factor: float = 1.0, keep_records: bool = False, **_) -> Agent:
@@ -71,6 +79,8 @@ def _oracle_agent(controller: str = "lp", safety_factor: float = 1.0, keep_recor
 
 AGENTS["interfuser"] = _interfuser_agent
 AGENTS["oracle"] = _oracle_agent
+AGENTS["interfuser-waypoints"] = _mixed_agent("model-waypoints")   # diagnosis: model waypoints, true objects
+AGENTS["interfuser-objects"] = _mixed_agent("model-objects")       # diagnosis: true waypoints, model objects
 
 
 def register_agent(name: str, factory: Callable[..., Agent]) -> None:
@@ -97,7 +107,7 @@ def _register_optional_agents() -> None:
 
 
 def _sensor_rig_for(agent: Agent):
-    if getattr(agent, "observation_kind", None) != SENSORS:
+    if getattr(agent, "observation_kind", None) not in (SENSORS, BOTH):
         return None
     from interfuser_lite.sensors import SensorRig
 

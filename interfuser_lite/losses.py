@@ -86,9 +86,16 @@ def density_loss(pred_density: torch.Tensor, target_density: torch.Tensor) -> to
     return probability_loss(pred_density, target_density) + meta_loss(pred_density, target_density)
 
 
-def traffic_losses(pred_logits: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Tensor]:
-    """Binary cross-entropy per traffic output. pred_logits, target: (B, 3). Returns light/stop/junction."""
-    bce = F.binary_cross_entropy_with_logits(pred_logits, target.float(), reduction="none").mean(dim=0)  # (3,)
+def traffic_losses(pred_logits: torch.Tensor, target: torch.Tensor,
+                   pos_weight: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """Binary cross-entropy per traffic output. pred_logits, target: (B, 3). Returns light/stop/junction.
+
+    pos_weight: optional (3,) weight of the positive term per output (not in the paper): with
+    the training set's negative/positive ratio, a rare "yes" (a stop sign in 2% of the frames)
+    weighs as much as all the "no"s, so the output cannot win by always saying no.
+    """
+    bce = F.binary_cross_entropy_with_logits(pred_logits, target.float(), reduction="none",
+                                             pos_weight=pos_weight).mean(dim=0)  # (3,)
     return {"light": bce[0], "stop": bce[1], "junction": bce[2]}
 
 
@@ -98,10 +105,12 @@ def traffic_loss(pred_logits: torch.Tensor, target: torch.Tensor) -> torch.Tenso
     return LAMBDA_LIGHT * t["light"] + LAMBDA_STOP * t["stop"] + LAMBDA_JUNCTION * t["junction"]
 
 
-def total_loss(pred: dict, target: dict) -> tuple[torch.Tensor, dict[str, float]]:
+def total_loss(pred: dict, target: dict,
+               traffic_pos_weight: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
     """L = 0.4 L_pt + 0.4 L_map + 1.0 L_tf. Returns (loss, parts) with parts as floats for logging.
 
     parts: total, pt, map, prob, meta, tf, light, stop, junction (unweighted terms).
+    traffic_pos_weight: see traffic_losses (None: the paper's plain BCE).
     """
     for key in ("waypoints", "density", "traffic"):
         if key not in pred or key not in target:
@@ -114,7 +123,7 @@ def total_loss(pred: dict, target: dict) -> tuple[torch.Tensor, dict[str, float]
     l_prob = probability_loss(pred["density"], target["density"])
     l_meta = meta_loss(pred["density"], target["density"])
     l_map = l_prob + l_meta
-    t = traffic_losses(pred["traffic"], target["traffic"])
+    t = traffic_losses(pred["traffic"], target["traffic"], traffic_pos_weight)
     l_tf = LAMBDA_LIGHT * t["light"] + LAMBDA_STOP * t["stop"] + LAMBDA_JUNCTION * t["junction"]
     loss = LAMBDA_PT * l_pt + LAMBDA_MAP * l_map + LAMBDA_TF * l_tf
     parts = {"total": loss, "pt": l_pt, "map": l_map, "prob": l_prob, "meta": l_meta, "tf": l_tf, **t}

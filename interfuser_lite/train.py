@@ -96,6 +96,9 @@ class TrainConfig:
     threads: int | None = None  # torch CPU threads (None: torch's default)
     time_budget_min: float | None = None  # end by this wall time: the schedule follows elapsed time
     model_overrides: dict = field(default_factory=dict)  # ModelConfig fields (ablations)
+    # Not in the paper (defaults = the paper's recipe); see datasets/pretrained/README.md for their effect.
+    balance_traffic: bool = False  # BCE positives weighted by the training set's negative/positive ratio
+    turn_weight: float = 1.0  # frames whose plan turns or that lie in a junction are drawn this many times as often
 
 
 # ----------------------------------------------------------------------------- distributed
@@ -183,10 +186,11 @@ def to_device(batch: dict, device: torch.device) -> dict:
     return {k: v.to(device, non_blocking=True) for k, v in batch.items() if torch.is_tensor(v)}
 
 
-def train_step(model: nn.Module, batch: dict, optimizer: torch.optim.Optimizer, grad_clip: float) -> dict[str, float]:
+def train_step(model: nn.Module, batch: dict, optimizer: torch.optim.Optimizer, grad_clip: float,
+               traffic_pos_weight: torch.Tensor | None = None) -> dict[str, float]:
     """One optimizer step on one batch (already on the device). Returns the loss parts and grad norm."""
     pred = model({k: batch[k] for k in INPUT_KEYS if k in batch})
-    loss, parts = total_loss(pred, {k: batch[k] for k in TARGET_KEYS})
+    loss, parts = total_loss(pred, {k: batch[k] for k in TARGET_KEYS}, traffic_pos_weight)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     parts["grad_norm"] = float(torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip))
@@ -375,6 +379,39 @@ def open_dataset(root: str, augment: bool, seed: int = 0):
     return MinitownDataset(root, augment=augment, seed=seed)
 
 
+TURN_LATERAL_M = 2.0  # [m] a frame "turns" when its last waypoint lies this far to a side
+
+
+def label_arrays(dataset, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Per-frame label arrays of a data set, in index order: {key: (N, ...)}.
+
+    A MinitownDataset is read shard by shard (labels only, no images decoded); any other
+    data set item by item."""
+    parts: dict[str, list] = {k: [] for k in keys}
+    if not hasattr(dataset, "shard_arrays"):
+        items = [dataset[i] for i in range(len(dataset))]
+        return {k: np.stack([np.asarray(it[k]) for it in items]) for k in keys}
+    for s in range(len(dataset.shards)):
+        arrays = dataset.shard_arrays(s)
+        for k in keys:
+            parts[k].append(np.asarray(arrays[k]))
+    return {k: np.concatenate(v) for k, v in parts.items()}
+
+
+def traffic_pos_weight(traffic: np.ndarray, max_weight: float = 100.0) -> torch.Tensor:
+    """(3,) negative/positive ratio of each traffic output over the training frames (N, 3), capped."""
+    pos = traffic.astype(np.float64).mean(axis=0)
+    ratio = (1.0 - pos) / np.maximum(pos, 1e-6)
+    return torch.tensor(np.clip(ratio, 1.0, max_weight), dtype=torch.float32)
+
+
+def turn_weights(waypoints: np.ndarray, traffic: np.ndarray, weight: float) -> np.ndarray:
+    """(N,) sampling weight per frame: `weight` where the plan turns (|y| of the last waypoint
+    > TURN_LATERAL_M) or the ego is in a junction, 1 elsewhere. waypoints (N, 10, 2) ego [m]."""
+    turning = (np.abs(waypoints[:, -1, 1]) > TURN_LATERAL_M) | (traffic[:, 2] > 0.5)
+    return np.where(turning, float(weight), 1.0)
+
+
 class EpochSampler(torch.utils.data.Sampler):
     """This process's share of one epoch's seeded permutation, optionally skipping batches.
 
@@ -383,17 +420,23 @@ class EpochSampler(torch.utils.data.Sampler):
     index (the DistributedSampler rule), cut to whole batches so every rank steps alike.
     """
 
-    def __init__(self, n: int, batch_size: int, seed: int, rank: int = 0, world: int = 1):
+    def __init__(self, n: int, batch_size: int, seed: int, rank: int = 0, world: int = 1,
+                 weights: np.ndarray | None = None):
         self.n, self.batch_size, self.seed, self.rank, self.world = n, batch_size, seed, rank, world
         self.batches_per_epoch = n // world // batch_size
         self.epoch, self.skip_batches = 0, 0
+        # weights (n,): an epoch is n draws with replacement, frame i with probability ~ weights[i]
+        self.weights = None if weights is None else torch.as_tensor(np.asarray(weights, dtype=np.float64))
 
     def set_epoch(self, epoch: int, skip_batches: int = 0) -> None:
         self.epoch, self.skip_batches = epoch, skip_batches
 
     def __iter__(self):
         g = torch.Generator().manual_seed(self.seed * 100_003 + self.epoch)
-        perm = torch.randperm(self.n, generator=g)
+        if self.weights is None:
+            perm = torch.randperm(self.n, generator=g)
+        else:
+            perm = torch.multinomial(self.weights, self.n, replacement=True, generator=g)
         mine = perm[self.rank :: self.world][: self.batches_per_epoch * self.batch_size]
         return iter(mine[self.skip_batches * self.batch_size :].tolist())
 
@@ -457,7 +500,20 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
 
             model = DDP(model, device_ids=[local_rank] if device.type == "cuda" else None)
 
-        sampler = EpochSampler(len(train_set), cfg.batch_size, cfg.seed, rank, world)
+        pos_weight, weights = None, None
+        if cfg.balance_traffic or cfg.turn_weight != 1.0:
+            lab = label_arrays(train_set, ("waypoints", "traffic"))
+            if cfg.balance_traffic:
+                pos_weight = traffic_pos_weight(lab["traffic"]).to(device)
+            if cfg.turn_weight != 1.0:
+                weights = turn_weights(lab["waypoints"], lab["traffic"], cfg.turn_weight)
+            if main_process:
+                log(out, "not in the paper: "
+                    + (f"traffic BCE pos_weight {[round(float(w), 1) for w in pos_weight]} " if pos_weight is not None
+                       else "")
+                    + (f"turning/junction frames x{cfg.turn_weight:g} ({(weights > 1).mean():.1%} of the frames)"
+                       if weights is not None else ""))
+        sampler = EpochSampler(len(train_set), cfg.batch_size, cfg.seed, rank, world, weights)
         pin = device.type == "cuda"
         loader = DataLoader(train_set, batch_size=cfg.batch_size, sampler=sampler, drop_last=True,
                             num_workers=cfg.workers, pin_memory=pin, persistent_workers=False)
@@ -546,7 +602,7 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
                     factor = lr_factor_at(schedule_progress(step, total_steps, time.time() - t_start, budget_s))
                 for g in optimizer.param_groups:
                     g["lr"] = g["base_lr"] * factor
-                parts = train_step(model, to_device(batch, device), optimizer, cfg.grad_clip)
+                parts = train_step(model, to_device(batch, device), optimizer, cfg.grad_clip, pos_weight)
                 step += 1
                 batches_done += 1
                 for k, v in parts.items():
@@ -644,6 +700,11 @@ def add_commands(subparsers) -> None:
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--time-budget-min", type=float, default=None,
                    help="stop after this many minutes; the lr schedule follows the clock (not step-reproducible)")
+    r = p.add_argument_group("recipe switches not in the paper (default: off, the paper's recipe)")
+    r.add_argument("--balance-traffic", action="store_true",
+                   help="weight each traffic output's positives by the training set's negative/positive ratio")
+    r.add_argument("--turn-weight", type=float, default=1.0,
+                   help="draw frames whose plan turns or that lie in a junction this many times as often (default 1)")
     g = p.add_argument_group("ablations (paper tables 3 and 4)")
     g.add_argument("--sensors", default=None, choices=sorted(SENSOR_SUBSETS), help="sensor subset")
     g.add_argument("--no-sensor-embedding", action="store_true")
@@ -673,7 +734,7 @@ def _run_cli(args: argparse.Namespace) -> int:
                       workers=args.workers, seed=args.seed, device=args.device, augment=not args.no_augment,
                       log_every=args.log_every, val_every=args.val_every, threads=args.threads,
                       time_budget_min=args.time_budget_min,
-                      model_overrides=overrides)
+                      model_overrides=overrides, balance_traffic=args.balance_traffic, turn_weight=args.turn_weight)
     result = train(cfg)
     if result["best"] is not None and int(os.environ.get("RANK", 0)) == 0:
         keys = ("waypoint_l1_m", "detection_f1", "light_accuracy", "stop_accuracy", "junction_accuracy")

@@ -127,3 +127,32 @@ def test_on_demand_rig_renders_only_when_the_agent_perceives():
     run_route("town05", "short-00", agent, seed=0, max_steps=6,
               on_step=lambda world, obs, control: rig(SimpleNamespace(t_s=world.t_s + 0.05)))
     assert np.allclose(rendered, [0.05, 0.1, 0.2, 0.3])  # first call, then at the 10 Hz perception steps
+
+
+def test_mixed_perception_takes_each_output_from_its_source():
+    """Diagnosis mixes: model-waypoints = model waypoints + true objects/traffic; model-objects the reverse."""
+    torch = pytest.importorskip("torch")
+    from interfuser_lite.model import PRESETS, InterFuserLite
+    from interfuser_lite.sensors import SensorRig
+    from interfuser_lite.world.agent_api import BOTH
+    from interfuser_lite.world.runner import observe
+    from interfuser_lite.world.simulation import World
+
+    torch.manual_seed(0)
+    torch.set_num_threads(1)
+    model = InterFuserLite(PRESETS["lite"])
+    world = World("town05", "short-00", seed=0)
+    for _ in range(40):          # a few metres in, among traffic
+        world.step(Control(0.0, 0.3, 0.0))
+    outs = {}
+    for perception in ("model", "oracle", "model-waypoints", "model-objects"):
+        agent = InterFuserAgent(model, perception=perception)
+        if perception.startswith("model-"):
+            assert agent.observation_kind == BOTH
+        obs = observe(world, agent, SensorRig(seed=0))
+        outs[perception] = agent.perceive(obs)
+    for k, (wp_src, obj_src) in {"model-waypoints": ("model", "oracle"), "model-objects": ("oracle", "model")}.items():
+        wp, dens, traffic = outs[k]
+        assert np.allclose(wp, outs[wp_src][0])
+        assert np.allclose(dens, outs[obj_src][1]) and np.allclose(traffic, outs[obj_src][2])
+    assert not np.allclose(outs["model"][0], outs["oracle"][0])   # the mixes are not trivially equal

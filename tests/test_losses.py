@@ -105,3 +105,24 @@ def test_total_loss_rejects_mismatched_shapes():
         losses.total_loss(pred, target)
     with pytest.raises(ValueError, match="traffic"):
         losses.total_loss({k: v for k, v in pred.items() if k != "traffic"}, pred)
+
+
+def test_traffic_pos_weight_scales_only_the_positive_term():
+    logits = torch.tensor([[0.3, -1.0, 2.0], [-0.5, 0.7, 0.1]])
+    target = torch.tensor([[1.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    plain = losses.traffic_losses(logits, target)
+    w = torch.tensor([1.0, 10.0, 3.0])
+    weighted = losses.traffic_losses(logits, target, pos_weight=w)
+    assert weighted["light"].item() == pytest.approx(plain["light"].item())   # weight 1 changes nothing
+    # stop: sample 0 is a negative (unchanged), sample 1 a positive (x10)
+    neg = torch.nn.functional.softplus(torch.tensor(-1.0))
+    pos = torch.nn.functional.softplus(torch.tensor(-0.7))
+    assert weighted["stop"].item() == pytest.approx(((neg + 10 * pos) / 2).item(), rel=1e-6)
+    loss, _ = losses.total_loss({"waypoints": torch.zeros(2, 10, 2), "density": torch.zeros(2, 20, 20, 7),
+                                 "traffic": logits},
+                                {"waypoints": torch.zeros(2, 10, 2), "density": torch.zeros(2, 20, 20, 7),
+                                 "traffic": target}, traffic_pos_weight=w)
+    assert loss.item() > losses.total_loss({"waypoints": torch.zeros(2, 10, 2), "density": torch.zeros(2, 20, 20, 7),
+                                            "traffic": logits},
+                                           {"waypoints": torch.zeros(2, 10, 2), "density": torch.zeros(2, 20, 20, 7),
+                                            "traffic": target})[0].item()

@@ -256,6 +256,39 @@ def test_epoch_sampler_splits_ranks_and_skips():
     assert len(r0) == len(r1) == 9 and not set(r0) & set(r1)
 
 
+def test_weighted_epoch_sampler_draws_heavy_frames_more_and_is_seeded():
+    w = np.ones(1000)
+    w[:100] = 5.0                                  # 10% of the frames, drawn 5x as often: ~36% of draws
+    a, b = list(T.EpochSampler(1000, 10, 0, weights=w)), list(T.EpochSampler(1000, 10, 0, weights=w))
+    assert a == b and len(a) == 1000
+    share = np.mean(np.asarray(a) < 100)
+    assert 0.30 < share < 0.42, share
+    s = T.EpochSampler(1000, 10, 0, weights=w)
+    s.set_epoch(0, skip_batches=3)
+    assert list(s) == a[30:]
+
+
+def test_turn_weights_and_traffic_pos_weight():
+    wp = np.zeros((4, 10, 2), np.float32)
+    wp[:, :, 0] = np.arange(2, 21, 2)
+    wp[1, -1, 1] = 3.0          # turns left
+    wp[2, -1, 1] = -2.5         # turns right
+    traffic = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 0], [0, 1, 1]], np.float32)   # frame 3 in a junction
+    assert T.turn_weights(wp, traffic, 4.0).tolist() == [1.0, 4.0, 4.0, 4.0]
+    pw = T.traffic_pos_weight(traffic)
+    assert pw.tolist() == pytest.approx([3.0, 3.0, 3.0])
+    assert T.traffic_pos_weight(np.zeros((5, 3))).tolist() == pytest.approx([100.0] * 3)   # capped, never inf
+
+
+def test_recipe_switches_train_and_are_logged(tmp_path):
+    result = T.train(tiny_config(tmp_path, max_steps=2, balance_traffic=True, turn_weight=3.0), SyntheticDataset(8))
+    assert result["steps"] == 2
+    log_text = (tmp_path / "run" / "log.txt").read_text()
+    assert "not in the paper" in log_text and "pos_weight" in log_text and "x3" in log_text
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())["train"]
+    assert saved["balance_traffic"] is True and saved["turn_weight"] == 3.0
+
+
 def test_resume_without_checkpoint_and_bad_inputs_are_clear(tmp_path):
     with pytest.raises(FileNotFoundError, match="last.pt"):
         T.train(tiny_config(tmp_path, resume=True), SyntheticDataset(8))

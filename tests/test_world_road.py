@@ -81,6 +81,11 @@ def test_town05_routes_lengths_goals_and_determinism(kind):
         assert lo <= r.length_m <= hi
         gaps = np.diff(np.concatenate([[0.0], r.goal_s]))
         assert gaps.max() <= GOAL_SPACING_M + 1.0 and np.allclose(r.goal_points[-1], r.path[-1])
+        # the leaderboard's downsampling keeps where the road option changes: each junction's entry and exit
+        for jc in r.junctions:
+            for s in (jc.s_in, jc.s_out):
+                assert np.abs(r.goal_s - s).min() < 0.6, f"{name}: no goal point at junction s = {s:.1f} m"
+        assert np.all(np.diff(r.goal_s) > 0)
         spacing = np.linalg.norm(np.diff(r.path, axis=0), axis=1)
         assert spacing.max() < 0.6 and spacing.min() > 0.3
         assert all(e.kind in EVENT_KINDS for e in r.events) and r.events
@@ -106,3 +111,14 @@ def test_bad_names_list_the_valid_ones():
         make_route("town05", "medium-00")
     with pytest.raises(ValueError, match="short, long"):
         route_names("town05", "medium")
+
+
+def test_goal_distances_keep_junction_points_and_fill_gaps_evenly():
+    from interfuser_lite.world.routes import JunctionCrossing, goal_distances
+
+    jc = JunctionCrossing(0, 0, "lights", 7, "left", s_in=130.0, s_out=150.0)
+    g = goal_distances(260.0, [jc])
+    # 0 -> 130: three gaps of 43.3 m; 130, 150 kept; 150 -> 260: three gaps of 36.7 m
+    assert np.allclose(g, [130 / 3, 260 / 3, 130, 150, 150 + 110 / 3, 150 + 220 / 3, 260])
+    assert np.allclose(goal_distances(100.0, []), [50.0, 100.0])
+    assert np.allclose(goal_distances(30.0, []), [30.0])

@@ -40,3 +40,30 @@ def test_expert_handles_the_event(town, route, kind, collision):
     w, event = run_past_first_event(town, route, ExpertAgent())
     assert event.state != "pending"
     assert w.metrics()["events"] == [] and w.ego_s >= event.spec.s_m + 15.0
+
+
+def test_noisy_expert_drifts_off_the_lane_centre_and_recovers():
+    """Recovery data (world/expert.py NoisyExpert): perturbed for a share of the drive, laterally
+    further from the route than the clean expert, and still completing its route; seeded."""
+    import numpy as np
+
+    from interfuser_lite.world.expert import NoisyExpert
+    from interfuser_lite.world.runner import run_route
+
+    def drive(agent):
+        flags = []
+        res = run_route("town02", "short-00", agent, seed=3,
+                        on_step=lambda w, o, c: flags.append(getattr(agent, "perturbed", False)))
+        path = make_route("town02", "short-00", 3).path
+        lateral = np.array([np.linalg.norm(path - p, axis=1).min() for p in res.trajectory[::5, 1:3]])
+        return res, np.mean(flags), lateral
+
+    clean, _, lat_clean = drive(ExpertAgent())
+    noisy, share, lat_noisy = drive(NoisyExpert(0.5, seed=7))
+    again, _, lat_again = drive(NoisyExpert(0.5, seed=7))
+    assert noisy.metrics["RC"] == 100.0 and noisy.metrics["end_reason"] == "route_completed"
+    assert 0.1 < share < 0.6
+    assert np.percentile(lat_noisy, 95) > np.percentile(lat_clean, 95)
+    assert np.array_equal(lat_noisy, lat_again)
+    with pytest.raises(ValueError, match="rate_hz"):
+        NoisyExpert(-1.0, seed=0)

@@ -3,7 +3,8 @@
 Each step the runner builds an `Observation` for the agent and applies the `Control` it
 returns. A privileged agent (the expert, the naive floor) gets the `Scene`; a sensor
 agent gets `sensors` from the sensor rig the caller injects. Both get the route only as
-sparse goal points plus GPS and compass, as on the CARLA leaderboard.
+sparse goal points plus GPS and compass, as on the CARLA leaderboard. A diagnostic agent
+(observation_kind "privileged+sensors") gets both, to mix learned and true perception.
 """
 from __future__ import annotations
 
@@ -16,8 +17,10 @@ from interfuser_lite.world.scene import Scene
 from interfuser_lite.world.vehicle import Control
 
 PRIVILEGED, SENSORS = "privileged", "sensors"
+BOTH = "privileged+sensors"   # diagnosis only: sensors and the scene (never for a scored agent's claims)
+OBSERVATION_KINDS = (PRIVILEGED, SENSORS, BOTH)
 
-__all__ = ["Agent", "Observation", "Control", "PRIVILEGED", "SENSORS"]
+__all__ = ["Agent", "Observation", "Control", "PRIVILEGED", "SENSORS", "BOTH", "OBSERVATION_KINDS"]
 
 
 @dataclass
@@ -26,8 +29,8 @@ class Observation:
 
     gps_xy: (2,) [m] world position of the ego; compass_rad: ego yaw [rad] world;
     goal_points_world: (M, 2) [m] world, sparse route goals not yet reached.
-    scene: the privileged `Scene` (observation_kind "privileged") else None;
-    sensors: the sensor rig's dict (observation_kind "sensors") else None.
+    scene: the privileged `Scene` (observation_kind "privileged" or BOTH) else None;
+    sensors: the sensor rig's dict (observation_kind "sensors" or BOTH) else None.
     """
 
     t_s: float
@@ -40,7 +43,7 @@ class Observation:
 
 
 class Agent(Protocol):
-    observation_kind: str   # PRIVILEGED or SENSORS
+    observation_kind: str   # PRIVILEGED, SENSORS or BOTH
 
     def reset(self, route: Any) -> None:
         """Called once before a route; `route` is a `world.routes.Route`."""

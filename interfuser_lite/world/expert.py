@@ -14,6 +14,14 @@ The acceleration is mapped to throttle / brake by inverting the vehicle model.
 
 The naive agent follows the route path with the same steering at a constant
 NAIVE_SPEED_MPS and ignores everything else: the floor of every table.
+
+`NoisyExpert` is the expert with injected steering perturbations, for data collection
+only (recovery data, after the noise injection of Codevilla et al. 2018, "End-to-end
+driving via conditional imitation learning"): now and then a steering offset is added for
+a moment, the car drifts off the lane centre, and the expert steers it back. The labels of
+those frames are still the route's lane centre seen from where the car is, so the model
+learns how to return to the route - what a policy trained on clean driving never sees and
+needs after its own first error (compounding error, Ross et al. 2011).
 """
 from __future__ import annotations
 
@@ -22,8 +30,8 @@ import numpy as np
 from interfuser_lite.world.agent_api import PRIVILEGED, Observation
 from interfuser_lite.world.behaviour import idm_acceleration, stopping_distance
 from interfuser_lite.world.scene import RED, YELLOW, Scene
-from interfuser_lite.world.vehicle import (ACCEL_MAX_MPS2, BRAKE_MAX_MPS2, DRAG_PER_S, EGO_LENGTH_M, EGO_WIDTH_M,
-                                           STEER_MAX_RAD, WHEELBASE_M, Control)
+from interfuser_lite.world.vehicle import (ACCEL_MAX_MPS2, BRAKE_MAX_MPS2, DRAG_PER_S, DT_S, EGO_LENGTH_M,
+                                           EGO_WIDTH_M, STEER_MAX_RAD, WHEELBASE_M, Control)
 
 CRUISE_MPS = 7.5          # [m/s] (27 km/h, a town speed)
 LAT_ACCEL_MPS2 = 2.0      # [m/s2] in curves
@@ -211,3 +219,43 @@ class NaiveAgent:
         steer = pure_pursuit_steer(scene.route_path, ego.xy, ego.yaw_rad, ego.speed_mps)
         a = float(np.clip(2.0 * (self.speed_mps - ego.speed_mps), -BRAKE_MAX_MPS2, ACCEL_MAX_MPS2))
         return accel_to_control(a, ego.speed_mps, steer)
+
+
+NOISE_STEER_RANGE = (0.1, 0.35)   # [fraction of full lock] offset of one perturbation
+NOISE_DURATION_S = (0.5, 1.2)      # [s] how long one perturbation lasts
+NOISE_MIN_SPEED_MPS = 2.0          # [m/s] no perturbation while (nearly) standing
+
+
+class NoisyExpert(ExpertAgent):
+    """The expert with occasional steering perturbations (see the module docstring).
+
+    rate_hz: perturbations started per second of driving, on average (0 = the clean expert).
+    seed: the perturbations' random stream, so a data set stays a function of its seed.
+    `perturbed` is True while a perturbation acts (the frame's control is not the expert's).
+    """
+
+    def __init__(self, rate_hz: float, seed: int):
+        super().__init__()
+        if rate_hz < 0:
+            raise ValueError(f"rate_hz must be >= 0, got {rate_hz}")
+        self.rate_hz = float(rate_hz)
+        self.seed = int(seed)
+
+    def reset(self, route) -> None:
+        super().reset(route)
+        self._rng = np.random.default_rng([self.seed, 0x5EE5])
+        self._offset, self._until_s = 0.0, -1.0
+        self.perturbed = False
+
+    def run_step(self, obs: Observation) -> Control:
+        c = super().run_step(obs)
+        t = float(obs.t_s)
+        if t >= self._until_s:
+            self._offset = 0.0
+            start_p = self.rate_hz * DT_S
+            if obs.speed_mps > NOISE_MIN_SPEED_MPS and self._rng.random() < start_p:
+                lo, hi = NOISE_STEER_RANGE
+                self._offset = float(self._rng.choice([-1.0, 1.0]) * self._rng.uniform(lo, hi))
+                self._until_s = t + float(self._rng.uniform(*NOISE_DURATION_S))
+        self.perturbed = self._offset != 0.0
+        return Control(float(np.clip(c.steer + self._offset, -1.0, 1.0)), c.throttle, c.brake)

@@ -7,8 +7,11 @@ cyclist, speeds) and, in the world, the traffic. Everything is deterministic fro
 (town, name, seed).
 
 The dense path is the lane centre line every ~0.5 m (what the expert and the labels
-follow); goal points lie every ~50 m along it (what a sensor agent is given, like the
-leaderboard's GPS targets) and always include the route's end.
+follow). The sparse goal points (what a sensor agent is given) are downsampled from it
+the way the CARLA leaderboard downsamples its GPS route: a point is kept where the road
+option changes - where the route enters a junction (its stop line) and where it leaves
+it - and otherwise when it lies ~50 m past the last kept point; the route's end is always
+kept. Goals every 50 m alone would hide which way a junction turns.
 """
 from __future__ import annotations
 
@@ -20,7 +23,7 @@ import numpy as np
 from interfuser_lite.world.road import CONNECTOR, ROAD
 from interfuser_lite.world.towns import LIGHTS, NONE, STOP, TEST_TOWNS, _rng, load_town
 
-GOAL_SPACING_M = 50.0
+GOAL_SPACING_M = 50.0          # [m] the longest gap between two goal points
 ROUTE_KINDS = ("short", "long")
 N_ROUTES = {"short": 10, "long": 10}           # per kind, held-out town
 N_ROUTES_TRAIN = {"short": 20, "long": 10}     # per kind, training towns
@@ -28,7 +31,7 @@ LENGTH_RANGE_M = {"short": (100.0, 500.0), "long": (1000.0, 2000.0)}
 JUNCTION_RANGE = {"short": (2, 4), "long": (7, 14)}
 START_S_M = 8.0                 # [m] the ego starts this far into the first lane
 
-# Adversarial event kinds (SPEC.md section 1, after the CARLA leaderboard scenarios)
+# Adversarial event kinds (after the CARLA leaderboard scenarios)
 PEDESTRIAN_FROM_PARKED = "pedestrian_from_parked"   # pedestrian or cyclist behind a parked car
 LEAD_BRAKING = "lead_braking"                       # the vehicle ahead brakes hard
 RED_LIGHT_RUNNER = "red_light_runner"               # crosses the junction against its red
@@ -185,6 +188,32 @@ def _place_events(town, route_lanes, path_s, path_lane, junctions, rng_geo, rng_
     return events
 
 
+def goal_distances(length_m: float, junctions: list[JunctionCrossing]) -> np.ndarray:
+    """(M,) route distances of the sparse goal points [m], increasing, the last = length_m.
+
+    The leaderboard's rule (its route downsampling): keep each point where the road option
+    changes - here the entry (s_in, the stop line) and the exit (s_out) of every junction
+    the route crosses - and the end of the route; between two kept points further apart
+    than GOAL_SPACING_M, add evenly spaced ones so that no gap exceeds it (so the gaps of a
+    long straight are 25-50 m, never a sliver).
+    """
+    anchors = sorted({float(s) for jc in junctions for s in (jc.s_in, jc.s_out) if 0.0 < s < length_m - 1.0})
+    anchors.append(float(length_m))
+    goals, last = [], 0.0
+    for anchor in anchors:
+        n_gaps = int(np.ceil((anchor - last) / GOAL_SPACING_M - 1e-9))
+        goals.extend(last + (anchor - last) * np.arange(1, n_gaps) / n_gaps)
+        goals.append(anchor)
+        last = anchor
+    return np.asarray(goals, dtype=np.float64)
+
+
+def _goal_indices(path_s: np.ndarray, junctions: list[JunctionCrossing]) -> np.ndarray:
+    """Indices into the dense path of the goal points (see goal_distances)."""
+    idx = np.searchsorted(path_s, goal_distances(float(path_s[-1]), junctions)).clip(0, len(path_s) - 1)
+    return np.unique(idx)   # sorted; a point is never a goal twice
+
+
 def make_route(town: str, name: str, seed: int = 0) -> Route:
     """The route `name` of `town` ("short-03", "long-00", ...). Deterministic in (town, name, seed)."""
     t = load_town(town)
@@ -219,15 +248,12 @@ def make_route(town: str, name: str, seed: int = 0) -> Route:
         jid, appr = t.lane_approach[lanes[k - 1]]
         junctions.append(JunctionCrossing(jid, appr, t.junctions[jid].control, lid, lane.turn, s_in,
                                           float(path_s[idx[-1]])))
-    goal_s = np.arange(GOAL_SPACING_M, path_s[-1], GOAL_SPACING_M)
-    if len(goal_s) == 0 or path_s[-1] - goal_s[-1] > 1.0:
-        goal_s = np.append(goal_s, path_s[-1])
-    goal_idx = np.searchsorted(path_s, goal_s).clip(0, len(path) - 1)
+    goal_idx = _goal_indices(path_s, junctions)
     rng_seed = _rng("route-seed", town, name, int(seed))
     events = _place_events(t, lanes, path_s, path_lane, junctions, rng, rng_seed)
     return Route(town, name, int(seed), lanes, path, path_s, path_lane, path_lane_s, path[goal_idx],
                  path_s[goal_idx], junctions, events)
 
 
-__all__ = ["Route", "EventSpec", "JunctionCrossing", "route_names", "make_route", "EVENT_KINDS",
+__all__ = ["Route", "EventSpec", "JunctionCrossing", "route_names", "make_route", "goal_distances", "EVENT_KINDS",
            "PEDESTRIAN_FROM_PARKED", "LEAD_BRAKING", "RED_LIGHT_RUNNER", "CROSSING_TRAFFIC", "STOP"]

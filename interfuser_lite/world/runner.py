@@ -13,7 +13,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from interfuser_lite.world.agent_api import PRIVILEGED, SENSORS, Agent, Observation
+from interfuser_lite.world.agent_api import BOTH, OBSERVATION_KINDS, PRIVILEGED, SENSORS, Agent, Observation
 from interfuser_lite.world.simulation import World
 
 
@@ -45,14 +45,14 @@ def observe(world: World, agent: Agent, sensor_rig: Callable | None = None) -> O
     scene = world.scene()
     kind = getattr(agent, "observation_kind", PRIVILEGED)
     sensors = None
-    if kind == SENSORS:
+    if kind not in OBSERVATION_KINDS:
+        raise ValueError(f"unknown observation_kind {kind!r}; use one of {', '.join(map(repr, OBSERVATION_KINDS))}")
+    if kind in (SENSORS, BOTH):
         if sensor_rig is None:
             raise ValueError("a sensor agent needs sensor_rig=SensorRig() (from interfuser_lite.sensors)")
         sensors = sensor_rig(scene)
-    elif kind != PRIVILEGED:
-        raise ValueError(f"unknown observation_kind {kind!r}; use {PRIVILEGED!r} or {SENSORS!r}")
     return Observation(scene.t_s, scene.ego.speed_mps, scene.ego.yaw_rad, scene.ego.xy.copy(), scene.goal_points,
-                       scene if kind == PRIVILEGED else None, sensors)
+                       scene if kind in (PRIVILEGED, BOTH) else None, sensors)
 
 
 def run_route(town: str, route_name: str, agent: Agent, seed: int = 0, weather: str | None = None,

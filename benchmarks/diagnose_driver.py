@@ -1,0 +1,89 @@
+"""Diagnosis of a learned driver: which of its outputs breaks the drive.
+
+Evaluates one checkpoint in closed loop three ways, with the same controller, routes,
+seeds and weather:
+  model            the learned agent as it drives (waypoints, objects, traffic: the model's);
+  model waypoints  the model's waypoints, the true objects and traffic (route following alone);
+  model objects    the true waypoints, the model's objects and traffic (perception alone);
+and the oracle (all true) as the upper bound. Prints one JSON object (per mix: DS, RC, IS
+means and std over seeds, end reasons, infractions per km) and, with --out, writes
+diagnosis.json and diagnosis.md there.
+
+Usage:
+  python benchmarks/diagnose_driver.py --checkpoint datasets/pretrained/interfuser_lite.pt \
+      --routes short --seeds 0 --weather dusk --workers 2 --out runs/diagnosis
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import os
+import time
+from pathlib import Path
+
+from interfuser_lite.evaluate import evaluate, parse_seeds, results_table
+
+MIXES = (("model", "interfuser"), ("model waypoints + true objects", "interfuser-waypoints"),
+         ("true waypoints + model objects", "interfuser-objects"), ("oracle (all true)", "oracle"))
+
+
+def diagnose(checkpoint: str | None, routes: str = "short", seeds: list[int] | None = None, weather: str = "dusk",
+             controller: str = "lp", workers: int = 1, max_routes: int | None = None,
+             max_steps: int | None = None, progress: bool = True) -> dict:
+    """{"mixes": [{"mix", "agent", "aggregate", "end_reasons", "results"}...], ...} (see module docstring)."""
+    seeds = [0] if seeds is None else seeds
+    out = {"checkpoint": checkpoint or "datasets/pretrained/interfuser_lite.pt", "routes": routes, "seeds": seeds,
+           "weather": weather, "controller": controller, "mixes": []}
+    for label, agent in MIXES:
+        options = {"controller": controller} if agent == "oracle" else {"checkpoint": checkpoint,
+                                                                         "controller": controller, "threads": 1}
+        rep = evaluate(agent, "town05", routes, seeds, None, weather=weather, agent_options=options,
+                       progress=progress, workers=workers, max_routes=max_routes, max_steps=max_steps)
+        rep["label"] = label
+        ends = collections.Counter(r["end_reason"] for r in rep["results"])
+        out["mixes"].append({"mix": label, "agent": agent, "aggregate": rep["aggregate"],
+                             "end_reasons": dict(sorted(ends.items())), "report": rep})
+    return out
+
+
+def markdown(result: dict) -> str:
+    table = results_table([m["report"] for m in result["mixes"]])
+    ends = ["", "| Mix | end reasons (routes) |", "| --- | --- |"]
+    ends += [f"| {m['mix']} | " + ", ".join(f"{k} {v}" for k, v in m["end_reasons"].items()) + " |"
+             for m in result["mixes"]]
+    return (f"Checkpoint `{result['checkpoint']}`, controller {result['controller']}.\n\n" + table
+            + "\n".join(ends) + "\n")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--checkpoint", default=None, help="a checkpoint file (default: the committed pretrained one)")
+    ap.add_argument("--routes", default="short", help="town05 routes: short, long, all or a comma list (default short)")
+    ap.add_argument("--seeds", default="0", help="comma list (default 0)")
+    ap.add_argument("--weather", default="dusk", help="a held-out weather (default dusk)")
+    ap.add_argument("--controller", default="lp", choices=("lp", "reference", "none"), help="default lp")
+    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="route processes (default 2)")
+    ap.add_argument("--max-routes", type=int, default=None, help="only the first N routes (default all)")
+    ap.add_argument("--out", default=None, help="folder for diagnosis.json and diagnosis.md (default: none)")
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    result = diagnose(args.checkpoint, args.routes, parse_seeds(args.seeds), args.weather, args.controller,
+                      args.workers, args.max_routes)
+    summary = {"benchmark": "diagnose_driver", "checkpoint": result["checkpoint"], "weather": args.weather,
+               "seeds": result["seeds"], "wall_s": round(time.perf_counter() - t0, 1), "mixes": {
+                   m["mix"]: {**{k: round(m["aggregate"]["mean"][k], 2) for k in ("DS", "RC", "IS")},
+                              "DS_std": round(m["aggregate"]["std"]["DS"], 2), "end_reasons": m["end_reasons"]}
+                   for m in result["mixes"]}}
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        for name, text in (("diagnosis.json", json.dumps(result, indent=2)), ("diagnosis.md", markdown(result))):
+            tmp = out / (name + ".tmp")
+            tmp.write_text(text)
+            os.replace(tmp, out / name)
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()
