@@ -25,8 +25,13 @@ setup: $(STAMP) $(SAMPLE)
 # Jupyter refuses to run as root unless told (containers, CI machines); a normal user needs nothing.
 LAB_FLAGS := $(if $(filter 0,$(shell id -u)),--allow-root)
 
+# Your work lives in work/ (ignored by git): each start copies new lessons there and never
+# overwrites a notebook you changed (interfuser_lite/course/workspace.py). No update check
+# or news pop-up: the course runs offline.
 lab: setup
-	$(VENV)/bin/jupyter lab --notebook-dir=lessons $(LAB_FLAGS)
+	$(PY) -m interfuser_lite course workspace
+	$(VENV)/bin/jupyter lab --notebook-dir=work $(LAB_FLAGS) \
+	    --LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate --LabApp.news_url=
 
 test: setup
 	INTERFUSER_FAST=1 $(PY) -m pytest -q -ra

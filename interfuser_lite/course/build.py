@@ -31,6 +31,7 @@ import argparse
 import json
 import os
 import re
+import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -220,9 +221,40 @@ def stale(solutions_dir: Path = SOLUTIONS_DIR, lessons_dir: Path = LESSONS_DIR) 
     return reasons
 
 
-def build(solutions_dir: Path = SOLUTIONS_DIR, lessons_dir: Path = LESSONS_DIR) -> list[Path]:
-    """Write normalised solutions and generated lessons; remove orphan lessons. Returns changed paths."""
+def edited_by_hand(path: Path) -> bool:
+    """True when a lesson file is not in the build's normalised form: someone saved it from
+    Jupyter (outputs, execution counts, its own ids and layout) or edited it. The build never
+    writes such a file without `force` (the learner works in `work/`, see course/workspace.py)."""
+    text = path.read_text(encoding="utf-8")
+    try:
+        return dumps(normalize(json.loads(text))) != text
+    except (json.JSONDecodeError, KeyError, TypeError):
+        return True
+
+
+class EditedLessonError(RuntimeError):
+    """`course build` would overwrite lessons that were edited by hand."""
+
+
+def build(solutions_dir: Path = SOLUTIONS_DIR, lessons_dir: Path = LESSONS_DIR, force: bool = False) -> list[Path]:
+    """Write normalised solutions and generated lessons; remove orphan lessons. Returns changed paths.
+
+    A lesson edited by hand (`edited_by_hand`) is not overwritten or removed: EditedLessonError
+    names them; with force=True each is first copied to NAME.ipynb.bak (then overwritten).
+    """
     plan = planned_outputs(solutions_dir, lessons_dir)
+    doomed = [path for path, text in plan.items()
+              if path.parent == lessons_dir and path.exists() and path.read_text(encoding="utf-8") != text]
+    doomed += [path for path in sorted(lessons_dir.glob("*.ipynb")) if path not in plan]
+    edited = [path for path in doomed if edited_by_hand(path)]
+    if edited and not force:
+        raise EditedLessonError(
+            "these lessons were edited by hand (saved from Jupyter?) and would be overwritten: "
+            + ", ".join(str(p) for p in edited) + ". Your own work belongs in work/ (`make lab` copies the "
+            "lessons there); to overwrite them anyway, keeping a .bak copy of each, run "
+            "`python -m interfuser_lite course build --force`")
+    for path in edited:
+        shutil.copyfile(path, path.with_name(path.name + ".bak"))
     changed = []
     for path, text in plan.items():
         if not path.exists() or path.read_text(encoding="utf-8") != text:
@@ -246,7 +278,11 @@ def _cmd_build(args: argparse.Namespace) -> int:
             return 1
         print(f"lessons up to date ({len(list(solutions_dir.glob('*.ipynb')))} notebooks)")
         return 0
-    changed = build(solutions_dir, lessons_dir)
+    try:
+        changed = build(solutions_dir, lessons_dir, force=args.force)
+    except EditedLessonError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
     for path in changed:
         print(f"wrote {path}")
     print(f"{len(changed)} notebook(s) changed")
@@ -259,9 +295,13 @@ def add_commands(subparsers) -> None:
     b = course_sub.add_parser("build", help="generate lessons/ from solutions/ (the single source)")
     b.add_argument("--check", action="store_true", help="write nothing; exit 1 if lessons/ is stale")
     b.add_argument("--solutions", default=str(SOLUTIONS_DIR), help="the solved notebooks (source)")
-    b.add_argument("--lessons", default=str(LESSONS_DIR), help="where the learner's notebooks go")
+    b.add_argument("--lessons", default=str(LESSONS_DIR), help="where the generated lessons go")
+    b.add_argument("--force", action="store_true",
+                   help="also overwrite lessons edited by hand, keeping a NAME.ipynb.bak copy of each")
     b.set_defaults(func=_cmd_build)
     from interfuser_lite.course.execute import add_run_command
+    from interfuser_lite.course.workspace import add_workspace_command
 
     add_run_command(course_sub)
+    add_workspace_command(course_sub)
     course.set_defaults(func=lambda args: (course.print_help(), 2)[1])
