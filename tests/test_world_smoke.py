@@ -30,3 +30,11 @@ def test_expert_short_route_runs_and_scores():
     r = run_route("town01", "short-08", ExpertAgent(), seed=0)
     assert r.metrics["end_reason"] is not None
     assert 0.0 <= r.DS <= 100.0 and r.RC > 50
+
+
+def test_a_run_cut_by_max_steps_says_so():
+    from interfuser_lite.world.expert import ExpertAgent
+    from interfuser_lite.world.runner import STOPPED_AT_MAX_STEPS, run_route
+
+    r = run_route("town05", "short-00", ExpertAgent(), seed=0, max_steps=20)
+    assert r.metrics["end_reason"] == STOPPED_AT_MAX_STEPS and r.metrics["RC"] < 100

@@ -40,6 +40,9 @@ class RouteResult:
         return self.metrics["IS"]
 
 
+STOPPED_AT_MAX_STEPS = "max_steps"   # end reason of a run cut short by run_route(max_steps=...)
+
+
 def observe(world: World, agent: Agent, sensor_rig: Callable | None = None) -> Observation:
     """Build the agent's Observation of the world now."""
     scene = world.scene()
@@ -69,4 +72,7 @@ def run_route(town: str, route_name: str, agent: Agent, seed: int = 0, weather: 
             on_step(world, obs, control)
         traj.append((world.t_s, world.ego.x, world.ego.y, world.ego.yaw_rad))
         world.step(control)
-    return RouteResult(world.town.name, world.route.name, world.seed, world.metrics(), np.array(traj).reshape(-1, 4))
+    metrics = world.metrics()
+    if metrics.get("end_reason") is None:   # cut by max_steps: the route did not end by itself
+        metrics["end_reason"] = STOPPED_AT_MAX_STEPS
+    return RouteResult(world.town.name, world.route.name, world.seed, metrics, np.array(traj).reshape(-1, 4))
