@@ -81,9 +81,9 @@ SINE_MISTAKES = {
         "Broadcast both to (h, w, d/2) (enc_r[:, None, :].expand(h, w, d // 2) and enc_c[None, :, :]...), "
         "concatenate rows first on the last axis, then reshape(h * w, d): row-major, index = row * w + col.",
     ],
-    success="Every token now carries where it sits on its grid: the same code for cell (2, 3) of a 4x4 side view "
-            "and of the 7x7 front view means the same relative place, and dot products between codes fall off "
-            "with distance - the transformer itself knows nothing of order.",
+    success="Every token now carries where it sits on its grid - the same relative place on a 4x4 side grid and "
+            "on the 7x7 front grid gets the same phases, and dot products between codes fall off with distance - "
+            "because the transformer itself knows nothing of order.",
     reference=fusion.sine_position_2d,
 )
 def _check_sine(fn):

@@ -157,8 +157,8 @@ def _short_blocks(counts) -> torch.Tensor:
         "is the (N, N) bool mask, one block of True per view on the diagonal.",
     ],
     success="With this mask each view is encoded on its own, as if there were five separate encoders: the "
-            "paper's 'no attention between views' row, which is worse on every metric - the fusion is the "
-            "attention across views.",
+            "paper's 'no attention between views' row, which loses 9% of the driving score and 15% of the "
+            "infraction score: the fusion is the attention across views.",
 )
 def _check_view_mask(fn):
     from interfuser_lite.model.config import PRESETS
