@@ -379,7 +379,7 @@ def open_dataset(root: str, augment: bool, seed: int = 0):
     return MinitownDataset(root, augment=augment, seed=seed)
 
 
-TURN_LATERAL_M = 2.0  # [m] a frame "turns" when its last waypoint lies this far to a side
+TURN_LATERAL_M = 4.0  # [m] a frame "turns" when its last waypoint (20 m ahead) lies this far to a side
 
 
 def label_arrays(dataset, keys: tuple[str, ...]) -> dict[str, np.ndarray]:

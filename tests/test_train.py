@@ -271,8 +271,8 @@ def test_weighted_epoch_sampler_draws_heavy_frames_more_and_is_seeded():
 def test_turn_weights_and_traffic_pos_weight():
     wp = np.zeros((4, 10, 2), np.float32)
     wp[:, :, 0] = np.arange(2, 21, 2)
-    wp[1, -1, 1] = 3.0          # turns left
-    wp[2, -1, 1] = -2.5         # turns right
+    wp[1, -1, 1] = 5.0          # turns left
+    wp[2, -1, 1] = -4.5         # turns right
     traffic = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 0], [0, 1, 1]], np.float32)   # frame 3 in a junction
     assert T.turn_weights(wp, traffic, 4.0).tolist() == [1.0, 4.0, 4.0, 4.0]
     pw = T.traffic_pos_weight(traffic)
