@@ -99,6 +99,7 @@ class TrainConfig:
     # Not in the paper (defaults = the paper's recipe); see datasets/pretrained/README.md for their effect.
     balance_traffic: bool = False  # BCE positives weighted by the training set's negative/positive ratio
     turn_weight: float = 1.0  # frames whose plan turns or that lie in a junction are drawn this many times as often
+    init_from: str | None = None  # start from this checkpoint's weights (new optimizer and schedule; not with resume)
 
 
 # ----------------------------------------------------------------------------- distributed
@@ -493,6 +494,12 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
             epoch, batches_done, step = ckpt["epoch"], ckpt["batches_done"], ckpt["step"]
             best, history = ckpt["best"], ckpt["history"]
             torch.set_rng_state(ckpt["torch_rng"])
+        elif cfg.init_from:
+            init = load_pretrained(cfg.init_from, map_location=str(device))
+            if init.cfg != mcfg:
+                raise ValueError(f"--init-from: {cfg.init_from} has another model config than --preset "
+                                 f"{cfg.preset} with these ablation flags; use a matching checkpoint")
+            model.load_state_dict(init.state_dict())
 
         raw_model = model
         if world > 1:
@@ -705,6 +712,8 @@ def add_commands(subparsers) -> None:
                    help="weight each traffic output's positives by the training set's negative/positive ratio")
     r.add_argument("--turn-weight", type=float, default=1.0,
                    help="draw frames whose plan turns or that lie in a junction this many times as often (default 1)")
+    r.add_argument("--init-from", default=None,
+                   help="start from this checkpoint's weights (a fresh optimizer and schedule); default: random init")
     g = p.add_argument_group("ablations (paper tables 3 and 4)")
     g.add_argument("--sensors", default=None, choices=sorted(SENSOR_SUBSETS), help="sensor subset")
     g.add_argument("--no-sensor-embedding", action="store_true")
@@ -734,7 +743,8 @@ def _run_cli(args: argparse.Namespace) -> int:
                       workers=args.workers, seed=args.seed, device=args.device, augment=not args.no_augment,
                       log_every=args.log_every, val_every=args.val_every, threads=args.threads,
                       time_budget_min=args.time_budget_min,
-                      model_overrides=overrides, balance_traffic=args.balance_traffic, turn_weight=args.turn_weight)
+                      model_overrides=overrides, balance_traffic=args.balance_traffic, turn_weight=args.turn_weight,
+                      init_from=args.init_from)
     result = train(cfg)
     if result["best"] is not None and int(os.environ.get("RANK", 0)) == 0:
         keys = ("waypoint_l1_m", "detection_f1", "light_accuracy", "stop_accuracy", "junction_accuracy")

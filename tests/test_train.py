@@ -289,6 +289,29 @@ def test_recipe_switches_train_and_are_logged(tmp_path):
     assert saved["balance_traffic"] is True and saved["turn_weight"] == 3.0
 
 
+def test_init_from_starts_from_a_checkpoints_weights(tmp_path):
+    first = T.train(tiny_config(tmp_path / "a", max_steps=2), SyntheticDataset(8))
+    ckpt = Path(first["out"]) / "model.pt"
+    seen = {}
+    real_step = T.train_step
+
+    def spy(model, *args, **kwargs):
+        seen.setdefault("weights", {k: v.detach().clone() for k, v in model.state_dict().items()})
+        return real_step(model, *args, **kwargs)
+
+    T.train_step = spy
+    try:
+        T.train(tiny_config(tmp_path / "b", max_steps=1, init_from=str(ckpt), seed=5), SyntheticDataset(8))
+    finally:
+        T.train_step = real_step
+    start = T.load_pretrained(ckpt).state_dict()
+    assert all(torch.equal(seen["weights"][k], v) for k, v in start.items())
+    other = dict(TINY_OVERRIDES, d_model=TINY_OVERRIDES.get("d_model", 32) * 2)
+    with pytest.raises(ValueError, match="init-from"):
+        T.train(tiny_config(tmp_path / "c", max_steps=1, init_from=str(ckpt), model_overrides=other),
+                SyntheticDataset(8))
+
+
 def test_resume_without_checkpoint_and_bad_inputs_are_clear(tmp_path):
     with pytest.raises(FileNotFoundError, match="last.pt"):
         T.train(tiny_config(tmp_path, resume=True), SyntheticDataset(8))
