@@ -36,10 +36,10 @@ lab: setup
 test: setup
 	INTERFUSER_FAST=1 $(PY) -m pytest -q -ra
 
-# The full training and validation sets (about 15 minutes on 2 cores).
+# The full training (with recovery data) and validation sets (about 7 minutes on 2 free cores).
 data: setup
 	$(PY) -m interfuser_lite generate --towns town01,town02,town03,town04 --weathers train \
-	    --frames 20000 --out datasets/minitown --seed 0 --workers 2 --resume
+	    --frames 20000 --out datasets/minitown --seed 0 --workers 2 --resume --recovery-noise-hz 0.5
 	$(PY) -m interfuser_lite generate --towns town05 --weathers test \
 	    --frames 2000 --out datasets/minitown-val --seed 1 --workers 2 --resume
 
