@@ -94,6 +94,30 @@ class Forecast:
         raise ValueError(f"horizon {horizon_s} s was not forecast; available: {self.horizons_s}")
 
 
+def associate(predicted_xy: np.ndarray, detected_xy: np.ndarray, gate_m: float = GATE_M) -> np.ndarray:
+    """Greedy nearest-neighbour association (the module docstring's rule).
+
+    predicted_xy: (T, 2) [m] the tracks' positions predicted to this frame; detected_xy: (N, 2) [m]
+    this frame's detections, same frame. All pairs no farther apart than gate_m are taken in order
+    of increasing distance (ties in raster order of the (T, N) table), each track and each
+    detection at most once. Returns (K, 2) int64 [track, detection] pairs in the order taken.
+    """
+    T, N = len(predicted_xy), len(detected_xy)
+    pairs: list[tuple[int, int]] = []
+    if T and N:
+        dist = np.linalg.norm(np.asarray(predicted_xy)[:, None, :] - np.asarray(detected_xy)[None, :, :], axis=-1)
+        used_trk, used_det = np.zeros(T, dtype=bool), np.zeros(N, dtype=bool)
+        for flat in np.argsort(dist, axis=None, kind="stable"):
+            ti, di = divmod(int(flat), N)
+            if dist[ti, di] > gate_m:
+                break
+            if used_trk[ti] or used_det[di]:
+                continue
+            used_trk[ti] = used_det[di] = True
+            pairs.append((ti, di))
+    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
+
+
 class Tracker:
     """Greedy nearest-neighbour tracker with moving-average constant-velocity forecasts."""
 
@@ -124,13 +148,7 @@ class Tracker:
         matched_trk = np.zeros(len(self.tracks), dtype=bool)
         if n and self.tracks:
             pred = np.stack([trk.predict(t_s) for trk in self.tracks])  # (T, 2)
-            dist = np.linalg.norm(pred[:, None, :] - pos_w[None, :, :], axis=-1)  # (T, N)
-            for flat in np.argsort(dist, axis=None, kind="stable"):
-                ti, di = divmod(int(flat), n)
-                if dist[ti, di] > self.gate_m:
-                    break
-                if matched_trk[ti] or matched_det[di]:
-                    continue
+            for ti, di in associate(pred, pos_w, self.gate_m):
                 matched_trk[ti] = matched_det[di] = True
                 trk = self.tracks[ti]
                 trk.times.append(t_s)
