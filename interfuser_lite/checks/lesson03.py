@@ -188,11 +188,13 @@ def _check_global(fn):
             Diagnosis("the global token goes AFTER the view's cells (the model's token order: cells, then global).",
                       variant=torch.cat([cells.mean(1, keepdim=True), cells], 1)),
             Diagnosis("sum instead of mean: divide by the number of cells (the mean keeps the token on the scale "
-                      "of the others whatever the grid size).", variant=torch.cat([cells, cells.sum(1, keepdim=True)], 1)),
+                      "of the others whatever the grid size).",
+                      variant=torch.cat([cells, cells.sum(1, keepdim=True)], 1)),
             Diagnosis("that is max-pooling: the global token is the MEAN of the cells (as the reference does).",
                       variant=torch.cat([cells, cells.amax(1, keepdim=True)], 1)),
             Diagnosis("the mean is over the wrong axis: average over the cells (dim 1), separately for each "
-                      "sample of the batch.", variant=torch.cat([cells, cells.mean((0, 1), keepdim=True).expand(B, 1, D)], 1)),
+                      "sample of the batch.",
+                      variant=torch.cat([cells, cells.mean((0, 1), keepdim=True).expand(B, 1, D)], 1)),
             Diagnosis("append exactly ONE token per view: the result is (B, h*w + 1, D).",
                       predicate=lambda g, s=(B, n + 1, D): g.ndim == 3 and tuple(g.shape) != s),
         ]

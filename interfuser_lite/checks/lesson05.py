@@ -204,7 +204,8 @@ def _total_variant(pred, target, kind: str) -> torch.Tensor:
     bce = F.binary_cross_entropy_with_logits(logits, target["traffic"], reduction="none").mean(0)  # (3,)
     inner = torch.tensor([1.0, 1.0, 1.0]) if kind in ("tf_unweighted", "all_ones") else torch.tensor([0.2, 0.01, 0.1])
     l_tf = (inner * bce).sum() if kind != "tf_mean" else bce.mean()
-    outer = {"all_ones": (1.0, 1.0, 1.0), "outer_ones": (1.0, 1.0, 1.0), "swapped": (1.0, 0.4, 0.4)}.get(kind, (0.4, 0.4, 1.0))
+    outer = {"all_ones": (1.0, 1.0, 1.0), "outer_ones": (1.0, 1.0, 1.0),
+             "swapped": (1.0, 0.4, 0.4)}.get(kind, (0.4, 0.4, 1.0))  # (pt, map, tf)
     return outer[0] * l_pt + outer[1] * l_map + outer[2] * l_tf
 
 
