@@ -336,6 +336,58 @@ def test_load_pretrained_missing_file_names_path_and_command(tmp_path):
         T.load_pretrained(tmp_path / "mismatch.pt")
 
 
+def test_every_bad_checkpoint_file_is_named_with_its_problem_and_a_fix(tmp_path):
+    """Random bytes, an empty file, a truncated checkpoint, a code-running pickle, another format:
+    one clear message each, naming the file and the command that makes a good one."""
+    import pickle
+
+    good = tmp_path / "good.pt"
+    torch.save({"format": T.CHECKPOINT_FORMAT, "config": TINY.to_dict(), "model": InterFuserLite(TINY).state_dict()},
+               good)
+    cases = {}
+    (tmp_path / "random.pt").write_bytes(np.random.default_rng(0).integers(0, 256, 4096, dtype=np.uint8).tobytes())
+    cases["random.pt"] = "not a PyTorch checkpoint"
+    (tmp_path / "empty.pt").write_bytes(b"")
+    cases["empty.pt"] = "is empty"
+    (tmp_path / "truncated.pt").write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    cases["truncated.pt"] = "truncated"
+
+    class RunsCode:
+        def __reduce__(self):
+            return (os.system, ("echo pwned > " + str(tmp_path / "pwned.txt"),))
+
+    (tmp_path / "evil.pt").write_bytes(pickle.dumps({"config": {}, "model": RunsCode()}))
+    cases["evil.pt"] = "refused"
+    torch.save({"config": {}, "model": RunsCode()}, tmp_path / "evil_zip.pt")   # torch's own format
+    cases["evil_zip.pt"] = "refused"
+    torch.save({"format": "interfuser_lite/checkpoint-v0", "config": TINY.to_dict(), "model": {}},
+               tmp_path / "old.pt")
+    cases["old.pt"] = "format"
+    cfg = TINY.to_dict()
+    cfg["a_field_from_the_future"] = 1
+    torch.save({"config": cfg, "model": InterFuserLite(TINY).state_dict()}, tmp_path / "future.pt")
+    cases["future.pt"] = "another version"
+    for name, what in cases.items():
+        with pytest.raises(ValueError) as err:
+            T.load_pretrained(tmp_path / name)
+        msg = str(err.value)
+        assert str(tmp_path / name) in msg and what in msg, msg
+        assert "interfuser_lite train" in msg and "weights_only=False" not in msg, msg
+        assert "\n" not in msg
+    assert not (tmp_path / "pwned.txt").exists()
+    T.load_pretrained(good)   # and the good one still loads
+
+
+def test_a_bad_checkpoint_on_the_cli_is_one_line(tmp_path, capsys):
+    from interfuser_lite.__main__ import main
+
+    (tmp_path / "random.pt").write_bytes(b"\x00garbage" * 50)
+    code = main(["drive", "--town", "town05", "--route", "short-00", "--agent", "interfuser",
+                 "--checkpoint", str(tmp_path / "random.pt"), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "random.pt" in err and "not a PyTorch checkpoint" in err
+
+
 def test_cli_registers_train_command():
     from interfuser_lite.__main__ import build_parser
 
