@@ -1,0 +1,172 @@
+"""Lesson 06's checks (interfuser_lite.checks.lesson06) are tested like code.
+
+Each check passes the reference, reports not attempted on the stub, and fails each
+plausible wrong answer below with its intended outcome and message.
+"""
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from interfuser_lite import train
+from interfuser_lite.checks import lesson06
+from interfuser_lite.losses import total_loss, waypoint_loss
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def _stub(*args, **kwargs):
+    raise NotImplementedError("Lesson 06, task 1: a stub")
+
+
+# ---------------------------------------------------------------- lr factor
+def _lr_factor(kind):
+    def lr_factor(step, total_steps, warmup_steps):
+        lo = 0.01
+        if step < warmup_steps and kind != "no_warmup":
+            return step / warmup_steps if kind == "from_zero" else (step + 1) / warmup_steps
+        start = 0 if kind in ("no_warmup", "cosine_from_zero") else warmup_steps
+        progress = (step - start) / max(1, total_steps - start)
+        if kind != "no_cap":
+            progress = min(progress, 1.0)
+        if kind == "to_zero":
+            lo = 0.0
+        if kind == "linear":
+            return lo + (1 - lo) * (1 - progress)
+        return lo + (1 - lo) * 0.5 * (1 + math.cos(math.pi * progress))
+    return lr_factor
+
+
+# ---------------------------------------------------------------- train step
+def _train_step(kind):
+    def train_step(model, batch, optimizer, grad_clip):
+        pred = model({k: batch[k] for k in train.INPUT_KEYS})
+        targets = {k: batch[k] for k in train.TARGET_KEYS}
+        loss, parts = total_loss(pred, targets)
+        if kind == "waypoints_only":
+            loss = waypoint_loss(pred["waypoints"], targets["waypoints"])
+            parts["total"] = float(loss.detach())
+        if kind != "no_zero_grad":
+            optimizer.zero_grad()
+        loss.backward()
+        norm = None
+        if kind == "clip_value":
+            torch.nn.utils.clip_grad_value_(model.parameters(), grad_clip)
+        elif kind not in ("no_clip", "clip_after_step"):
+            norm = torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+        if kind != "no_step":
+            optimizer.step()
+        if kind == "clip_after_step":
+            norm = torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+        if norm is None:
+            norm = torch.cat([p.grad.reshape(-1) for p in model.parameters() if p.grad is not None]).norm()
+        if kind == "post_clip_norm":
+            norm = torch.cat([p.grad.reshape(-1) for p in model.parameters() if p.grad is not None]).norm()
+        parts["grad_norm"] = float(norm)
+        if kind == "tensor_loss":
+            parts["total"] = loss
+        if kind == "returns_loss":
+            return float(loss)
+        return parts
+    return train_step
+
+
+# ---------------------------------------------------------------- parameter groups
+def _groups(kind):
+    def parameter_groups(model, lr, backbone_lr_ratio, weight_decay):
+        groups = {}
+        prefixes = ("camera_backbone.",) if kind == "camera_only" else ("camera_backbone.", "lidar_backbone.")
+        for name, p in model.named_parameters():
+            backbone = name.startswith(prefixes)
+            decay = p.dim() >= 2 and "embedding" not in name and "query_position" not in name
+            if kind == "decay_all":
+                decay = True
+            if kind == "decay_embeddings":
+                decay = p.dim() >= 2
+            groups.setdefault((backbone, decay), []).append(p)
+        out = []
+        for (backbone, decay), params in groups.items():
+            if kind == "swapped":
+                rate = lr * (1.0 if backbone else backbone_lr_ratio)
+            elif kind == "same_lr":
+                rate = lr
+            else:
+                rate = lr * (backbone_lr_ratio if backbone else 1.0)
+            out.append({"params": params, "lr": rate, "weight_decay": weight_decay if decay else 0.0})
+        if kind == "duplicate":
+            out.append({"params": out[0]["params"][:1], "lr": lr, "weight_decay": 0.0})
+        if kind == "forgot_no_decay":
+            out = [g for g in out if g["weight_decay"] > 0]
+        return out
+    return parameter_groups
+
+
+CASES = {
+    "lr_factor": (train.lr_factor, [
+        (_lr_factor("from_zero"), "wrong_values", "warm-up starts at 0"),
+        (_lr_factor("no_warmup"), "wrong_values", "no warm-up"),
+        (_lr_factor("cosine_from_zero"), "wrong_values", "where the warm-up ends"),
+        (_lr_factor("to_zero"), "wrong_values", "decays to 0"),
+        (_lr_factor("linear"), "wrong_values", "decays linearly"),
+        (_lr_factor("no_cap"), "wrong_values", "cap the progress"),
+    ]),
+    "train_step": (train.train_step, [
+        (_train_step("no_clip"), "wrong_values", "were not clipped"),
+        (_train_step("clip_after_step"), "wrong_values", "Clip BEFORE"),
+        (_train_step("no_zero_grad"), "wrong_values", "zero_grad"),
+        (_train_step("no_step"), "wrong_values", "optimizer.step()"),
+        (_train_step("clip_value"), "wrong_values", "clip_grad_value_"),
+        (_train_step("post_clip_norm"), "wrong_values", "AFTER clipping"),
+        (_train_step("waypoints_only"), "wrong_values", "all three terms"),
+        (_train_step("tensor_loss"), "wrong_type", "Python float"),
+        (_train_step("returns_loss"), "wrong_type", "should be a dict"),
+    ]),
+    "parameter_groups": (train.parameter_groups, [
+        (_groups("swapped"), "wrong_values", "swapped"),
+        (_groups("same_lr"), "wrong_values", "should get lr * backbone_lr_ratio"),
+        (_groups("camera_only"), "wrong_values", "lidar_backbone are backbone parameters too"),
+        (_groups("decay_all"), "wrong_values", "must skip biases"),
+        (_groups("decay_embeddings"), "wrong_values", "embeddings and query positions are not decayed"),
+        (_groups("duplicate"), "wrong_values", "in two groups"),
+        (_groups("forgot_no_decay"), "wrong_values", "in no group"),
+    ]),
+}
+
+
+def test_every_exercise_has_cases():
+    assert set(CASES) == set(lesson06.lesson.exercises)
+    assert all(len(wrongs) >= 3 for _, wrongs in CASES.values())
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_check_passes_the_reference_and_reports_the_stub(name):
+    result = getattr(lesson06.check, name)(CASES[name][0])
+    assert result.outcome == "correct", str(result)
+    assert getattr(lesson06.check, name)(_stub).outcome == "not_attempted"
+
+
+@pytest.mark.parametrize("name,fn,outcome,phrase", [
+    pytest.param(name, fn, outcome, phrase, id=f"{name}.wrong{i}")
+    for name, (_, wrongs) in CASES.items() for i, (fn, outcome, phrase) in enumerate(wrongs)])
+def test_check_fails_a_plausible_wrong_answer(name, fn, outcome, phrase):
+    result = getattr(lesson06.check, name)(fn)
+    assert result.outcome == outcome, str(result)
+    assert phrase in result.message, str(result)
+
+
+def test_the_train_step_check_is_fast_and_leaves_torch_settings_alone():
+    import time
+
+    torch.set_num_threads(2)
+    start = time.perf_counter()
+    assert lesson06.check.train_step(train.train_step).passed
+    assert time.perf_counter() - start < 20.0
+    assert torch.get_num_threads() == 2
