@@ -244,6 +244,13 @@ def _fix_hint(root: Path, config: dict | None = None) -> str:
     return f"regenerate it with: {cmd}"
 
 
+def _rebuild_hint(root: Path) -> str:
+    if root.name == "sample":
+        return f"rebuild it, keeping the shards that verify, with: python -m interfuser_lite sample --out {root}"
+    return ("rebuild it, keeping the shards that verify, by running the command that made the data set again "
+            f"with --resume (e.g. `make data`, or python -m interfuser_lite generate ... --out {root} --resume)")
+
+
 def load_manifest(root: str | Path) -> dict:
     """The manifest of data set `root`, checked for format and fields."""
     root = Path(root)
@@ -255,10 +262,11 @@ def load_manifest(root: str | Path) -> dict:
     try:
         manifest = json.loads(path.read_text())
     except json.JSONDecodeError as err:
-        raise ValueError(f"{path} is not valid JSON ({err}); {_fix_hint(root)}") from None
-    if manifest.get("format") != FORMAT or manifest.get("version") != FORMAT_VERSION:
-        raise ValueError(f"{path} is format {manifest.get('format')!r} version {manifest.get('version')!r}; "
-                         f"this code reads {FORMAT!r} version {FORMAT_VERSION}; {_fix_hint(root)}")
+        raise ValueError(f"{path} is not valid JSON ({err}); {_rebuild_hint(root)}") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT or manifest.get("version") != FORMAT_VERSION:
+        got = (manifest.get("format"), manifest.get("version")) if isinstance(manifest, dict) else (None, None)
+        raise ValueError(f"{path} is format {got[0]!r} version {got[1]!r}; this code reads {FORMAT!r} "
+                         f"version {FORMAT_VERSION}; {_rebuild_hint(root)}")
     return manifest
 
 
@@ -507,6 +515,40 @@ def _lock_folder(out: Path):
     return f
 
 
+def recover_shards(cfg: GenerateConfig, out: Path, routes: list[tuple[str, str]]) -> dict[int, dict]:
+    """Manifest entries {chunk: entry} of the shards in `out` that verify without a manifest.
+
+    A shard verifies when its zip members pass their CRC checks, it holds every per-frame
+    field with this config's shapes and dtypes, and its town, route, weather, chunk and seed
+    are those `chunk_plan(cfg, k)` gives for its file name: what this command would write
+    there. (A shard made by another version of the code with the same plan cannot be told
+    apart this way: the code fingerprint lived in the lost manifest.)
+    """
+    fields = {k: {"shape": list(sh), "dtype": d} for k, (sh, d) in frame_fields(cfg.preset).items()}
+    found: dict[int, dict] = {}
+    for path in sorted(out.glob("shard-*.npz")):
+        try:
+            k = int(path.stem.split("-")[1])
+            with zipfile.ZipFile(path) as z:
+                if z.testzip() is not None:
+                    continue
+            c = chunk_plan(cfg, k, routes)
+            with np.load(path, allow_pickle=False) as f:
+                arrays = {name: f[name] for name in f.files}
+            ident = (str(arrays["town"]), str(arrays["route"]), str(arrays["weather"]), int(arrays["chunk"]),
+                     int(arrays["seed"]))
+            if ident != (c.town, c.route, c.weather, c.index, c.seed):
+                continue
+            entry = {"file": path.name, "chunk": k, "sha256": sha256_file(path), "frames": int(len(arrays["t_s"])),
+                     "town": c.town, "route": c.route, "weather": c.weather, "seed": c.seed,
+                     "bytes": path.stat().st_size}
+            check_fields(out, entry, fields, arrays, None)
+        except (ValueError, KeyError, OSError, zipfile.BadZipFile, EOFError, IndexError):
+            continue
+        found[k] = entry
+    return found
+
+
 def _generate_locked(cfg: GenerateConfig, out: Path, workers: int, resume: bool, progress: bool,
                      driver) -> dict:
     from tqdm import tqdm
@@ -520,7 +562,19 @@ def _generate_locked(cfg: GenerateConfig, out: Path, workers: int, resume: bool,
         if not resume:
             raise ValueError(f"{out} already holds a data set; pass --resume to continue it, or "
                              f"choose another --out / delete the folder to start over")
-        old = load_manifest(out)
+        try:
+            old = load_manifest(out)
+        except ValueError:   # truncated, not JSON, or another format: rebuild it from the shards
+            done = recover_shards(cfg, out, route_list(cfg))
+            damaged = out / (MANIFEST + ".damaged")
+            os.replace(out / MANIFEST, damaged)
+            print(f"{out / MANIFEST} was unreadable (kept as {damaged.name}): rebuilt from the {len(done)} "
+                  f"shard(s) that verify against this command's plan; the others are generated again",
+                  flush=True)
+            old = None
+    else:
+        old = None
+    if old is not None:
         if old["config"].get("code") != cfg.code and {**old["config"], "code": cfg.code} == manifest["config"]:
             raise ValueError(f"--resume: {out} was generated by another version of the code ({CODE_MODULES} "
                              f"changed since); its shards would not match new ones. Delete {out} to "
@@ -889,7 +943,11 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 def _cmd_sample(args: argparse.Namespace) -> int:
     out = Path(args.out)
     cfg = replace(sample_config(), code=code_fingerprint())
-    if (out / MANIFEST).is_file() and load_manifest(out)["config"] != asdict(cfg):
+    try:
+        old_config = load_manifest(out)["config"] if (out / MANIFEST).is_file() else asdict(cfg)
+    except ValueError:
+        old_config = asdict(cfg)   # an unreadable manifest: `generate --resume` rebuilds it from the shards
+    if old_config != asdict(cfg):
         # Made by other code or options: `sample` means "make it for this code", so start over.
         print(f"{out} was made by another version of the code: regenerating it")
         for f in [out / MANIFEST, *out.glob("shard-*.npz")]:

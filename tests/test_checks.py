@@ -403,9 +403,26 @@ def _all_cases():
                 yield pytest.param(module_name, name, fn, outcome, phrase, id=f"{module_name}.{name}.wrong{i}")
 
 
+def _every_case() -> dict:
+    """These cases and those of the per-lesson files (tests/test_checks_lessonNN.py, same layout,
+    tested there): every check module must be covered by one of them."""
+    import sys
+
+    sys.path.insert(0, str(REPO / "tests"))
+    cases = dict(CASES)
+    for path in sorted((REPO / "tests").glob("test_checks_lesson*.py")):
+        found = getattr(importlib.import_module(path.stem), "CASES", {})
+        if found and all(k.startswith("lesson") for k in found):   # {module: {exercise: ...}}
+            cases.update(found)
+        elif found:                                                 # {exercise: ...} of the file's lesson
+            cases[path.stem.removeprefix("test_checks_")] = found
+    return cases
+
+
 def test_every_lesson_check_module_has_cases():
-    assert set(CASES) == set(LESSON_MODULES)
-    for module_name, exercises in CASES.items():
+    every = _every_case()
+    assert set(every) == set(LESSON_MODULES), f"check modules without cases: {set(LESSON_MODULES) - set(every)}"
+    for module_name, exercises in every.items():
         module = importlib.import_module(f"interfuser_lite.checks.{module_name}")
         assert set(exercises) == set(module.lesson.exercises), module_name
         for name, (_, wrongs) in exercises.items():

@@ -123,6 +123,32 @@ def test_resume_after_kill_gives_identical_manifest(tmp_path):
         data.generate(cfg(frames=30), out, resume=True, driver=synthetic_driver, progress=False)
 
 
+@pytest.mark.parametrize("damage", ["truncated", "empty", "not_json", "other_format"])
+def test_a_damaged_manifest_is_rebuilt_from_the_shards_that_verify(tmp_path, damage, capsys):
+    ref = data.generate(cfg(), tmp_path / "ref", driver=synthetic_driver, progress=False)
+    out = tmp_path / "ds"
+    shutil.copytree(tmp_path / "ref", out)
+    manifest = out / data.MANIFEST
+    text = manifest.read_text()
+    manifest.write_text({"truncated": text[: len(text) // 2], "empty": "", "not_json": "garbage{",
+                         "other_format": json.dumps({"format": "other", "version": 0})}[damage])
+    with pytest.raises(ValueError, match="--resume"):   # the message names the command that works
+        data.MinitownDataset(out)
+    (out / ref["shards"][2]["file"]).write_bytes(b"broken shard")        # one shard broken as well
+    good_mtime = (out / ref["shards"][0]["file"]).stat().st_mtime_ns
+    calls = []
+
+    def counting_driver(c, chunk):
+        calls.append(chunk.index)
+        return synthetic_driver(c, chunk)
+
+    m = data.generate(cfg(), out, resume=True, driver=counting_driver, progress=False)
+    assert shas(m) == shas(ref)                                          # byte for byte the clean run
+    assert calls == [ref["shards"][2]["chunk"]]                          # only the broken shard again
+    assert (out / ref["shards"][0]["file"]).stat().st_mtime_ns == good_mtime   # intact shards kept as they are
+    assert (out / (data.MANIFEST + ".damaged")).exists() and "rebuilt from" in capsys.readouterr().out
+
+
 def test_bad_generation_options(tmp_path):
     with pytest.raises(ValueError, match="unknown town"):
         data.parse_towns("town01,townXX")
