@@ -55,7 +55,7 @@ def tiny_batch(seed: int = 0, B: int = 2) -> dict[str, torch.Tensor]:
     }
 
 
-# ---------------------------------------------------------------- task 1
+# ---------------------------------------------------------------- task 3
 def _factor_with(step, total, warmup, kind):
     """lr factor as a known variant computes it (for diagnoses only)."""
     lo = train.MIN_LR_FRACTION
@@ -79,7 +79,7 @@ def _factor_with(step, total, warmup, kind):
 
 
 @lesson.exercise(
-    "lr_factor", task=1,
+    "lr_factor", task=3,
     hints=[
         "Two cases. During warm-up (step < warmup_steps) the factor climbs linearly and reaches 1 at the last "
         "warm-up step: (step + 1) / warmup_steps.",
@@ -230,7 +230,7 @@ def _check_train_step(fn):
             f"{ref_norm0:.2f} clipped to {STEP_CLIP}.)")
 
 
-# ---------------------------------------------------------------- task 3
+# ---------------------------------------------------------------- task 1
 def _groups_by_param(groups, model, what: str) -> dict[str, tuple[float, float]]:
     """{parameter name: (lr, weight_decay)} from the learner's groups, checking each is a valid AdamW group."""
     expect_type(groups, list, what, "Return a list of dicts, one per group: [{'params': [...], 'lr': ..., "
@@ -255,7 +255,7 @@ def _groups_by_param(groups, model, what: str) -> dict[str, tuple[float, float]]
 
 
 @lesson.exercise(
-    "parameter_groups", task=3,
+    "parameter_groups", task=1,
     hints=[
         "Loop over model.named_parameters(). A parameter belongs to a backbone when its name starts with "
         "'camera_backbone.' or 'lidar_backbone.' (name.startswith((..., ...)) takes a tuple).",
