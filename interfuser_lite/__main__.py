@@ -1,8 +1,5 @@
-"""The command line: `python -m interfuser_lite COMMAND ...`.
-
-Each module that owns a command exposes `add_commands(subparsers)`; the parser sets
-`func` for the chosen command. Modules are listed here in data-flow order.
-"""
+"""The command line: `python -m interfuser_lite COMMAND ...` (each module that owns a command
+registers it with `add_commands(subparsers)`, in data-flow order; USAGE is the help text)."""
 from __future__ import annotations
 
 import argparse
@@ -18,8 +15,29 @@ _COMMAND_MODULES = (
 )
 
 
+USAGE = """\
+interfuser_lite: the InterFuser driving system, small enough to build and train on a CPU.
+
+commands, in the order of the data flow (COMMAND --help shows every option, its choices and default):
+  generate   drive the expert in minitown and write a data set of shards
+             python -m interfuser_lite generate --towns town01,town02 --frames 2000 --out datasets/small
+  sample     (re)make the committed 100-frame sample with raw sensors
+             python -m interfuser_lite sample --out datasets/sample
+  train      train InterFuserLite (CPU, one GPU, or torchrun)
+             python -m interfuser_lite train --data datasets/minitown --val datasets/minitown-val --out runs/lite
+  drive      drive one route and write its metrics and animations
+             python -m interfuser_lite drive --town town05 --route short-00 --agent interfuser --out runs/drive
+  evaluate   drive a route set over seeds: the paper's table (DS, RC, IS, infractions per km)
+             python -m interfuser_lite evaluate --agent oracle --routes short --seeds 0,1,2 --workers 2
+  course     the notebooks: `course build` (solutions/ -> lessons/), `course workspace` (your copy in
+             work/), `course run` (execute notebooks)
+             python -m interfuser_lite course build
+"""
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m interfuser_lite", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m interfuser_lite", description=USAGE,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _COMMAND_MODULES:
         if importlib.util.find_spec(name) is None:  # a module not written yet offers no command

@@ -960,22 +960,28 @@ def _cmd_sample(args: argparse.Namespace) -> int:
 
 def add_commands(subparsers) -> None:
     """Register `generate` and `sample` on the CLI (see interfuser_lite/__main__.py)."""
-    g = subparsers.add_parser("generate", help="drive the expert and write a data set of shards")
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    g = subparsers.add_parser("generate", help="drive the expert and write a data set of shards", formatter_class=fmt,
+                              description="Drive the expert over the towns' routes and save every 10th step "
+                              "(2 Hz) as shards plus manifest.json (datasets/README.md is the data card). "
+                              "Example: python -m interfuser_lite generate --towns town01,town02 --frames 2000 "
+                              "--out datasets/small --workers 2")
     g.add_argument("--towns", default="town01,town02,town03,town04", help="comma list of towns")
     g.add_argument("--weathers", default="train", help="train, test, all, or a comma list of presets")
     g.add_argument("--frames", type=int, default=20000, help="frames to save (2 Hz)")
     g.add_argument("--out", default="datasets/minitown", help="output folder")
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--seed", type=int, default=0, help="base seed (chunk k uses SeedSequence([seed, k]))")
     g.add_argument("--workers", type=int, default=2, help="worker processes (does not change the bytes)")
     g.add_argument("--resume", action="store_true", help="continue a killed run in --out")
     g.add_argument("--raw", action="store_true", help="also keep raw 400x300 images and point clouds")
     g.add_argument("--recovery-noise-hz", type=float, default=0.0,
-                   help="recovery data: steering perturbations of the expert per second (default 0: the "
-                        "clean expert, as in the paper; the shipped checkpoint's training set uses 0.5)")
+                   help="recovery data: steering perturbations of the expert per second (0: the clean "
+                        "expert, as in the paper; the shipped checkpoint's training set uses 0.5)")
     g.set_defaults(func=_cmd_generate)
-    s = subparsers.add_parser("sample", help="make the small committed sample (100 frames, raw sensors)")
-    s.add_argument("--out", default="datasets/sample")
-    s.add_argument("--workers", type=int, default=2)
+    s = subparsers.add_parser("sample", help="make the small committed sample (100 frames, raw sensors)",
+                              formatter_class=fmt)
+    s.add_argument("--out", default="datasets/sample", help="output folder")
+    s.add_argument("--workers", type=int, default=2, help="worker processes (does not change the bytes)")
     s.set_defaults(func=_cmd_sample)
 
 

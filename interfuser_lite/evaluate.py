@@ -161,12 +161,13 @@ def parse_seeds(text: str) -> list[int]:
 def drive(town: str, route: str, agent_name: str, seed: int = 0, out: str | Path | None = None,
           weather: str = "clear_noon", events: bool = True, animate: bool = True,
           gif_every: int = GIF_EVERY_STEPS, agent_options: dict | None = None,
-          mind_map: bool = False, max_steps: int | None = None) -> RouteResult:
+          mind_map: bool = False, max_steps: int | None = None, progress: bool = False) -> RouteResult:
     """Run one route; with `out`, write metrics.json, drive.gif and last_frame.png there.
 
     mind_map: also write mind_map.gif, the safety mind map every `gif_every` steps (agents
     that keep `records`: interfuser, oracle; beside the camera views for interfuser).
     max_steps: stop early (smoke tests); the metrics are then those of the partial drive.
+    progress: a tqdm bar over the route's metres (the CLI shows it).
     """
     load_town(town)
     make_route(town, route, seed)
@@ -175,13 +176,20 @@ def drive(town: str, route: str, agent_name: str, seed: int = 0, out: str | Path
         agent_options = {**(agent_options or {}), "keep_records": True, "keep_views": True, "views_every": gif_every}
     agent = make_agent(agent_name, **(agent_options or {}))
     scenes = []
+    bar = tqdm(total=round(make_route(town, route, seed).length_m), unit="m", desc=f"drive {town} {route}",
+               disable=not progress)
 
     def on_step(world, obs, control) -> None:
         if animate and out is not None and world.steps % gif_every == 0:
             scenes.append(obs.scene if obs.scene is not None else world.scene())
+        if world.steps % 20 == 0:   # once a simulated second
+            bar.update(max(0, min(round(world.ego_s), bar.total) - bar.n))
 
-    result = run_route(town, route, agent, seed, weather, sensor_rig=_sensor_rig_for(agent), on_step=on_step,
-                       events=events, max_steps=max_steps)
+    try:
+        result = run_route(town, route, agent, seed, weather, sensor_rig=_sensor_rig_for(agent), on_step=on_step,
+                           events=events, max_steps=max_steps)
+    finally:
+        bar.close()
     result.metrics["agent"] = agent_name
     if out is not None:
         out = Path(out)
@@ -293,7 +301,7 @@ def _agent_options(args: argparse.Namespace) -> dict:
 
 def _add_agent_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", default=None,
-                   help="--agent interfuser: model checkpoint (default: the committed pretrained file)")
+                   help="--agent interfuser: model checkpoint (None: the committed pretrained file)")
     p.add_argument("--controller", default="lp", choices=CONTROLLERS,
                    help="--agent interfuser/oracle: speed rule: lp (the paper's LP), reference, none")
     p.add_argument("--safety-factor", type=float, default=1.0,
@@ -305,10 +313,14 @@ def _add_agent_options(p: argparse.ArgumentParser) -> None:
 def _cmd_drive(args: argparse.Namespace) -> int:
     result = drive(args.town, args.route, args.agent, args.seed, args.out, args.weather, not args.no_events,
                    animate=not args.no_animation, agent_options=_agent_options(args), mind_map=args.mind_map,
-                   max_steps=args.max_steps)
+                   max_steps=args.max_steps, progress=True)
     m = result.metrics
     print(json.dumps({k: m[k] for k in ("town", "route", "seed", "agent", "DS", "RC", "IS", "end_reason",
-                                         "duration_s", "completed_m")} | {"events": len(m["events"])}))
+                                         "duration_s", "completed_m")}
+                     | {"infractions": len(m["events"]), "adversarial_events": len(m.get("adversarial_events", [])),
+                        "out": str(args.out)}))
+    print(f"wrote {Path(args.out) / 'metrics.json'}" + ("" if args.no_animation else ", drive.gif, last_frame.png")
+          + (", mind_map.gif" if args.mind_map else ""))
     return 0
 
 
@@ -320,30 +332,55 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _choices_help() -> dict[str, str]:
+    """The valid values of the drive / evaluate options, for --help."""
+    from interfuser_lite.world.towns import TEST_TOWNS, TOWNS
+    from interfuser_lite.world.weather import TEST_WEATHERS, WEATHERS
+
+    _register_optional_agents()
+    held_out = lambda names, test: ", ".join(f"{n} (held out)" if n in test else n for n in names)  # noqa: E731
+    return {"town": held_out(TOWNS, TEST_TOWNS), "weather": held_out(WEATHERS, TEST_WEATHERS),
+            "agent": ", ".join(sorted(AGENTS)),
+            "route": "short-00 ... short-09 and long-00 ... long-09 (town05; the train towns have short-00 ... "
+                     "short-19)"}
+
+
 def add_commands(subparsers) -> None:
-    p = subparsers.add_parser("drive", help="drive one route, write metrics, an animation and its last frame")
-    p.add_argument("--town", default="town05")
-    p.add_argument("--route", default="short-00")
-    p.add_argument("--agent", default="expert")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--weather", default="clear_noon")
-    p.add_argument("--out", default="runs/drive")
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    c = _choices_help()
+    p = subparsers.add_parser("drive", help="drive one route; write metrics.json, drive.gif, last_frame.png",
+                              formatter_class=fmt, description="Drive one route with one agent and write "
+                              "OUT/metrics.json (leaderboard metrics and events), OUT/drive.gif and "
+                              "OUT/last_frame.png. Example: python -m interfuser_lite drive --town town05 "
+                              "--route short-00 --agent interfuser --mind-map --out runs/mind")
+    p.add_argument("--town", default="town05", metavar="TOWN", help=f"one of: {c['town']}")
+    p.add_argument("--route", default="short-00", metavar="ROUTE", help=c["route"])
+    p.add_argument("--agent", default="expert", metavar="AGENT", help=f"one of: {c['agent']}")
+    p.add_argument("--seed", type=int, default=0, help="traffic and event details")
+    p.add_argument("--weather", default="clear_noon", metavar="WEATHER", help=f"one of: {c['weather']}")
+    p.add_argument("--out", default="runs/drive", help="output folder")
     p.add_argument("--no-events", action="store_true", help="disable the adversarial events")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF and PNG")
-    p.add_argument("--max-steps", type=int, default=None, help="stop after this many 1/20 s steps")
+    p.add_argument("--max-steps", type=int, default=None, help="stop after this many 1/20 s steps (None: "
+                                                               "the whole route)")
     p.add_argument("--mind-map", action="store_true", help="also write mind_map.gif (interfuser / oracle agents)")
     _add_agent_options(p)
     p.set_defaults(func=_cmd_drive)
-    q = subparsers.add_parser("evaluate", help="evaluate an agent on a route set over seeds")
-    q.add_argument("--agent", default="expert")
-    q.add_argument("--town", default="town05")
+    q = subparsers.add_parser("evaluate", help="evaluate an agent on a route set over seeds (the paper's tables)",
+                              formatter_class=fmt, description="Drive every route of a set for every seed and "
+                              "write OUT/results.json (per route and seed) and OUT/results.md (mean +- std over "
+                              "seeds, the paper's layout). Example: python -m interfuser_lite evaluate --agent "
+                              "oracle --controller lp --town town05 --routes short --seeds 0,1,2 --workers 2")
+    q.add_argument("--agent", default="expert", metavar="AGENT", help=f"one of: {c['agent']}")
+    q.add_argument("--town", default="town05", metavar="TOWN", help=f"one of: {c['town']}")
     q.add_argument("--routes", default="short", help="short, long, all, or a comma list of route names")
-    q.add_argument("--seeds", default="0,1,2")
-    q.add_argument("--weather", default="clear_noon")
-    q.add_argument("--out", default="runs/evaluate")
-    q.add_argument("--no-events", action="store_true")
-    q.add_argument("--max-routes", type=int, default=None)
-    q.add_argument("--max-steps", type=int, default=None, help="stop each route after this many steps")
+    q.add_argument("--seeds", default="0,1,2", help="comma list of seeds")
+    q.add_argument("--weather", default="clear_noon", metavar="WEATHER", help=f"one of: {c['weather']}")
+    q.add_argument("--out", default="runs/evaluate", help="output folder")
+    q.add_argument("--no-events", action="store_true", help="disable the adversarial events")
+    q.add_argument("--max-routes", type=int, default=None, help="only the first N routes (None: all)")
+    q.add_argument("--max-steps", type=int, default=None, help="stop each route after this many steps (None: "
+                                                               "the whole route)")
     q.add_argument("--workers", type=int, default=1, help="routes run in parallel processes")
     _add_agent_options(q)
     q.set_defaults(func=_cmd_evaluate)

@@ -4,7 +4,7 @@
         --preset lite --epochs 4 --out runs/lite
     torchrun --nproc_per_node 2 -m interfuser_lite train ...     # same code, DDP
 
-Recipe (paper appendix C, table 6; SPEC.md section 5): AdamW with weight decay 0.05, two
+Recipe (paper appendix C, table 6): AdamW with weight decay 0.05, two
 learning rates - the CNN backbones at 0.4x the transformer's (paper: 1e-4 vs 2.5e-4) -
 a linear warm-up over the first 5/35 of the steps then a cosine decay, gradient clipping
 at norm 10, the paper's loss weights (`losses.py`), augmentation (random scaling 0.9-1.1,
@@ -740,25 +740,30 @@ def load_pretrained(path: str | os.PathLike | None = None, map_location: str = "
 
 
 # ----------------------------------------------------------------------------- CLI
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """The module docstring as written, and every option's default."""
+
+
 def add_commands(subparsers) -> None:
     """Register `train` on the package CLI."""
     p = subparsers.add_parser("train", help="train InterFuserLite (CPU, GPU or torchrun)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                              description=__doc__, formatter_class=_HelpFormatter)
     d = TrainConfig()
     p.add_argument("--data", required=True, help="training set directory (with manifest.json)")
     p.add_argument("--val", default=None, help="validation set directory")
-    p.add_argument("--preset", default=d.preset, choices=sorted(PRESETS))
-    p.add_argument("--epochs", type=int, default=d.epochs)
+    p.add_argument("--preset", default=d.preset, choices=sorted(PRESETS),
+                   help="model size: lite (trains on a CPU) or paper (d 256, 6 layers, ResNet-50/18)")
+    p.add_argument("--epochs", type=int, default=d.epochs, help="passes over the training set")
     p.add_argument("--out", default=d.out, help="run directory")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--batch-size", type=int, default=d.batch_size, help="per process")
     p.add_argument("--lr", type=float, default=d.lr, help="transformer learning rate")
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many steps")
     p.add_argument("--workers", type=int, default=d.workers, help="DataLoader workers")
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--device", default=d.device, choices=("auto", "cpu", "cuda"))
+    p.add_argument("--seed", type=int, default=d.seed, help="initialisation, data order and augmentation")
+    p.add_argument("--device", default=d.device, choices=("auto", "cpu", "cuda"), help="auto: cuda if available")
     p.add_argument("--no-augment", action="store_true", help="turn off scaling and colour jitter")
-    p.add_argument("--log-every", type=int, default=d.log_every)
+    p.add_argument("--log-every", type=int, default=d.log_every, help="steps between training-loss log lines")
     p.add_argument("--val-every", type=int, default=d.val_every,
                    help="also validate + checkpoint every N steps (resume continues mid-epoch)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
@@ -773,10 +778,10 @@ def add_commands(subparsers) -> None:
                    help="start from this checkpoint's weights (a fresh optimizer and schedule); default: random init")
     g = p.add_argument_group("ablations (paper tables 3 and 4)")
     g.add_argument("--sensors", default=None, choices=sorted(SENSOR_SUBSETS), help="sensor subset")
-    g.add_argument("--no-sensor-embedding", action="store_true")
-    g.add_argument("--no-position-encoding", action="store_true")
-    g.add_argument("--concat-views", action="store_true")
-    g.add_argument("--view-mask", action="store_true")
+    g.add_argument("--no-sensor-embedding", action="store_true", help="drop the learned sensor embedding")
+    g.add_argument("--no-position-encoding", action="store_true", help="drop the 2D sine position encoding")
+    g.add_argument("--concat-views", action="store_true", help="the three RGB views stacked as one image")
+    g.add_argument("--view-mask", action="store_true", help="no attention between views (block-diagonal mask)")
     p.set_defaults(func=_run_cli)
 
 

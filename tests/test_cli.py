@@ -1,0 +1,53 @@
+"""The command line speaks to a user: a top-level help with one example per command, every
+option's choices and default in --help, progress and a clear summary from `drive`."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from interfuser_lite.__main__ import build_parser, main
+
+
+def _help(argv: list[str], capsys) -> str:
+    with pytest.raises(SystemExit):
+        main([*argv, "--help"])
+    return capsys.readouterr().out
+
+
+def test_top_level_help_lists_every_command_with_an_example(capsys):
+    text = _help([], capsys)
+    for command in ("generate", "sample", "train", "drive", "evaluate", "course"):
+        assert f"  {command} " in text and f"python -m interfuser_lite {command}" in text, command
+    assert "add_commands" not in text
+
+
+@pytest.mark.parametrize("command", ["drive", "evaluate"])
+def test_drive_and_evaluate_help_show_choices_and_defaults(command, capsys):
+    text = " ".join(_help([command], capsys).split())
+    for word in ("town05 (held out)", "town01", "dusk (held out)", "clear_noon", "interfuser", "oracle", "expert",
+                 "(default: town05)", "(default: runs/", "(default: lp)", "{lp,reference,none}"):
+        assert word in text, f"{command} --help lacks {word!r}"
+
+
+def test_every_option_of_every_command_has_a_help_text(capsys):
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    for name, p in sub.choices.items():
+        for action in p._actions:
+            if action.dest in ("help", "course_command"):
+                continue
+            assert action.help, f"{name} {action.option_strings}: no help text"
+    assert "SPEC.md" not in _help(["train"], capsys)
+
+
+def test_drive_shows_progress_and_ends_with_the_output_folder(tmp_path, capsys):
+    out = tmp_path / "drive"
+    assert main(["drive", "--town", "town05", "--route", "short-00", "--agent", "expert", "--max-steps", "60",
+                 "--no-animation", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out.splitlines()[0])
+    assert summary["out"] == str(out) and summary["end_reason"] == "max_steps"
+    assert summary["adversarial_events"] >= 1 and summary["infractions"] == 0 and "events" not in summary
+    assert str(out / "metrics.json") in captured.out
+    assert "drive town05 short-00" in captured.err            # the progress bar
