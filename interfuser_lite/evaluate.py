@@ -319,8 +319,6 @@ def _cmd_drive(args: argparse.Namespace) -> int:
                                          "duration_s", "completed_m")}
                      | {"infractions": len(m["events"]), "adversarial_events": len(m.get("adversarial_events", [])),
                         "out": str(args.out)}))
-    print(f"wrote {Path(args.out) / 'metrics.json'}" + ("" if args.no_animation else ", drive.gif, last_frame.png")
-          + (", mind_map.gif" if args.mind_map else ""))
     return 0
 
 

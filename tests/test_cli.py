@@ -49,5 +49,5 @@ def test_drive_shows_progress_and_ends_with_the_output_folder(tmp_path, capsys):
     summary = json.loads(captured.out.splitlines()[0])
     assert summary["out"] == str(out) and summary["end_reason"] == "max_steps"
     assert summary["adversarial_events"] >= 1 and summary["infractions"] == 0 and "events" not in summary
-    assert str(out / "metrics.json") in captured.out
+    assert len(captured.out.splitlines()) == 1 and (out / "metrics.json").exists()
     assert "drive town05 short-00" in captured.err            # the progress bar
