@@ -332,7 +332,7 @@ CASES = {
     },
     "lesson01": {
         "point_cells": (_point_cells_reference, [
-            (_cells_variant("swapped"), "wrong_values", "columns are swapped"),
+            (_cells_variant("swapped"), "wrong_values", "entries are swapped"),
             (_cells_variant("from_ego"), "wrong_values", "rows count from the ego"),
             (_cells_variant("cols_flipped"), "wrong_values", "columns look flipped"),
             (_cells_variant("trunc"), "wrong_values", "rounds towards zero"),
@@ -454,3 +454,26 @@ def test_call_reports_learner_errors_as_outcomes():
     with pytest.raises(_core.CheckFailure) as info:
         call(lambda: 1 / 0)
     assert info.value.outcome == "crashed" and "ZeroDivisionError" in info.value.message
+
+
+def test_type_names_read_as_english():
+    check = _toy_lesson().check
+    r = check.double(lambda x: 3)
+    assert "should be a numpy array, got an integer" in r.message, r.message
+    assert "a ndarray" not in r.message and "a int" not in r.message
+
+
+def test_a_correct_projection_with_a_point_at_the_lens_prints_no_warning(recwarn):
+    import warnings
+
+    from interfuser_lite.checks import lesson02
+    def naive(points, cam):   # divides by the depth with no guard: the lens point gives 0/0
+        c = cam.to_camera(points)
+        uv = np.stack([cam.cx - cam.fx * c[:, 1] / c[:, 0], cam.cy - cam.fx * c[:, 2] / c[:, 0]], axis=1)
+        uv[c[:, 0] <= 0] = np.nan
+        return uv, c[:, 0]
+
+    warnings.simplefilter("always")
+    result = lesson02.check.project_points(naive)
+    assert result.outcome == "correct", str(result)
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]

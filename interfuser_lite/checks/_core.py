@@ -125,13 +125,15 @@ def short_traceback(err: BaseException, max_frames: int = 4) -> str:
 
 
 def call(fn: Callable, *args: Any, time_limit_s: float = DEFAULT_TIME_LIMIT_S,
-         what: str | None = None, **kwargs: Any) -> Any:
+         what: str | None = None, quiet_numpy: bool = False, **kwargs: Any) -> Any:
     """Run the learner's fn(*args, **kwargs) in a thread with a time limit.
 
     NotImplementedError -> not_attempted; any other exception -> crashed with the
     learner's short traceback; running past time_limit_s -> timeout. Array
     arguments are copied, so a function that writes into its input cannot corrupt
-    the next case.
+    the next case. quiet_numpy: silence numpy's divide/invalid warnings inside the call,
+    for cases that divide by zero on purpose (a point at the lens); the check judges the
+    values, a warning printed above "Correct" would only confuse.
     """
     name = what or f"{getattr(fn, '__name__', 'your function')}(...)"
     args = tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args)
@@ -140,7 +142,11 @@ def call(fn: Callable, *args: Any, time_limit_s: float = DEFAULT_TIME_LIMIT_S,
 
     def target() -> None:
         try:
-            box["value"] = fn(*args, **kwargs)
+            if quiet_numpy:   # np.errstate is per thread: it must be set in the learner's thread
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    box["value"] = fn(*args, **kwargs)
+            else:
+                box["value"] = fn(*args, **kwargs)
         except BaseException as err:  # noqa: BLE001 - every learner error is reported, not raised
             box["error"] = err
 
@@ -193,11 +199,23 @@ def _diagnose(got: Any, diagnoses: Sequence[Diagnosis]) -> str:
     return ""
 
 
+_TYPE_NAMES = {"ndarray": "numpy array", "int": "integer", "float": "float", "bool": "bool", "NoneType": "None"}
+
+
+def _a(type_name: str) -> str:
+    """'a numpy array', 'an integer', 'None': a type named for a sentence."""
+    name = _TYPE_NAMES.get(type_name, type_name)
+    if name == "None":
+        return name
+    return ("an " if name[0].lower() in "aeiou" else "a ") + name
+
+
 def expect_type(got: Any, types: type | tuple[type, ...], what: str, hint: str = "") -> None:
     if not isinstance(got, types):
-        names = " or ".join(t.__name__ for t in (types if isinstance(types, tuple) else (types,)))
+        names = " or ".join(_a(t.__name__) for t in (types if isinstance(types, tuple) else (types,)))
         extra = " (did you forget a `return`?)" if got is None else ""
-        raise CheckFailure("wrong_type", f"{what} should be a {names}, got {type(got).__name__}{extra}. {hint}".rstrip())
+        raise CheckFailure("wrong_type", f"{what} should be {names}, got {_a(type(got).__name__)}{extra}. "
+                                         f"{hint}".rstrip())
 
 
 def _locate(bad: np.ndarray, got: np.ndarray, axes: Sequence[str] | None) -> str:

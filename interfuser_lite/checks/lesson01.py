@@ -109,7 +109,7 @@ def _check_point_cells(fn):
         x, y = pts[:, 0].astype(np.float64), pts[:, 1].astype(np.float64)
         a, h, c = grid["ahead_m"], grid["half_width_m"], grid["cell_m"]
         diagnoses = [
-            Diagnosis("the two columns are swapped: column 0 is the row (from x, forward), column 1 the column (from y).",
+            Diagnosis("the two entries are swapped: entry 0 is the row (from x, forward), entry 1 the column (from y).",
                       variant=want[:, ::-1]),
             Diagnosis("your rows count from the ego: row 0 must be the far edge, row = floor((ahead_m - x) / cell_m).",
                       variant=np.stack([np.floor(x / c), want[:, 1]], 1)),
@@ -129,7 +129,7 @@ def _check_point_cells(fn):
             Diagnosis("keep every point, even those outside the grid: the next task drops them.",
                       predicate=lambda g: g.ndim == 2 and g.shape[1] == 2 and g.shape[0] < len(pts)),
         ]
-        expect_array(got, want, what, atol=0, dtype="i", axes=("point", "column"), diagnoses=diagnoses)
+        expect_array(got, want, what, atol=0, dtype="i", axes=("point", "[row, col] entry"), diagnoses=diagnoses)
 
 
 # ---------------------------------------------------------------- task 2

@@ -100,7 +100,7 @@ def _check_project(fn):
         cam = rig[name]
         pts = _scene_points(seed)
         what = f'project_points(points, RIG["{name}"])'
-        got = call(fn, pts, cam, what=what)
+        got = call(fn, pts, cam, what=what, quiet_numpy=True)   # a test point sits at the lens: depth 0
         variants = {
             "the rotation has the wrong sign: to go from the ego frame into the camera's, rotate by minus its "
             "yaw (the left camera, yaw +60 deg, must see what is on the left).": _uv_variant(cam, pts, yaw_sign=+1.0),
@@ -121,7 +121,8 @@ def _check_project(fn):
     pts = _scene_points(3, 50)
     lens = np.array([cam.x_m, cam.y_m, cam.z_m])
     far = lens + 2.0 * (pts - lens)
-    (uv1, d1), (uv2, d2) = (call(fn, p, cam, what='project_points(points, RIG["left"])') for p in (pts, far))
+    (uv1, d1), (uv2, d2) = (call(fn, p, cam, what='project_points(points, RIG["left"])', quiet_numpy=True)
+                            for p in (pts, far))
     ok = np.asarray(d1) > 0
     expect(np.allclose(np.asarray(uv1)[ok], np.asarray(uv2)[ok], atol=PIXEL_ATOL)
            and np.allclose(np.asarray(d2)[ok], 2 * np.asarray(d1)[ok], atol=1e-6), "wrong_values",
