@@ -178,7 +178,8 @@ def _history(seed: int, n: int, missed: tuple[int, ...] = ()) -> tuple[np.ndarra
 
 
 def _reference_forecast(times, positions, horizons, window):
-    trk = Track(0, list(times), [np.asarray(q) for q in positions], 0.0, 4.0, 2.0, 0, 0.0, window=window)
+    trk = Track(track_id=0, times=list(times), positions=[np.asarray(q) for q in positions], yaw_rad=0.0, length=4.0,
+                width=2.0, kind=0, measured_speed=0.0, window=window)
     v = trk.velocity()
     return v, np.stack([trk.predict(times[-1] + h) for h in horizons])
 
