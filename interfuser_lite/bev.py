@@ -127,7 +127,9 @@ def bev_counts(points: np.ndarray, grid: BevGrid | None = None,
     # Fractional cell coordinates in float64 (exact for the usual power-of-two cells).
     r = (grid.ahead_m - points[:, 0].astype(np.float64)) / grid.cell_m
     c = (grid.half_width_m - points[:, 1].astype(np.float64)) / grid.cell_m
-    keep = np.flatnonzero((r >= 0) & (r < H) & (c >= 0) & (c < W))
+    # A NaN x or y fails these comparisons and is dropped; a NaN z must be dropped too (it would
+    # otherwise count as "below", since NaN > split is False).
+    keep = np.flatnonzero((r >= 0) & (r < H) & (c >= 0) & (c < W) & ~np.isnan(points[:, 2]))
     # Compare z in the points' own precision, so a float32 z of 0.2 counts as "at" a 0.2 split.
     z = points[keep, 2]
     above = z > np.asarray(split_height_m, dtype=z.dtype if z.dtype.kind == "f" else np.float64)

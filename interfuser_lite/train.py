@@ -465,8 +465,6 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
         np.random.seed(cfg.seed)
         torch.manual_seed(cfg.seed)
         out = Path(cfg.out)
-        if main_process:
-            out.mkdir(parents=True, exist_ok=True)
         if train_set is None:
             if cfg.data is None:
                 raise ValueError("no training data: pass --data DIR")
@@ -476,6 +474,8 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
         if len(train_set) < cfg.batch_size * world:
             raise ValueError(f"training set has {len(train_set)} frames, fewer than one batch "
                              f"({cfg.batch_size} x {world} processes); lower --batch-size")
+        if main_process:   # only once the inputs are known good: a failed start leaves no empty run folder
+            out.mkdir(parents=True, exist_ok=True)
 
         mcfg = model_config_for(cfg)
         model = InterFuserLite(mcfg).to(device)

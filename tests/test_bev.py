@@ -101,3 +101,9 @@ def test_property_point_lands_in_cell_of(x, y, z):
     h = bev_counts(np.array([[x, y, z]]))
     r, c = BevGrid().cell_of(x, y)
     assert h.sum() == 1 and h[int(z > 0.2), r, c] == 1
+
+
+def test_points_with_a_nan_coordinate_are_dropped_whichever_it_is():
+    pts = np.array([[10.0, 0.0, 0.0], [10.0, 0.0, np.nan], [np.nan, 0.0, 1.0], [10.0, np.nan, 1.0]], np.float32)
+    counts = bev_counts(pts)
+    assert counts.sum() == 1 and counts[0].sum() == 1

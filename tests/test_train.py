@@ -318,7 +318,8 @@ def test_resume_without_checkpoint_and_bad_inputs_are_clear(tmp_path):
     with pytest.raises(ValueError, match="preset"):
         T.train(tiny_config(tmp_path, preset="huge"), SyntheticDataset(8))
     with pytest.raises(FileNotFoundError, match="manifest.json"):
-        T.train(tiny_config(tmp_path, data=str(tmp_path / "nothing")))
+        T.train(tiny_config(tmp_path, data=str(tmp_path / "nothing"), out=str(tmp_path / "never")))
+    assert not (tmp_path / "never").exists()   # a failed start leaves no empty run folder
     with pytest.raises(ValueError, match="batch"):
         T.train(tiny_config(tmp_path, batch_size=32), SyntheticDataset(8))
 
