@@ -42,7 +42,9 @@ def draw_static(static: StaticMap, ax: plt.Axes) -> None:
     if static.crosswalks:
         ax.add_collection(PolyCollection(static.crosswalks, facecolors=[MARKING_RGB], edgecolors="none", zorder=3))
     if static.lane_markings:
-        ax.add_collection(PolyCollection(static.lane_markings, facecolors=[MARKING_RGB], edgecolors="none", zorder=3))
+        # A thin edge keeps the 0.15 m markings visible in small renders (the drive GIF at 80 dpi).
+        ax.add_collection(PolyCollection(static.lane_markings, facecolors=[MARKING_RGB], edgecolors=[MARKING_RGB],
+                                         linewidths=0.4, zorder=3))
     if static.buildings:
         ax.add_collection(PolyCollection([b.footprint for b in static.buildings],
                                          facecolors=[np.array(b.color) / 255 for b in static.buildings],
@@ -255,3 +257,26 @@ def animate_mind_map(records: Sequence, path: str | Path, views: Sequence[dict |
         return []
 
     return _save_gif(fig, update, len(idx), path, fps, dpi)
+
+
+# ---------------------------------------------------------------------------------------------
+# Decoder attention on the views (paper Fig. 5 (b); owner: lesson 11)
+# ---------------------------------------------------------------------------------------------
+def view_attention(attention_qn: np.ndarray, token_layout: dict, view: str, queries) -> np.ndarray:
+    """How much the given decoder queries attend to each feature cell of one view.
+
+    attention_qn: (Q, N) cross-attention of one sample (one decoder layer, averaged over heads:
+    `model(batch, return_attention=True)["attention"][layer][0]`). token_layout: the model's
+    `token_layout()` ({view: {"start", "grid": (h, w), ...}}; a view's h * w cell tokens are
+    row-major, its global token is left out). queries: indices into Q (e.g. density-map cells).
+    Returns (h, w) float: the mean over the queries of their attention weight on each cell
+    (not renormalised, so its sum is the share of attention the view receives).
+    """
+    att = np.asarray(attention_qn, dtype=np.float64)
+    if att.ndim != 2:
+        raise ValueError(f"attention_qn must be (Q, N) for one sample, got shape {att.shape}")
+    lay = token_layout[view]
+    h, w = lay["grid"]
+    q = np.atleast_1d(np.asarray(queries, dtype=np.int64))
+    cells = att[q, lay["start"]: lay["start"] + h * w]      # (len(q), h * w)
+    return cells.mean(axis=0).reshape(h, w)
