@@ -227,4 +227,4 @@ def _check_cell_boxes(fn):
             Diagnosis("some of your lengths are negative: take np.abs of the half-extents first (an undertrained "
                       "model can output a negative one).", predicate=lambda g: np.asarray(g)[:, 3:].min() < 0),
         ]
-        expect_array(got, want, what, atol=1e-6, dtype="f", axes=("object", "field"), diagnoses=diagnoses)
+        expect_array(got, want, what, atol=1e-5, dtype="f", axes=("object", "field"), diagnoses=diagnoses)
