@@ -459,7 +459,7 @@ def _new_manifest(cfg: GenerateConfig) -> dict:
 
 
 def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, resume: bool = False,
-             progress: bool = True, driver=None) -> dict:
+             progress: bool = True, driver=None, stats: dict | None = None) -> dict:
     """Generate (or, with resume, finish) the data set `out`; returns its manifest.
 
     Chunks are consumed in index order whatever finishes first, so shard k and the
@@ -468,6 +468,8 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, resume: boo
     so a killed run leaves whole shards only, and `resume` verifies their sha256 and
     carries on (a shard that fails verification is generated again).
     `driver(cfg, chunk) -> arrays` replaces `drive_chunk` (tests; a module-level function).
+    stats: if given, receives {"frames_generated": frames driven by this call} (a resumed run
+    counts only what it had to make again, repaired shards included).
     """
     from interfuser_lite.world.towns import TOWNS
 
@@ -485,7 +487,7 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, resume: boo
     out.mkdir(parents=True, exist_ok=True)
     lock = _lock_folder(out)
     try:
-        return _generate_locked(cfg, out, workers, resume, progress, driver)
+        return _generate_locked(cfg, out, workers, resume, progress, driver, {} if stats is None else stats)
     finally:
         (out / LOCK_FILE).unlink(missing_ok=True)
         lock.close()
@@ -550,7 +552,7 @@ def recover_shards(cfg: GenerateConfig, out: Path, routes: list[tuple[str, str]]
 
 
 def _generate_locked(cfg: GenerateConfig, out: Path, workers: int, resume: bool, progress: bool,
-                     driver) -> dict:
+                     driver, stats: dict) -> dict:
     from tqdm import tqdm
 
     for stray in list(out.glob("*.part")) + list(out.glob("*.tmp")):
@@ -593,6 +595,7 @@ def _generate_locked(cfg: GenerateConfig, out: Path, workers: int, resume: bool,
     routes = route_list(cfg)
     entries: list[dict] = []
     total = 0
+    stats["frames_generated"] = 0
     bar = tqdm(total=cfg.frames, unit="frame", desc=f"generate {out.name}", disable=not progress)
     # Workers are forked (they inherit the imported world); terminate() at the end stops
     # speculative chunks past the target at once instead of waiting for their routes.
@@ -630,6 +633,7 @@ def _generate_locked(cfg: GenerateConfig, out: Path, workers: int, resume: bool,
                     write_shard(tmp, truncate_frames(read_shard(tmp), n), cfg.compress_level)
                 os.replace(tmp, final)
                 c = chunk_plan(cfg, k, routes)
+                stats["frames_generated"] += n
                 entry = {"file": final.name, "chunk": k, "sha256": sha256_file(final), "frames": n,
                          "town": c.town, "route": c.route, "weather": c.weather, "seed": c.seed,
                          "bytes": final.stat().st_size}
@@ -927,13 +931,11 @@ def _cmd_generate(args: argparse.Namespace) -> int:
                          recovery_noise_hz=args.recovery_noise_hz)
     if fast_mode():
         cfg.frames = min(cfg.frames, 40)
-    before = {}
-    if args.resume and (Path(args.out) / MANIFEST).is_file():   # frames already there, for the rate
-        before = {s["file"]: s["sha256"] for s in load_manifest(args.out)["shards"]}
+    stats: dict = {}
     t0 = time.perf_counter()
-    m = generate(cfg, args.out, workers=args.workers, resume=args.resume)
+    m = generate(cfg, args.out, workers=args.workers, resume=args.resume, stats=stats)
     dt = time.perf_counter() - t0
-    new = sum(s["frames"] for s in m["shards"] if before.get(s["file"]) != s["sha256"])
+    new = stats["frames_generated"]
     print(json.dumps({"out": str(args.out), "frames": m["total_frames"], "frames_generated_now": new,
                       "shards": len(m["shards"]), "seconds": round(dt, 1),
                       "frames_per_s": round(new / max(dt, 1e-9), 2)}))

@@ -116,8 +116,10 @@ def test_resume_after_kill_gives_identical_manifest(tmp_path):
     (out / "shard-00003.npz.part").write_bytes(b"half a shard")
     with pytest.raises(ValueError, match="--resume"):
         data.generate(cfg(), out, driver=synthetic_driver, progress=False)
-    m = data.generate(cfg(), out, resume=True, driver=synthetic_driver, progress=False)
+    stats = {}
+    m = data.generate(cfg(), out, resume=True, driver=synthetic_driver, progress=False, stats=stats)
     assert shas(m) == shas(ref)
+    assert stats["frames_generated"] == ref["shards"][0]["frames"] + ref["shards"][1]["frames"]   # the two repaired
     assert not list(out.glob("*.part")) and not list(out.glob("*.tmp"))
     with pytest.raises(ValueError, match="another config"):
         data.generate(cfg(frames=30), out, resume=True, driver=synthetic_driver, progress=False)
