@@ -1,7 +1,7 @@
 """interfuser_lite: the InterFuser driving system (Shao et al., CoRL 2022), CPU-sized.
 
 Data flows one way: world -> sensors -> bev/preprocess -> model -> decode -> tracker
--> safety -> safety_lp -> control -> agent -> evaluate. See SPEC.md in the course.
+-> safety -> safety_lp -> control -> agent -> evaluate. The contract: docs/DESIGN.md.
 """
 from __future__ import annotations
 

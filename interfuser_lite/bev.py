@@ -1,4 +1,4 @@
-"""LiDAR points -> the 3-channel bird's-eye-view histogram (SPEC.md section 2).
+"""LiDAR points -> the 3-channel bird's-eye-view histogram (docs/DESIGN.md section 2).
 
 The BEV grid is defined here, once, for everything downstream (preprocess, labels
 figures, viz). Frames: points are in the ego frame of `world/geometry.py` (origin at
@@ -164,7 +164,7 @@ def counts_to_histogram(counts: np.ndarray, clip: float = CLIP,
 def bev_histogram(points: np.ndarray, ahead_m: float = AHEAD_M, half_width_m: float = HALF_WIDTH_M,
                   cell_m: float = CELL_M, split_height_m: float = SPLIT_HEIGHT_M, clip: float = CLIP,
                   channels: tuple[str, ...] = CHANNELS, behind_m: float = BEHIND_M) -> np.ndarray:
-    """The LiDAR BEV histogram of SPEC.md section 2.
+    """The LiDAR BEV histogram of docs/DESIGN.md section 2.
 
     points: (N, >=3) [m], ego frame (x forward, y left, z up from the ground); extra
     columns (intensity) are ignored. Returns (C, H, W) float32 with C = len(channels),

@@ -1,6 +1,6 @@
 """The safety controller: perception outputs -> desired speed -> PID -> Control.
 
-Paper section 3.4 and appendix; SPEC.md section 6. One `SafetyController.step` runs
+Paper section 3.4 and appendix; docs/DESIGN.md section 6. One `SafetyController.step` runs
 
     density map --decode--> objects --track--> forecasts at 0.5 / 1 / 2 s
       --sweep along the waypoints--> s1', s2' --margin--> s1, s2 --LP--> v_d

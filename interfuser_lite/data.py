@@ -1,6 +1,6 @@
 """The minitown data set: shards, manifest, generation, the torch Dataset, contact sheets.
 
-SPEC.md section 3; the data card is `datasets/README.md`.
+docs/DESIGN.md section 3; the data card is `datasets/README.md`.
 
 Generation. The expert drives training routes (random traffic and adversarial events
 come with each route); every 10th step of the 20 Hz simulation (2 Hz) is saved. Work is
@@ -53,7 +53,7 @@ from interfuser_lite.world.weather import WEATHER_SPLITS, WEATHERS
 
 FORMAT = "interfuser_lite.minitown"
 FORMAT_VERSION = 1
-SAVE_EVERY_STEPS = 10           # 20 Hz simulation -> frames at 2 Hz (SPEC.md section 3)
+SAVE_EVERY_STEPS = 10           # 20 Hz simulation -> frames at 2 Hz (docs/DESIGN.md section 3)
 MAX_CHUNK_FRAMES = 200          # [frames] per route run (100 s of driving): many short
                                 # drives give more towns/weathers/events per 1000 frames
 COUNT_SATURATION = 255          # LiDAR counts per cell stored as uint8
@@ -668,7 +668,7 @@ except ImportError:  # pragma: no cover - torch is in environment.txt
 
 _ITEM_KEYS = ("front", "left", "right", "focus", "lidar_counts", "goal", "speed", "waypoints",
               "density_map", "traffic")
-SCALE_RANGE = (0.9, 1.1)        # random scaling of the camera crops (SPEC.md section 5)
+SCALE_RANGE = (0.9, 1.1)        # random scaling of the camera crops (docs/DESIGN.md section 5)
 BRIGHTNESS, CONTRAST, SATURATION = 0.2, 0.2, 0.2   # colour jitter: factors in [1 - x, 1 + x]
 
 
@@ -772,7 +772,7 @@ class MinitownDataset(Dataset):
 
 
 def augment_image(img: "torch.Tensor", rng: np.random.Generator) -> "torch.Tensor":
-    """Training augmentation of one view (3, H, W) float in [0, 255] (SPEC.md section 5).
+    """Training augmentation of one view (3, H, W) float in [0, 255] (docs/DESIGN.md section 5).
 
     Random scale s in [0.9, 1.1] about the centre (resize to round(s*H), then centre crop
     or zero-pad back to H x W), then colour jitter: brightness, contrast (about the mean

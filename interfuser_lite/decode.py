@@ -1,8 +1,8 @@
-"""Object density map -> objects (paper section 3.4, "two criteria"; SPEC.md section 6).
+"""Object density map -> objects (paper section 3.4, "two criteria"; docs/DESIGN.md section 6).
 
 The density map M is (R, R, 7) = (20, 20, 7) in SI units (see `labels.py`; the model's
 normalised output goes through `labels.denormalize_density` first). Grid, ego frame
-(origin at the ego centre on the ground, x forward, y left; SPEC.md section 2):
+(origin at the ego centre on the ground, x forward, y left; docs/DESIGN.md section 2):
 
     row i    has its centre  x = 17.5 - i  m ahead   (row 0 is the far edge)
     column j has its centre  y = 9.5 - j   m (left)  (column 0 is the left edge,

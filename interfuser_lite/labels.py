@@ -1,13 +1,13 @@
 """Labels from privileged state: waypoints, goal, speed, object density map, traffic rules.
 
-SPEC.md section 3. Every label is computed from a `world.scene.Scene` (the simulator's
+docs/DESIGN.md section 3. Every label is computed from a `world.scene.Scene` (the simulator's
 privileged snapshot), so the same function labels a saved frame and serves as the
 "oracle perception" of the safety controller (`oracle_perception`).
 
 Frames (defined in `world/geometry.py`): the ego frame has its origin at the ego's centre
 on the ground, x forward, y left [m]. Every label below is in the ego frame.
 
-Density map M, (20, 20, 7) float32, cells of 1 m (SPEC.md section 3):
+Density map M, (20, 20, 7) float32, cells of 1 m (docs/DESIGN.md section 3):
 - row i has its centre 17.5 - i m ahead (row 0 is the far edge, as in the BEV image),
 - column j has its centre j - 9.5 m to the RIGHT, i.e. y_ego = 9.5 - j (column 0 is the
   left edge, as in the BEV image),
@@ -50,20 +50,20 @@ import numpy as np
 from interfuser_lite.world.geometry import wrap_angle, world_to_ego
 from interfuser_lite.world.scene import BICYCLE, CAR, PEDESTRIAN, RED, TRUCK, YELLOW, Scene
 
-# Waypoints (SPEC.md section 3).
+# Waypoints (docs/DESIGN.md section 3).
 NUM_WAYPOINTS = 10                 # L
 WAYPOINT_SPACING_M = 2.0           # [m] arc length between consecutive waypoints
 PROJECTION_WINDOW_M = 60.0         # [m] the ego is projected onto the first 60 m of the
                                    # route only, so a route that loops back past the ego
                                    # later never captures the projection
 
-# Density map grid (SPEC.md section 3); row/column conventions in the module docstring.
+# Density map grid (docs/DESIGN.md section 3); row/column conventions in the module docstring.
 GRID_SIZE = 20                     # R: cells per side
 CELL_M = 1.0                       # [m] cell side
 GRID_AHEAD_M = 18.0                # [m] far edge of row 0
 GRID_HALF_WIDTH_M = 10.0           # [m] each side of the ego
 DENSITY_CHANNELS = 7
-SMALL_FOOTPRINT_SCALE = 1.5        # pedestrians and bicycles enlarged x1.5 (SPEC.md)
+SMALL_FOOTPRINT_SCALE = 1.5        # pedestrians and bicycles enlarged x1.5 (docs/DESIGN.md section 3)
 MIN_COVERAGE = 0.05                # a cell needs >= 5 % of its area inside the footprint
 COVERAGE_SAMPLES = 5               # 5 x 5 sample points per cell estimate the coverage
 PROB_RADIUS_M = 0.5                # probability 1 within 0.5 m of the actor centre

@@ -18,7 +18,7 @@ Batch conventions (the appendix writes every term for one sample):
   C_1, so every positive cell weighs the same and a map with no object needs no special
   case (this is what the reference does).
 - Positive cells: the paper's indicator [M^_ij0 = 1] assumes 0/1 labels; our labels are
-  soft (SPEC.md section 3: sqrt(0.5 / max(0.5, d)) on every covered cell, 0 elsewhere), so
+  soft (docs/DESIGN.md section 3: sqrt(0.5 / max(0.5, d)) on every covered cell, 0 elsewhere), so
   a cell is positive when its target probability is > POSITIVE_THRESHOLD = 0, i.e. when
   an actor covers it, and negative when its target is exactly 0.
 

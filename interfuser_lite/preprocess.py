@@ -1,6 +1,6 @@
 """Raw sensors -> model inputs: view crops, the focus view, LiDAR BEV, normalisation.
 
-SPEC.md section 2. Two presets give the same token grid (front 7x7, sides and focus
+docs/DESIGN.md section 2. Two presets give the same token grid (front 7x7, sides and focus
 4x4, LiDAR 7x7) at two resolutions:
 
 | view        | `lite` (400x300 cameras)          | `paper` (800x600 cameras)         |

@@ -1,4 +1,4 @@
-"""Safe distances along the predicted path (paper appendix, "s_1', s_2'"; SPEC.md section 6).
+"""Safe distances along the predicted path (paper appendix, "s_1', s_2'"; docs/DESIGN.md section 6).
 
 s_t' is how far the ego footprint can move along the predicted waypoint path before it
 overlaps an object forecast for time t (t = 0.5 s for s1', t = 1 s for s2'). The sweep:

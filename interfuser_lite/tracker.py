@@ -1,4 +1,4 @@
-"""Tracking and forecasting decoded objects (paper section 3.4; SPEC.md section 6).
+"""Tracking and forecasting decoded objects (paper section 3.4; docs/DESIGN.md section 6).
 
 Each frame the ego-frame detections are moved to the world frame with the ego pose
 (`world.geometry.ego_to_world`), then associated greedily to existing tracks: all

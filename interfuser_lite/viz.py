@@ -151,7 +151,7 @@ def save_figure(fig: plt.Figure, path: str | Path, dpi: int = 110) -> Path:
 
 
 # ---------------------------------------------------------------------------------------------
-# The safety mind map (SPEC.md section 8; owner: the safety controller, control.py / agent.py)
+# The safety mind map (docs/DESIGN.md section 8; owner: the safety controller, control.py / agent.py)
 # ---------------------------------------------------------------------------------------------
 MIND_BG_RGB = (0.05, 0.05, 0.08)
 MIND_NOW_RGB = (1.0, 1.0, 1.0)          # detected objects now

@@ -1,4 +1,4 @@
-"""BEV histogram (SPEC.md section 2): grid layout, placement, split, clipping, variants."""
+"""BEV histogram (docs/DESIGN.md section 2): grid layout, placement, split, clipping, variants."""
 from __future__ import annotations
 
 import numpy as np

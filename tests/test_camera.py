@@ -1,4 +1,4 @@
-"""Cameras (SPEC.md section 2): projection of known points, the focus crop's angle."""
+"""Cameras (docs/DESIGN.md section 2): projection of known points, the focus crop's angle."""
 from __future__ import annotations
 
 import math

@@ -38,7 +38,7 @@ def test_every_option_of_every_command_has_a_help_text(capsys):
             if action.dest in ("help", "course_command"):
                 continue
             assert action.help, f"{name} {action.option_strings}: no help text"
-    assert "SPEC.md" not in _help(["train"], capsys)
+    assert "SPEC" not in _help(["train"], capsys)   # cites no document outside the repository
 
 
 def test_drive_shows_progress_and_ends_with_the_output_folder(tmp_path, capsys):

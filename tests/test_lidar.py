@@ -1,4 +1,4 @@
-"""LiDAR (SPEC.md section 2): ray casting ranges against boxes, walls, ground and poles; noise."""
+"""LiDAR (docs/DESIGN.md section 2): ray casting ranges against boxes, walls, ground and poles; noise."""
 from __future__ import annotations
 
 import math

@@ -42,7 +42,7 @@ def check_output(out: dict, B: int) -> None:
 
 def test_lite_preset_shapes_and_tokens():
     model = InterFuserLite(PRESETS["lite"]).eval()
-    # SPEC.md section 2: front 7x7, left/right/focus 4x4, LiDAR 7x7, + one global token per view
+    # docs/DESIGN.md section 2: front 7x7, left/right/focus 4x4, LiDAR 7x7, + one global token per view
     assert model.grids == {"front": (7, 7), "left": (4, 4), "right": (4, 4), "focus": (4, 4), "lidar": (7, 7)}
     assert model.n_tokens == 49 + 3 * 16 + 49 + 5
     with torch.no_grad():

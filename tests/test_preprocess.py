@@ -1,4 +1,4 @@
-"""Preprocessing (SPEC.md section 2): view shapes for both presets, focus = raw centre crop."""
+"""Preprocessing (docs/DESIGN.md section 2): view shapes for both presets, focus = raw centre crop."""
 from __future__ import annotations
 
 import numpy as np

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
 
-# The five sensor inputs, in token order (SPEC.md section 2).
+# The five sensor inputs, in token order (docs/DESIGN.md section 2).
 CAMERA_VIEWS = ("front", "left", "right", "focus")
 ALL_SENSORS = CAMERA_VIEWS + ("lidar",)
 
@@ -30,7 +30,7 @@ BACKBONES = ("lite", "resnet18", "resnet50")
 class ModelConfig:
     """Sizes and switches of InterFuserLite. Frozen: a config is a value (stored in checkpoints)."""
 
-    # --- inputs (SPEC.md section 2; square images, side length in pixels)
+    # --- inputs (docs/DESIGN.md section 2; square images, side length in pixels)
     front_size: int = 112  # front camera crop; 224 in the paper
     side_size: int = 64  # left / right camera crops; 128 in the paper
     focus_size: int = 64  # focus crop of the raw front image; 128 in the paper
@@ -49,7 +49,7 @@ class ModelConfig:
     ffn_dim: int = 192  # hidden width of each transformer MLP (2048 in the reference)
     dropout: float = 0.0  # residual dropout; 0 in lite: the data set is big relative to the model
     attention_dropout: float = 0.0  # > 0 sends CPU attention down a ~3x slower path
-    # --- outputs (SPEC.md sections 3 and 4)
+    # --- outputs (docs/DESIGN.md sections 3 and 4)
     n_waypoints: int = 10  # L: waypoints every 2 m of arc length
     density_size: int = 20  # R: the density map is R x R cells of 1 m
     density_channels: int = 7  # [prob, offset x, offset y, heading, half-length, half-width, speed]

@@ -61,7 +61,7 @@ class DensityHead(nn.Module):
         """queries: (B, R*R, D), query q = i * R + j. Returns (B, R, R, 7): [b, i, j] = row i, column j.
 
         Row i has its centre 17.5 - i m ahead of the ego (row 0 the far edge), column j its
-        centre j - 9.5 m to the right (column 0 the left edge) - SPEC.md section 3.
+        centre j - 9.5 m to the right (column 0 the left edge) - docs/DESIGN.md section 3.
         """
         B, Q, D = queries.shape
         out = self.mlp(queries)  # (B, R*R, 7)

@@ -1,4 +1,4 @@
-"""The sensor rig: three cameras and a LiDAR on the ego vehicle (SPEC.md section 2).
+"""The sensor rig: three cameras and a LiDAR on the ego vehicle (docs/DESIGN.md section 2).
 
     rig = SensorRig(seed=0)
     raw = rig(scene)   # {"rgb_front", "rgb_left", "rgb_right": (300, 400, 3) uint8 RGB,

@@ -1,4 +1,4 @@
-"""Pinhole cameras of the sensor rig (SPEC.md section 2) and their projection.
+"""Pinhole cameras of the sensor rig (docs/DESIGN.md section 2) and their projection.
 
 Frames: the ego frame of `world/geometry.py` (origin at the ego's centre on the ground,
 x forward, y left, z up, metres). A camera sits at (x_m, y_m, z_m) in the ego frame and
@@ -117,7 +117,7 @@ class Camera:
 
 
 def make_rig(width: int = IMAGE_W, height: int = IMAGE_H) -> dict[str, Camera]:
-    """The three cameras of SPEC.md section 2, keyed "front", "left", "right"."""
+    """The three cameras of docs/DESIGN.md section 2, keyed "front", "left", "right"."""
     side = math.radians(SIDE_YAW_DEG)
     return {
         "front": Camera("front", 0.0, width=width, height=height),

@@ -1,4 +1,4 @@
-"""The LiDAR: a 360 deg sweep by ray casting (SPEC.md section 2).
+"""The LiDAR: a 360 deg sweep by ray casting (docs/DESIGN.md section 2).
 
 32 beams from +10 to -30 deg elevation, one ray every 0.5 deg of azimuth (720 x 32 =
 23,040 rays), 50 m range, mounted at x 1.3 m, z 2.5 m in the ego frame (x forward, y

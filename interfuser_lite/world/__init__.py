@@ -1,4 +1,4 @@
-"""minitown: the embedded driving simulator (SPEC.md section 1) and its leaderboard metrics.
+"""minitown: the embedded driving simulator (docs/DESIGN.md section 1) and its leaderboard metrics.
 
 Public names (see docs/ARCHITECTURE.md): towns, routes, the World, the agent seam,
 the runner, the expert and naive agents.

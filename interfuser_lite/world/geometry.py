@@ -1,6 +1,6 @@
 """Frames and planar geometry shared by the world and everything downstream.
 
-Frames (SPEC.md section 2), defined here once:
+Frames (docs/DESIGN.md section 2), defined here once:
 - world frame: x east, y north, z up [m]; yaw counter-clockwise from +x [rad].
 - ego frame: origin at the ego vehicle's centre on the ground, x forward, y left, z up.
 """

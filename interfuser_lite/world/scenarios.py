@@ -1,4 +1,4 @@
-"""The four adversarial events (SPEC.md section 1, after the CARLA leaderboard scenarios).
+"""The four adversarial events (docs/DESIGN.md section 1, after the CARLA leaderboard scenarios).
 
 Each event is placed by its route (`routes.EventSpec`: kind, route distance s_m of the
 conflict point, per-seed params) and triggered by the ego's progress along the route:

@@ -1,4 +1,4 @@
-"""Weather presets as data (SPEC.md section 1): the renderer and LiDAR read them.
+"""Weather presets as data (docs/DESIGN.md section 1): the renderer and LiDAR read them.
 
 Eight presets after CARLA's. The last two,
 `dusk` and `night` are held out for evaluation, as in the paper's protocol.
