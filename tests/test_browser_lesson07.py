@@ -16,7 +16,7 @@ import statistics
 import time
 
 import pytest
-from test_browser import CHROMIUM, CHROMIUM_ARGS, SERVER_START_S, _Budget, jupyter_lab  # noqa: F401
+from test_browser import CHROMIUM, CHROMIUM_ARGS, SERVER_START_S, _Budget, _screenshot, jupyter_lab  # noqa: F401
 
 LESSON = "07_decoding.ipynb"
 RUN_ALL_S = 120.0      # [s] all cells of lesson 07 (the model over 100 frames) plus the first widget render
@@ -27,25 +27,69 @@ TOTAL_S = 240.0        # [s] the whole test, server start included
 
 pytestmark = pytest.mark.browser
 
-# In the widget cell: the readout line printed by the callback and the figure it drew.
-_STATE_JS = """(cell) => {
+# The page is queried afresh at every poll (JupyterLab may re-render a cell, so an element handle can go stale).
+_CELL_JS = """(() => [...document.querySelectorAll('.jp-CodeCell')].find(c =>
+    [...c.querySelectorAll('.widget-slider')].some(s => s.textContent.includes('threshold2'))))()"""
+# The widget cell's state: the callback's printed readout, the figure's data URI, the threshold2 slider's readout.
+_STATE_JS = f"""() => {{
+    const cell = {_CELL_JS};
+    if (!cell) return null;
     const pre = [...cell.querySelectorAll('.widget-output pre, .jp-OutputArea-output pre')]
         .map(p => p.textContent).find(t => t.includes('F1'));
-    const img = cell.querySelector('.widget-output img') || cell.querySelector('.jp-OutputArea-output img');
-    return {text: pre || null, src: img ? img.getAttribute('src') : null};
-}"""
-_CHANGED_JS = """([cell, text, src]) => {
-    const pre = [...cell.querySelectorAll('.widget-output pre, .jp-OutputArea-output pre')]
-        .map(p => p.textContent).find(t => t.includes('F1'));
-    const img = cell.querySelector('.widget-output img') || cell.querySelector('.jp-OutputArea-output img');
-    return pre && img && pre !== text && img.getAttribute('src') && img.getAttribute('src') !== src;
-}"""
+    const img = cell.querySelector('.widget-output img, .jp-OutputArea-output img');
+    const slider = [...cell.querySelectorAll('.widget-slider')].find(s => s.textContent.includes('threshold2'));
+    const readout = slider && slider.querySelector('.widget-readout');
+    return {{text: pre || null, src: img ? img.getAttribute('src') : null,
+             readout: readout ? (readout.textContent || readout.value || '') : null}};
+}}"""
+_READY_JS = f"() => {{ const s = ({_STATE_JS})(); return !!(s && s.text && s.src); }}"
+_MOVED_JS = f"(before) => {{ const s = ({_STATE_JS})(); return !!(s && s.readout !== before); }}"
+_REDRAWN_JS = f"""([text, src]) => {{ const s = ({_STATE_JS})();
+    return !!(s && s.text && s.src && s.text !== text && s.src !== src); }}"""
 
 
 def _f1(text: str) -> str:
     match = re.search(r"F1 (\d+\.\d+)", text)
     assert match, f"no F1 value in the readout {text!r}"
     return match.group(1)
+
+
+def _move_threshold2(page, slider, before: dict, budget: _Budget) -> float:
+    """Press ArrowRight on the threshold2 slider until its readout moves (a press can land before the
+    handle has focus); then wait for the new readout line and figure. Returns the seconds from the press
+    that moved the slider to the redraw in the page."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    for _ in range(3):
+        slider.focus()
+        start = time.perf_counter()
+        page.keyboard.press("ArrowRight")
+        try:
+            page.wait_for_function(_MOVED_JS, arg=before["readout"], polling=25, timeout=budget.ms(3.0))
+            break
+        except PlaywrightTimeout:
+            continue
+    else:
+        pytest.fail(f"the threshold2 slider did not move on ArrowRight (readout {before['readout']!r})")
+    page.wait_for_function(_REDRAWN_JS, arg=[before["text"], before["src"]], polling=25, timeout=budget.ms(REDRAW_S))
+    return time.perf_counter() - start
+
+
+def _run_all_cells(page, budget: _Budget, tries: int = 3) -> None:
+    """Run > Run All Cells, as a learner would; again if no cell has started within 20 s (on a loaded
+    machine the first click can land before the notebook accepts commands)."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    started = "() => [...document.querySelectorAll('.jp-InputPrompt')].some(p => /\\[(\\*|\\d+)\\]/.test(p.textContent))"
+    for _ in range(tries):
+        page.locator(".lm-MenuBar-itemLabel", has_text="Run").first.click()
+        page.locator(".lm-Menu-itemLabel", has_text="Run All Cells").first.click()
+        try:
+            page.wait_for_function(started, polling=250, timeout=budget.ms(20.0))
+            return
+        except PlaywrightTimeout:
+            page.keyboard.press("Escape")
+    pytest.fail(f"Run All Cells started no cell after {tries} tries")
 
 
 def test_lesson07_threshold2_slider_changes_figure_and_f1(jupyter_lab, tmp_path):
@@ -55,52 +99,46 @@ def test_lesson07_threshold2_slider_changes_figure_and_f1(jupyter_lab, tmp_path)
     budget = _Budget(TOTAL_S - SERVER_START_S)
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
+        page = browser.new_page(viewport={"width": 1400, "height": 1000})
         try:
-            page = browser.new_page(viewport={"width": 1400, "height": 1000})
             page.set_default_timeout(budget.ms(RUN_ALL_S))
             page.goto(f"{base}/lab/tree/{LESSON}?token={token}")
             page.wait_for_selector(".jp-NotebookPanel .jp-Cell", timeout=budget.ms(SERVER_START_S))
             page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']",
                                    timeout=budget.ms(SERVER_START_S))
             time.sleep(2.0)  # the kernel reports idle a moment before the notebook accepts commands
-            page.locator(".lm-MenuBar-itemLabel", has_text="Run").first.click()
-            page.locator(".lm-Menu-itemLabel", has_text="Run All Cells").first.click()
+            _run_all_cells(page, budget)
 
-            # The widget cell: the one whose sliders include threshold2.
+            # The widget's first render (readout and figure), then the end of Run All.
+            page.wait_for_function(_READY_JS, polling=100, timeout=budget.ms(RUN_ALL_S))
+            page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=budget.ms(RUN_ALL_S))
             cell = page.locator(".jp-CodeCell", has=page.locator(".widget-slider", has_text="threshold2")).first
-            try:
-                cell.wait_for(state="attached", timeout=budget.ms(RUN_ALL_S))
-                cell.locator(".widget-output img, .jp-OutputArea-output img").first.wait_for(
-                    state="visible", timeout=budget.ms(RUN_ALL_S))
-            except Exception:
-                page.screenshot(path=str(tmp_path / "no_widget.png"))
-                raise
             cell.scroll_into_view_if_needed()
-            handle = cell.element_handle()
-            page.wait_for_function(f"(cell) => {{ const s = ({_STATE_JS})(cell); return s.text && s.src; }}",
-                                   arg=handle, timeout=budget.ms(RUN_ALL_S))
-            first = handle.evaluate(_STATE_JS)
+            time.sleep(1.0)
+            first = page.evaluate(_STATE_JS)
             figure = cell.locator(".widget-output img, .jp-OutputArea-output img").first
-            (tmp_path / "before.png").write_bytes(figure.screenshot())
+            shot = _screenshot(figure, 10.0)
+            if shot:
+                (tmp_path / "before.png").write_bytes(shot)
 
             slider = cell.locator(".widget-slider", has_text="threshold2").locator(".noUi-handle").first
             state, latencies = first, []
             for _ in range(MAX_MOVES):
-                slider.focus()
-                start = time.perf_counter()
-                page.keyboard.press("ArrowRight")
-                page.wait_for_function(_CHANGED_JS, arg=[handle, state["text"], state["src"]], polling=25,
-                                       timeout=budget.ms(REDRAW_S))
-                latencies.append(time.perf_counter() - start)
-                state = handle.evaluate(_STATE_JS)
+                latencies.append(_move_threshold2(page, slider, state, budget))
+                state = page.evaluate(_STATE_JS)
                 if len(latencies) >= MIN_MOVES and _f1(state["text"]) != _f1(first["text"]):
                     break
-            (tmp_path / "after.png").write_bytes(figure.screenshot())
+            shot = _screenshot(figure, 10.0)
+            if shot:
+                (tmp_path / "after.png").write_bytes(shot)
             print(f"\nlesson 07 threshold2 slider: redraw latency per move {', '.join(f'{s:.2f}' for s in latencies)} s "
                   f"(median {statistics.median(latencies):.2f} s); readout before: {first['text'].strip()!r}, "
                   f"after: {state['text'].strip()!r}")
             assert state["src"] != first["src"], f"the figure did not change (screenshots in {tmp_path})"
             assert _f1(state["text"]) != _f1(first["text"]), (
                 f"the F1 readout did not change after {len(latencies)} moves of threshold2: {state['text']!r}")
+        except Exception:
+            page.screenshot(path=str(tmp_path / "failure.png"))
+            raise
         finally:
             browser.close()
