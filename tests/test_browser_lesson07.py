@@ -30,18 +30,22 @@ pytestmark = pytest.mark.browser
 # The page is queried afresh at every poll (JupyterLab may re-render a cell, so an element handle can go stale).
 _CELL_JS = """(() => [...document.querySelectorAll('.jp-CodeCell')].find(c =>
     [...c.querySelectorAll('.widget-slider')].some(s => s.textContent.includes('threshold2'))))()"""
-# The widget cell's state: the callback's printed readout, the figure's data URI, the threshold2 slider's readout.
+# The widget cell's state: the readout line (an HTML widget), the figure's source (an Image widget's blob URL, new at
+# every redraw), the threshold2 slider's own readout.
 _STATE_JS = f"""() => {{
     const cell = {_CELL_JS};
     if (!cell) return null;
-    const pre = [...cell.querySelectorAll('.widget-output pre, .jp-OutputArea-output pre')]
-        .map(p => p.textContent).find(t => t.includes('F1'));
-    const img = cell.querySelector('.widget-output img, .jp-OutputArea-output img');
+    const out = cell.querySelector('.jp-Cell-outputWrapper') || cell;
+    const pre = [...out.querySelectorAll('pre')].map(p => p.textContent).find(t => t.includes('F1'));
+    const img = out.querySelector('img');
     const slider = [...cell.querySelectorAll('.widget-slider')].find(s => s.textContent.includes('threshold2'));
     const readout = slider && slider.querySelector('.widget-readout');
     return {{text: pre || null, src: img ? img.getAttribute('src') : null,
              readout: readout ? (readout.textContent || readout.value || '') : null}};
 }}"""
+_DUMP_JS = f"""() => {{ const cell = {_CELL_JS}; if (!cell) return 'no widget cell';
+    const out = cell.querySelector('.jp-Cell-outputWrapper') || cell;
+    return out.innerHTML.replace(/src="(data|blob):[^"]{{40}}[^"]*"/g, m => `src=[${{m.length}} chars]`); }}"""
 _READY_JS = f"() => {{ const s = ({_STATE_JS})(); return !!(s && s.text && s.src); }}"
 _MOVED_JS = f"(before) => {{ const s = ({_STATE_JS})(); return !!(s && s.readout !== before); }}"
 _REDRAWN_JS = f"""([text, src]) => {{ const s = ({_STATE_JS})();
@@ -116,7 +120,7 @@ def test_lesson07_threshold2_slider_changes_figure_and_f1(jupyter_lab, tmp_path)
             cell.scroll_into_view_if_needed()
             time.sleep(1.0)
             first = page.evaluate(_STATE_JS)
-            figure = cell.locator(".widget-output img, .jp-OutputArea-output img").first
+            figure = cell.locator(".jp-Cell-outputWrapper img").first
             shot = _screenshot(figure, 10.0)
             if shot:
                 (tmp_path / "before.png").write_bytes(shot)
@@ -139,6 +143,7 @@ def test_lesson07_threshold2_slider_changes_figure_and_f1(jupyter_lab, tmp_path)
                 f"the F1 readout did not change after {len(latencies)} moves of threshold2: {state['text']!r}")
         except Exception:
             page.screenshot(path=str(tmp_path / "failure.png"))
+            (tmp_path / "failure_cell.txt").write_text(str(page.evaluate(_DUMP_JS)))
             raise
         finally:
             browser.close()
