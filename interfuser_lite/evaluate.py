@@ -106,6 +106,13 @@ def _register_optional_agents() -> None:
             raise
 
 
+def sensor_rig_for(agent: Agent):
+    """The sensor rig `run_route` needs for this agent: None for a privileged agent, else a `SensorRig`
+    that renders only at the steps the agent will perceive (`wants_sensors`). For notebooks and scripts
+    that call `run_route` themselves."""
+    return _sensor_rig_for(agent)
+
+
 def _sensor_rig_for(agent: Agent):
     if getattr(agent, "observation_kind", None) not in (SENSORS, BOTH):
         return None
