@@ -74,7 +74,7 @@ def _train_step(kind):
         if kind == "tensor_loss":
             parts["total"] = loss
         if kind == "returns_loss":
-            return float(loss)
+            return float(loss.detach())
         return parts
     return train_step
 
