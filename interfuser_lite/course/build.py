@@ -228,8 +228,8 @@ def edited_by_hand(path: Path) -> bool:
     text = path.read_text(encoding="utf-8")
     try:
         return dumps(normalize(json.loads(text))) != text
-    except (json.JSONDecodeError, KeyError, TypeError):
-        return True
+    except (ValueError, KeyError, TypeError):   # not a notebook at all: nothing of anyone's to keep
+        return False
 
 
 class EditedLessonError(RuntimeError):
