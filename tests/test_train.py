@@ -418,9 +418,9 @@ def test_torchrun_two_cpu_processes(tmp_path):
                             max_steps=3, device="cpu", model_overrides={TINY_OVERRIDES!r})
         seen = []
         orig = T.train_step
-        def spy(model, batch, opt, clip):
+        def spy(model, batch, opt, clip, *rest):
             seen.append(type(model).__name__)
-            return orig(model, batch, opt, clip)
+            return orig(model, batch, opt, clip, *rest)
         T.train_step = spy
         result = T.train(cfg, SyntheticDataset(16), SyntheticDataset(2, seed=1))
         print("RESULT", json.dumps({{"steps": result["steps"], "model": seen[0]}}))
