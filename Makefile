@@ -34,6 +34,7 @@ lab: setup
 	    --LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate --LabApp.news_url=
 
 test: setup
+	$(VENV)/bin/ruff check .
 	INTERFUSER_FAST=1 $(PY) -m pytest -q -ra
 
 # The full training (with recovery data) and validation sets (about 7 minutes on 2 free cores).

@@ -35,9 +35,9 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import multiprocessing
 import os
 import time
-import multiprocessing
 import zipfile
 from collections import OrderedDict
 from dataclasses import asdict, dataclass, field, replace
@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from interfuser_lite import fast_mode, labels
-from interfuser_lite.world.geometry import wrap_angle, world_to_ego
+from interfuser_lite.world.geometry import world_to_ego, wrap_angle
 from interfuser_lite.world.scene import ACTOR_KINDS, Scene
 from interfuser_lite.world.weather import WEATHER_SPLITS, WEATHERS
 
@@ -384,9 +384,8 @@ def _round_robin(lists: list[list]) -> list:
 
 def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
     """Run the expert over one route and collect a shard's arrays (see the module docstring)."""
-    from interfuser_lite.preprocess import crop_views
     from interfuser_lite.bev import bev_counts
-    from interfuser_lite.preprocess import get_preset
+    from interfuser_lite.preprocess import crop_views, get_preset
     from interfuser_lite.sensors import SensorRig
     from interfuser_lite.world import runner
     from interfuser_lite.world.expert import ExpertAgent, NoisyExpert

@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from interfuser_lite.world.geometry import wrap_angle, world_to_ego
+from interfuser_lite.world.geometry import world_to_ego, wrap_angle
 from interfuser_lite.world.scene import BICYCLE, CAR, PEDESTRIAN, RED, TRUCK, YELLOW, Scene
 
 # Waypoints (docs/DESIGN.md section 3).

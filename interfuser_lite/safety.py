@@ -15,8 +15,6 @@ Then s_t = max(s_t' - s_bar, 0): s_bar [m] is the paper's extra margin.
 """
 from __future__ import annotations
 
-from typing import Sequence
-
 import numpy as np
 
 STEP_M = 0.25          # [m] arc-length spacing of the sweep

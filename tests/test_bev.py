@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from interfuser_lite.bev import BevGrid, bev_counts, bev_histogram, bev_histogram_reference
 

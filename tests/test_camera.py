@@ -261,7 +261,8 @@ def test_every_weather_preset_renders_its_own_look():
             assert np.abs(images[a].astype(int) - images[b].astype(int)).mean() > 2.0, (a, b)
 
 
-from hypothesis import given, settings, strategies as st  # noqa: E402
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st
 
 
 @settings(max_examples=40, deadline=None)

@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 
 from interfuser_lite.control import (
-    PID, STOP_HOLD_S, SafetyController, TrafficRules, heading_error, route_speed,
+    PID,
+    STOP_HOLD_S,
+    SafetyController,
+    TrafficRules,
+    heading_error,
+    route_speed,
 )
 from interfuser_lite.labels import density_map, waypoints_ego
 from interfuser_lite.world.scene import ActorState

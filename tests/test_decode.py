@@ -5,7 +5,13 @@ import numpy as np
 import pytest
 
 from interfuser_lite.decode import (
-    KIND_BICYCLE, KIND_PEDESTRIAN, KIND_VEHICLE, SMALL_ENLARGE, cell_centres, decode_density, local_maxima,
+    KIND_BICYCLE,
+    KIND_PEDESTRIAN,
+    KIND_VEHICLE,
+    SMALL_ENLARGE,
+    cell_centres,
+    decode_density,
+    local_maxima,
 )
 
 

@@ -11,8 +11,7 @@ from hypothesis import strategies as st
 
 from interfuser_lite import labels
 from interfuser_lite.world.geometry import ego_to_world
-from interfuser_lite.world.scene import (CAR, GREEN, PEDESTRIAN, RED, YELLOW, ActorState,
-                                         EgoTraffic, Scene, StaticMap)
+from interfuser_lite.world.scene import CAR, GREEN, PEDESTRIAN, RED, YELLOW, ActorState, EgoTraffic, Scene, StaticMap
 
 
 def make_scene(actors=(), ego_xy=(0.0, 0.0), ego_yaw=0.0, route_path=None, goals=None,

@@ -8,7 +8,15 @@ import pytest
 
 from interfuser_lite.sensors.demo import demo_scene, straight_road_map
 from interfuser_lite.sensors.lidar import (
-    AZIMUTHS_RAD, ELEVATIONS_RAD, LIDAR_X_M, LIDAR_Z_M, N_AZIMUTH, N_BEAMS, RANGE_M, cast, sweep,
+    AZIMUTHS_RAD,
+    ELEVATIONS_RAD,
+    LIDAR_X_M,
+    LIDAR_Z_M,
+    N_AZIMUTH,
+    N_BEAMS,
+    RANGE_M,
+    cast,
+    sweep,
 )
 from interfuser_lite.sensors.mesh import build_mesh
 from interfuser_lite.world.scene import CAR, ActorState, Building
@@ -136,7 +144,8 @@ def test_actor_overlapping_the_sensor_is_ignored():
     assert rng_m.min() > 4.0
 
 
-from hypothesis import given, settings, strategies as st  # noqa: E402
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st
 
 
 @settings(max_examples=15, deadline=None)

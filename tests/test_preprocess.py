@@ -5,8 +5,15 @@ import numpy as np
 import pytest
 
 from interfuser_lite.preprocess import (
-    IMAGENET_MEAN, IMAGENET_STD, PRESETS, centre_crop, crop_views, denormalize_image, lidar_bev,
-    normalize_image, to_model_input,
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    PRESETS,
+    centre_crop,
+    crop_views,
+    denormalize_image,
+    lidar_bev,
+    normalize_image,
+    to_model_input,
 )
 
 

@@ -7,7 +7,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from interfuser_lite.safety_lp import (
-    LPParams, build_cvxpy, closed_form_batch, desired_speed, violations,
+    LPParams,
+    build_cvxpy,
+    closed_form_batch,
+    desired_speed,
+    violations,
 )
 
 

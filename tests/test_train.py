@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from interfuser_lite import train as T
-from interfuser_lite.labels import cell_centres, normalize_density
+from interfuser_lite.labels import cell_centres
 from interfuser_lite.model import PRESETS, InterFuserLite
 
 torch.set_num_threads(1)

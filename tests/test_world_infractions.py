@@ -5,12 +5,20 @@ import numpy as np
 import pytest
 
 from interfuser_lite.world.expert import ExpertAgent, NaiveAgent, pure_pursuit_steer
-from interfuser_lite.world.infractions import (AGENT_BLOCKED, COLLISION_PEDESTRIAN, COLLISION_STATIC,
-                                               COLLISION_VEHICLE, RED_LIGHT, ROUTE_COMPLETED, ROUTE_DEVIATION,
-                                               ROUTE_TIMEOUT, STOP_SIGN)
+from interfuser_lite.world.infractions import (
+    AGENT_BLOCKED,
+    COLLISION_PEDESTRIAN,
+    COLLISION_STATIC,
+    COLLISION_VEHICLE,
+    RED_LIGHT,
+    ROUTE_COMPLETED,
+    ROUTE_DEVIATION,
+    ROUTE_TIMEOUT,
+    STOP_SIGN,
+)
 from interfuser_lite.world.pedestrians import Crosser
 from interfuser_lite.world.runner import observe
-from interfuser_lite.world.scene import CAR, PEDESTRIAN, ActorState
+from interfuser_lite.world.scene import CAR, ActorState
 from interfuser_lite.world.simulation import World
 from interfuser_lite.world.towns import LIGHTS, STOP
 from interfuser_lite.world.vehicle import Control

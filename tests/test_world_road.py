@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from interfuser_lite.world.road import CONNECTOR, LEFT, RIGHT, ROAD, STRAIGHT, Lane
-from interfuser_lite.world.routes import (EVENT_KINDS, GOAL_SPACING_M, LENGTH_RANGE_M, make_route, route_names)
+from interfuser_lite.world.routes import EVENT_KINDS, GOAL_SPACING_M, LENGTH_RANGE_M, make_route, route_names
 from interfuser_lite.world.towns import LIGHTS, NONE, STOP, TOWNS, load_town
 
 

@@ -5,8 +5,13 @@ from __future__ import annotations
 import pytest
 
 from interfuser_lite.world.expert import ExpertAgent, NaiveAgent
-from interfuser_lite.world.routes import (CROSSING_TRAFFIC, LEAD_BRAKING, PEDESTRIAN_FROM_PARKED, RED_LIGHT_RUNNER,
-                                          make_route)
+from interfuser_lite.world.routes import (
+    CROSSING_TRAFFIC,
+    LEAD_BRAKING,
+    PEDESTRIAN_FROM_PARKED,
+    RED_LIGHT_RUNNER,
+    make_route,
+)
 from interfuser_lite.world.runner import observe
 from interfuser_lite.world.simulation import World
 

@@ -3,8 +3,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from interfuser_lite.world import (TEST_TOWNS, TOWNS, TRAIN_TOWNS, Control, ExpertAgent, Scene, World, load_town,
-                                   make_route, route_names, run_route)
+from interfuser_lite.world import (
+    TEST_TOWNS,
+    TOWNS,
+    TRAIN_TOWNS,
+    Control,
+    ExpertAgent,
+    Scene,
+    World,
+    route_names,
+    run_route,
+)
 
 
 def test_public_names():

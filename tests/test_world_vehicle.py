@@ -5,8 +5,17 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from interfuser_lite.world.vehicle import (ACCEL_MAX_MPS2, BRAKE_MAX_MPS2, DT_S, STEER_MAX_RAD, STEER_RATE_RADPS,
-                                           WHEELBASE_M, BicycleState, Control, bicycle_step)
+from interfuser_lite.world.vehicle import (
+    ACCEL_MAX_MPS2,
+    BRAKE_MAX_MPS2,
+    DT_S,
+    STEER_MAX_RAD,
+    STEER_RATE_RADPS,
+    WHEELBASE_M,
+    BicycleState,
+    Control,
+    bicycle_step,
+)
 
 
 def drive(state, control, seconds):

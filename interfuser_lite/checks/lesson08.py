@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 
-from interfuser_lite.checks._core import CheckFailure, Diagnosis, Lesson, call, expect, expect_array, expect_type
 from interfuser_lite import tracker
+from interfuser_lite.checks._core import CheckFailure, Diagnosis, Lesson, call, expect, expect_array, expect_type
 from interfuser_lite.tracker import Track
 from interfuser_lite.world.geometry import ego_to_world, wrap_angle
 

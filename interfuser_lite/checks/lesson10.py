@@ -9,8 +9,16 @@ import numpy as np
 
 from interfuser_lite.checks._core import CheckFailure, Diagnosis, Lesson, call, expect, expect_array, expect_type
 from interfuser_lite.world import metrics
-from interfuser_lite.world.infractions import (AGENT_BLOCKED, COLLISION_PEDESTRIAN, COLLISION_STATIC,
-                                               COLLISION_VEHICLE, PENALTY, RED_LIGHT, ROUTE_TIMEOUT, STOP_SIGN)
+from interfuser_lite.world.infractions import (
+    AGENT_BLOCKED,
+    COLLISION_PEDESTRIAN,
+    COLLISION_STATIC,
+    COLLISION_VEHICLE,
+    PENALTY,
+    RED_LIGHT,
+    ROUTE_TIMEOUT,
+    STOP_SIGN,
+)
 
 lesson = Lesson(10)
 check, hint, solution = lesson.check, lesson.hint, lesson.solution

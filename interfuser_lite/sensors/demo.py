@@ -11,7 +11,17 @@ from __future__ import annotations
 import numpy as np
 
 from interfuser_lite.world.scene import (
-    BICYCLE, CAR, PEDESTRIAN, RED, TRUCK, ActorState, Building, EgoTraffic, Scene, StaticMap, StopSign,
+    BICYCLE,
+    CAR,
+    PEDESTRIAN,
+    RED,
+    TRUCK,
+    ActorState,
+    Building,
+    EgoTraffic,
+    Scene,
+    StaticMap,
+    StopSign,
     TrafficLightHead,
 )
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from interfuser_lite.world.scene import BICYCLE, PEDESTRIAN, RED, TRUCK, YELLOW, GREEN, Scene, StaticMap
+from interfuser_lite.world.scene import BICYCLE, GREEN, PEDESTRIAN, RED, TRUCK, YELLOW, Scene, StaticMap
 from interfuser_lite.world.weather import Weather
 
 MAX_RANGE_M = 80.0            # [m] geometry farther than this from the ego is not drawn

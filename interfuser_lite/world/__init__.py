@@ -9,8 +9,23 @@ from interfuser_lite.world.agent_api import Agent, Observation
 from interfuser_lite.world.expert import ExpertAgent, NaiveAgent
 from interfuser_lite.world.routes import EVENT_KINDS, Route, make_route, route_names
 from interfuser_lite.world.runner import RouteResult, observe, run_route
-from interfuser_lite.world.scene import (ACTOR_KINDS, BICYCLE, CAR, GREEN, PEDESTRIAN, RED, TRUCK, YELLOW, ActorState,
-                                         Building, EgoTraffic, Scene, StaticMap, StopSign, TrafficLightHead)
+from interfuser_lite.world.scene import (
+                                         ACTOR_KINDS,
+                                         BICYCLE,
+                                         CAR,
+                                         GREEN,
+                                         PEDESTRIAN,
+                                         RED,
+                                         TRUCK,
+                                         YELLOW,
+                                         ActorState,
+                                         Building,
+                                         EgoTraffic,
+                                         Scene,
+                                         StaticMap,
+                                         StopSign,
+                                         TrafficLightHead,
+)
 from interfuser_lite.world.simulation import World
 from interfuser_lite.world.towns import TEST_TOWNS, TOWNS, TRAIN_TOWNS, load_town
 from interfuser_lite.world.vehicle import DT_S, Control

@@ -30,8 +30,17 @@ import numpy as np
 from interfuser_lite.world.agent_api import PRIVILEGED, Observation
 from interfuser_lite.world.behaviour import idm_acceleration, stopping_distance
 from interfuser_lite.world.scene import RED, YELLOW, Scene
-from interfuser_lite.world.vehicle import (ACCEL_MAX_MPS2, BRAKE_MAX_MPS2, DRAG_PER_S, DT_S, EGO_LENGTH_M,
-                                           EGO_WIDTH_M, STEER_MAX_RAD, WHEELBASE_M, Control)
+from interfuser_lite.world.vehicle import (
+    ACCEL_MAX_MPS2,
+    BRAKE_MAX_MPS2,
+    DRAG_PER_S,
+    DT_S,
+    EGO_LENGTH_M,
+    EGO_WIDTH_M,
+    STEER_MAX_RAD,
+    WHEELBASE_M,
+    Control,
+)
 
 CRUISE_MPS = 7.5          # [m/s] (27 km/h, a town speed)
 LAT_ACCEL_MPS2 = 2.0      # [m/s2] in curves

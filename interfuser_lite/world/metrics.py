@@ -11,9 +11,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from interfuser_lite.world.infractions import (AGENT_BLOCKED, COLLISION_PEDESTRIAN, COLLISION_STATIC,
-                                               COLLISION_VEHICLE, PENALTY, RED_LIGHT, ROUTE_DEVIATION,
-                                               ROUTE_TIMEOUT, STOP_SIGN)
+from interfuser_lite.world.infractions import (
+    AGENT_BLOCKED,
+    COLLISION_PEDESTRIAN,
+    COLLISION_STATIC,
+    COLLISION_VEHICLE,
+    PENALTY,
+    RED_LIGHT,
+    ROUTE_DEVIATION,
+    ROUTE_TIMEOUT,
+    STOP_SIGN,
+)
 
 PER_KM_KINDS = (COLLISION_STATIC, COLLISION_PEDESTRIAN, COLLISION_VEHICLE, RED_LIGHT, STOP_SIGN, AGENT_BLOCKED,
                 ROUTE_DEVIATION, ROUTE_TIMEOUT)

@@ -20,8 +20,13 @@ import numpy as np
 
 from interfuser_lite.world.pedestrians import Crosser
 from interfuser_lite.world.road import LANE_WIDTH_M, STRAIGHT
-from interfuser_lite.world.routes import (CROSSING_TRAFFIC, LEAD_BRAKING, PEDESTRIAN_FROM_PARKED, RED_LIGHT_RUNNER,
-                                          EventSpec)
+from interfuser_lite.world.routes import (
+    CROSSING_TRAFFIC,
+    LEAD_BRAKING,
+    PEDESTRIAN_FROM_PARKED,
+    RED_LIGHT_RUNNER,
+    EventSpec,
+)
 from interfuser_lite.world.scene import BICYCLE, CAR, PEDESTRIAN, ActorState
 from interfuser_lite.world.towns import OPPOSITE, SHOULDER_M
 from interfuser_lite.world.vehicle import EGO_LENGTH_M

@@ -16,20 +16,25 @@ from __future__ import annotations
 import numpy as np
 
 from interfuser_lite.world.geometry import box_corners
-from interfuser_lite.world.infractions import (COMPLETION_TOLERANCE_M, TIMEOUT_BASE_S, TIMEOUT_PER_M_S,
-                                               InfractionTracker)
+from interfuser_lite.world.infractions import COMPLETION_TOLERANCE_M, TIMEOUT_BASE_S, TIMEOUT_PER_M_S, InfractionTracker
 from interfuser_lite.world.lights import LightSystem
 from interfuser_lite.world.metrics import route_scores
 from interfuser_lite.world.pedestrians import Crosser, Pedestrians
 from interfuser_lite.world.road import CONNECTOR
 from interfuser_lite.world.routes import Route, make_route
 from interfuser_lite.world.scenarios import make_events
-from interfuser_lite.world.scene import (CAR, PEDESTRIAN, ActorState, EgoTraffic, Scene, StopSign,
-                                         TrafficLightHead)
+from interfuser_lite.world.scene import CAR, PEDESTRIAN, ActorState, EgoTraffic, Scene, StopSign, TrafficLightHead
 from interfuser_lite.world.towns import LIGHTS, STOP, Town, _rng, load_town
 from interfuser_lite.world.traffic import CLAIM_TIME_S, Obstacle, spawn_fleet
-from interfuser_lite.world.vehicle import (DT_S, EGO_HEIGHT_M, EGO_LENGTH_M, EGO_WIDTH_M, BicycleState, Control,
-                                           bicycle_step)
+from interfuser_lite.world.vehicle import (
+    DT_S,
+    EGO_HEIGHT_M,
+    EGO_LENGTH_M,
+    EGO_WIDTH_M,
+    BicycleState,
+    Control,
+    bicycle_step,
+)
 from interfuser_lite.world.weather import get_weather
 
 LIGHT_AHEAD_M = 50.0       # [m] EgoTraffic reports the next light within this route distance

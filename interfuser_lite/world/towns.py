@@ -20,8 +20,7 @@ from functools import lru_cache
 import numpy as np
 
 from interfuser_lite.world.geometry import wrap_angle
-from interfuser_lite.world.road import (CONNECTOR, LANE_WIDTH_M, LEFT, RIGHT, ROAD, STRAIGHT, Lane,
-                                        RoadNetwork, bezier)
+from interfuser_lite.world.road import CONNECTOR, LANE_WIDTH_M, LEFT, RIGHT, ROAD, STRAIGHT, Lane, RoadNetwork, bezier
 from interfuser_lite.world.scene import CAR, TRUCK, ActorState, Building, StaticMap
 
 SHOULDER_M = 2.2          # [m] parking strip beyond the outer lane
