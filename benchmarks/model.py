@@ -11,6 +11,7 @@ The paper preset is timed with fewer repeats (a step takes tens of seconds on a 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import platform
@@ -63,8 +64,8 @@ def bench(name: str, repeats: int) -> dict:
     batch = make_batch(cfg, BATCH)
     optimizer = torch.optim.AdamW(parameter_groups(model, 1e-4, 0.4, 0.05))
     model.train()
-    step_times = timed(lambda: train_step(model, batch, optimizer, 10.0), train_repeats, warmup)
-    del optimizer
+    step_times = timed(functools.partial(train_step, model, batch, optimizer, 10.0), train_repeats, warmup)
+    del optimizer  # free its state before the inference timings
 
     model.eval()
     one = {k: v[:1] for k, v in make_batch(cfg, 1, seed=1).items()}

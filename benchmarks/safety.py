@@ -104,7 +104,7 @@ def bench_controller(steps: int = 400) -> dict:
     times, n_det = [], 0
     for k in range(steps):
         t0 = time.perf_counter()
-        c = ctl.step(dens, np.zeros(3), wp, np.array([0.1 * k, 0.0]), 0.0, 5.0, 0.05 * k, 0.05)
+        ctl.step(dens, np.zeros(3), wp, np.array([0.1 * k, 0.0]), 0.0, 5.0, 0.05 * k, 0.05)
         times.append(time.perf_counter() - t0)
         n_det = len(ctl.last_record.detections)
     return {"controller_step_ms": round(1e3 * float(np.median(times)), 3), "controller_detections": n_det,

@@ -24,8 +24,8 @@ def run(steps: int, with_scene: bool) -> float:
     for _ in range(steps):
         if world.done:
             break
-        steer = pure_pursuit_steer(world.route.path[world.ego_idx:world.ego_idx + 80], np.array([world.ego.x, world.ego.y]),
-                                   world.ego.yaw_rad, world.ego.speed_mps)
+        ahead = world.route.path[world.ego_idx:world.ego_idx + 80]
+        steer = pure_pursuit_steer(ahead, np.array([world.ego.x, world.ego.y]), world.ego.yaw_rad, world.ego.speed_mps)
         if with_scene:
             world.scene()
         world.step(Control(steer, 0.4 if world.ego.speed_mps < 6 else 0.0, 0.0))

@@ -843,7 +843,8 @@ def load_frame(root: str | Path, index: int) -> dict[str, np.ndarray]:
         r = int(np.flatnonzero(a["raw_frame"] == j)[0])
         for k in RAW_IMAGE_KEYS:
             frame[k] = a[k][r]
-        frame["lidar_points"] = a["lidar_points"][int(a["lidar_offsets"][r]):int(a["lidar_offsets"][r + 1])].astype(np.float32)
+        start, end = int(a["lidar_offsets"][r]), int(a["lidar_offsets"][r + 1])
+        frame["lidar_points"] = a["lidar_points"][start:end].astype(np.float32)
     return frame
 
 

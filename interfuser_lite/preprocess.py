@@ -150,7 +150,8 @@ def normalize_image(image, mean: tuple[float, ...] = IMAGENET_MEAN, std: tuple[f
     return (image.float() / 255.0 - m) / s
 
 
-def denormalize_image(image, mean: tuple[float, ...] = IMAGENET_MEAN, std: tuple[float, ...] = IMAGENET_STD) -> np.ndarray:
+def denormalize_image(image, mean: tuple[float, ...] = IMAGENET_MEAN,
+                      std: tuple[float, ...] = IMAGENET_STD) -> np.ndarray:
     """Inverse of `normalize_image` for display: (..., 3, H, W) float -> uint8 numpy (..., 3, H, W)."""
     x = np.asarray(image.detach().cpu() if hasattr(image, "detach") else image, dtype=np.float32)
     m = np.asarray(mean, dtype=np.float32)[:, None, None]

@@ -229,7 +229,8 @@ def desired_speed(
     raise ValueError(f"solver must be 'closed' or 'cvxpy', got {solver!r}")
 
 
-def violations(v0: float, v1: float, v2: float, s1: float, s2: float, params: LPParams = LPParams(), form: Form = "paper") -> np.ndarray:
+def violations(v0: float, v1: float, v2: float, s1: float, s2: float, params: LPParams = LPParams(),
+               form: Form = "paper") -> np.ndarray:
     """Amount by which (v1, v2) violates each of the 8 scalar constraints (<= 0 when satisfied)."""
     c, D = params.coefficients(form)
     cT = c * params.T

@@ -16,8 +16,9 @@ WORLD_SIZE set); gloo on CPU, nccl on GPU. A plain `python -m` run never touches
 process group (the reference calls it unconditionally and crashes on one GPU).
 
 A run directory holds: `last.pt`, `best.pt` (lowest validation loss; full checkpoints;
-`--resume` continues from last.pt, mid-epoch too, with the same data order), `model.pt` (the best weights and config only, what `load_pretrained` reads),
-`metrics.json` (one entry per validation), `log.txt`, `curves.png`, `config.json`.
+`--resume` continues from last.pt, mid-epoch too, with the same data order), `model.pt`
+(the best weights and config only, what `load_pretrained` reads), `metrics.json` (one
+entry per validation), `log.txt`, `curves.png`, `config.json`.
 
 Validation metrics, the ones a driving researcher reads:
 - waypoint_l1_m: mean over waypoints of |dx| + |dy| [m] (the L1 distance of each point);

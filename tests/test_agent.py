@@ -9,7 +9,8 @@ from interfuser_lite.world.agent_api import PRIVILEGED, SENSORS, Control, Observ
 
 
 def sensor_obs(k: int, rng: np.random.Generator) -> Observation:
-    sensors = {key: rng.integers(0, 256, (300, 400, 3), dtype=np.uint8) for key in ("rgb_front", "rgb_left", "rgb_right")}
+    sensors = {key: rng.integers(0, 256, (300, 400, 3), dtype=np.uint8)
+               for key in ("rgb_front", "rgb_left", "rgb_right")}
     sensors["lidar"] = np.column_stack([rng.uniform(-30, 30, (2000, 2)), rng.uniform(-0.3, 2, 2000),
                                         rng.uniform(0, 1, 2000)]).astype(np.float32)
     return Observation(0.05 * k, 3.0, 0.1, np.array([1.0 + 0.15 * k, 2.0]), np.array([[50.0, 5.0]]), None, sensors)

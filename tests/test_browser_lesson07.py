@@ -84,7 +84,8 @@ def _run_all_cells(page, budget: _Budget, tries: int = 3) -> None:
     machine the first click can land before the notebook accepts commands)."""
     from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
-    started = "() => [...document.querySelectorAll('.jp-InputPrompt')].some(p => /\\[(\\*|\\d+)\\]/.test(p.textContent))"
+    started = ("() => [...document.querySelectorAll('.jp-InputPrompt')]"
+               ".some(p => /\\[(\\*|\\d+)\\]/.test(p.textContent))")
     for _ in range(tries):
         page.locator(".lm-MenuBar-itemLabel", has_text="Run").first.click()
         page.locator(".lm-Menu-itemLabel", has_text="Run All Cells").first.click()
@@ -135,7 +136,8 @@ def test_lesson07_threshold2_slider_changes_figure_and_f1(jupyter_lab, tmp_path)
             shot = _screenshot(figure, 10.0)
             if shot:
                 (tmp_path / "after.png").write_bytes(shot)
-            print(f"\nlesson 07 threshold2 slider: redraw latency per move {', '.join(f'{s:.2f}' for s in latencies)} s "
+            per_move = ", ".join(f"{s:.2f}" for s in latencies)
+            print(f"\nlesson 07 threshold2 slider: redraw latency per move {per_move} s "
                   f"(median {statistics.median(latencies):.2f} s); readout before: {first['text'].strip()!r}, "
                   f"after: {state['text'].strip()!r}")
             assert state["src"] != first["src"], f"the figure did not change (screenshots in {tmp_path})"

@@ -5,8 +5,13 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from interfuser_lite.sensors import SensorRig, render
 from interfuser_lite.sensors.camera import RIG, Camera, focus_fov_deg, make_rig
+from interfuser_lite.sensors.demo import demo_scene, straight_road_map
+from interfuser_lite.world.scene import CAR, GREEN, RED, ActorState, Building
 
 
 def test_principal_point_front():
@@ -67,10 +72,6 @@ def test_bad_points_shape():
 # ---------------------------------------------------------------------------------------
 # Rendering
 # ---------------------------------------------------------------------------------------
-from interfuser_lite.sensors import SensorRig, render  # noqa: E402
-from interfuser_lite.sensors.demo import demo_scene, straight_road_map  # noqa: E402
-from interfuser_lite.world.scene import CAR, GREEN, RED, ActorState, Building  # noqa: E402
-
 CAR_RGB = (200, 30, 30)
 
 
@@ -260,9 +261,6 @@ def test_every_weather_preset_renders_its_own_look():
         for b in names[i + 1:]:
             assert np.abs(images[a].astype(int) - images[b].astype(int)).mean() > 2.0, (a, b)
 
-
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st
 
 
 @settings(max_examples=40, deadline=None)

@@ -130,12 +130,14 @@ def test_every_exercise_matches_a_task_of_its_solution_notebook(module_name, cap
 
 # Each case: (exercise, wrong answer, expected outcome, a phrase the message must contain).
 def _point_cells_reference(points, ahead_m=28.0, half_width_m=14.0, cell_m=0.25):
-    row, col = bev.BevGrid(ahead_m=ahead_m, half_width_m=half_width_m, cell_m=cell_m).cell_of(points[:, 0], points[:, 1])
+    grid = bev.BevGrid(ahead_m=ahead_m, half_width_m=half_width_m, cell_m=cell_m)
+    row, col = grid.cell_of(points[:, 0], points[:, 1])
     return np.stack([row, col], axis=1)
 
 
 def _bev_counts_reference(points, ahead_m=28.0, half_width_m=14.0, cell_m=0.25, split_height_m=0.2):
-    return bev.bev_counts(points, bev.BevGrid(ahead_m=ahead_m, half_width_m=half_width_m, cell_m=cell_m), split_height_m)
+    grid = bev.BevGrid(ahead_m=ahead_m, half_width_m=half_width_m, cell_m=cell_m)
+    return bev.bev_counts(points, grid, split_height_m)
 
 
 def _bev_histogram_reference(points, ahead_m=28.0, half_width_m=14.0, cell_m=0.25, split_height_m=0.2, clip=5.0):
@@ -151,7 +153,8 @@ def _cells_variant(kind):
         if kind == "from_ego":
             return np.stack([np.floor(x / cell_m), np.floor((half_width_m - y) / cell_m)], 1).astype(np.int64)
         if kind == "cols_flipped":
-            return np.stack([np.floor((ahead_m - x) / cell_m), np.floor((y + half_width_m) / cell_m)], 1).astype(np.int64)
+            rows, cols = np.floor((ahead_m - x) / cell_m), np.floor((y + half_width_m) / cell_m)
+            return np.stack([rows, cols], 1).astype(np.int64)
         if kind == "trunc":
             return np.stack([(ahead_m - x) / cell_m, (half_width_m - y) / cell_m], 1).astype(np.int64)
         if kind == "round":
@@ -205,7 +208,8 @@ def _histogram_variant(kind):
         if kind == "no_normalise":
             return np.concatenate([clipped, clipped.sum(0, keepdims=True)]).astype(np.float32)
         if kind == "total_clipped":
-            return np.concatenate([clipped / clip, np.minimum(counts.sum(0, keepdims=True), clip) / clip]).astype(np.float32)
+            total = np.minimum(counts.sum(0, keepdims=True), clip)
+            return np.concatenate([clipped / clip, total / clip]).astype(np.float32)
         if kind == "two_channels":
             return ref[:2]
         if kind == "rows_flipped":

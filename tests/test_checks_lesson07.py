@@ -80,7 +80,8 @@ def _cell_boxes(kind):
         heading = -cells[:, 3] if kind == "heading_flipped" else cells[:, 3]
         hl, hw = (cells[:, 4], cells[:, 5]) if kind == "no_abs" else (np.abs(cells[:, 4]), np.abs(cells[:, 5]))
         small = 2 * np.abs(cells[:, 5]) < 1.2
-        scale = {"no_enlarge": np.ones_like(hl), "enlarge_all": np.full_like(hl, 2.0)}.get(kind, np.where(small, 2.0, 1.0))
+        scales = {"no_enlarge": np.ones_like(hl), "enlarge_all": np.full_like(hl, 2.0)}
+        scale = scales.get(kind, np.where(small, 2.0, 1.0))
         k = 1.0 if kind == "half" else 2.0
         out = np.stack([x, y, heading, k * hl * scale, k * hw * scale], axis=1)
         if kind == "list":

@@ -41,8 +41,8 @@ def _summarize(results, kind="ok"):
         out["DS"] = out["RC"] * out["IS"]
     for name in PER_KM:
         if kind == "per_route_rate":
-            out[f"{name}_per_km"] = float(np.mean([sum(e["kind"] == name for e in r["events"]) / (r["completed_m"] / 1000)
-                                                   for r in results]))
+            rates = [sum(e["kind"] == name for e in r["events"]) / (r["completed_m"] / 1000) for r in results]
+            out[f"{name}_per_km"] = float(np.mean(rates))
         else:
             dist = sum(r["route_length_m"] for r in results) / 1000.0 if kind == "route_km" else km
             out[f"{name}_per_km"] = sum(e["kind"] == name for r in results for e in r["events"]) / dist

@@ -27,7 +27,8 @@ def _table_row(results, kind="ok"):
     if kind == "std_over_routes":
         std = {k: float(np.std([r[k] for r in results])) for k in SCORES}
     else:
-        std = {k: float(np.std([row[k] for row in per_seed.values()], ddof=1 if kind == "ddof1" else 0)) for k in SCORES}
+        ddof = 1 if kind == "ddof1" else 0
+        std = {k: float(np.std([row[k] for row in per_seed.values()], ddof=ddof)) for k in SCORES}
     return mean, std
 
 

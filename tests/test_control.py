@@ -47,7 +47,10 @@ def test_pid_settles_on_the_lane_and_the_speed():
 
 def test_stop_on_red_go_on_green():
     ctl = SafetyController("lp")
-    red = lambda k, s: np.array([1.0, 0.0, 0.0]) if 100 <= k < 200 else NO_TRAFFIC
+
+    def red(k, s):
+        return np.array([1.0, 0.0, 0.0]) if 100 <= k < 200 else NO_TRAFFIC
+
     states = drive(ctl, BicycleState(0.0, 0.0, 0.0, 6.0), steps=300, traffic=red)
     v = np.array([s.speed_mps for s in states])
     assert v[99] > 5.0
@@ -62,7 +65,10 @@ def test_stop_sign_stop_at_the_line_then_go_once(x_start, v_start):
     """The stop-sign output is on within 10 m (ego centre) before the line at x = 40 m,
     served or not (a model cannot tell a served sign): stop once in the zone, then go."""
     ctl = SafetyController("lp")
-    sign = lambda k, s: np.array([0.0, 1.0, 0.0]) if 30.0 <= s.x <= 40.0 else NO_TRAFFIC
+
+    def sign(k, s):
+        return np.array([0.0, 1.0, 0.0]) if 30.0 <= s.x <= 40.0 else NO_TRAFFIC
+
     states = drive(ctl, BicycleState(x_start, 0.0, 0.0, v_start), steps=400, traffic=sign)
     v = np.array([s.speed_mps for s in states])
     stopped = np.flatnonzero(v < 0.1)
@@ -81,7 +87,10 @@ def test_stop_sign_emergency_mode_brakes_at_once():
     from interfuser_lite.control import ControllerConfig
 
     ctl = SafetyController("lp", config=replace(ControllerConfig(), stop_mode="emergency"))
-    sign = lambda k, s: np.array([0.0, 1.0, 0.0]) if 30.0 <= s.x <= 40.0 else NO_TRAFFIC
+
+    def sign(k, s):
+        return np.array([0.0, 1.0, 0.0]) if 30.0 <= s.x <= 40.0 else NO_TRAFFIC
+
     states = drive(ctl, BicycleState(29.0, 0.0, 0.0, 1.0), steps=100, traffic=sign)
     first = next(s for s in states if s.speed_mps < 0.1)
     assert first.x + 2.25 < 40.0 - 6.0  # brakes where the sign was seen: too early to serve it

@@ -34,7 +34,7 @@ def test_cli_drive_prints_one_json_line(tmp_path, capsys):
 
     assert main(["drive", "--town", "town01", "--route", "short-00", "--agent", "naive", "--max-steps", "40",
                  "--no-animation", "--out", str(tmp_path)]) == 0
-    lines = [l for l in capsys.readouterr().out.splitlines() if l.strip()]
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.strip()]
     assert len(lines) == 1 and json.loads(lines[0])["agent"] == "naive"
 
 

@@ -132,7 +132,8 @@ def test_offsets_add_back_property(x, y, yaw, ego_yaw):
     m = labels.density_map(make_scene([a], ego_xy=(5.0, 7.0), ego_yaw=ego_yaw))
     occ = m[..., 0] > 0
     assert occ.any()
-    np.testing.assert_allclose(labels.cell_centres()[occ] + m[occ][:, 1:3], np.broadcast_to([x, y], (occ.sum(), 2)), atol=1e-4)
+    centres = labels.cell_centres()[occ] + m[occ][:, 1:3]
+    np.testing.assert_allclose(centres, np.broadcast_to([x, y], (occ.sum(), 2)), atol=1e-4)
 
 
 def test_normalisation_round_trip_numpy_and_torch():

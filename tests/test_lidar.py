@@ -5,6 +5,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from interfuser_lite.sensors.demo import demo_scene, straight_road_map
 from interfuser_lite.sensors.lidar import (
@@ -45,7 +47,8 @@ def beam_hitting(z_lo, z_hi, d):
 
 def test_ray_grid():
     assert ELEVATIONS_RAD.shape == (N_BEAMS,) == (32,)
-    assert math.degrees(ELEVATIONS_RAD[0]) == pytest.approx(10) and math.degrees(ELEVATIONS_RAD[-1]) == pytest.approx(-30)
+    assert math.degrees(ELEVATIONS_RAD[0]) == pytest.approx(10)
+    assert math.degrees(ELEVATIONS_RAD[-1]) == pytest.approx(-30)
     assert N_AZIMUTH == 720 and math.degrees(AZIMUTHS_RAD[1] - AZIMUTHS_RAD[0]) == pytest.approx(0.5)
 
 
@@ -143,9 +146,6 @@ def test_actor_overlapping_the_sensor_is_ignored():
     rng_m = np.linalg.norm(pts[:, :3] - np.array([LIDAR_X_M, 0.0, LIDAR_Z_M], np.float32), axis=1)
     assert rng_m.min() > 4.0
 
-
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st
 
 
 @settings(max_examples=15, deadline=None)

@@ -18,7 +18,8 @@ from interfuser_lite.model.heads import WaypointHead
 torch.set_num_threads(1)
 
 # A narrow lite config so that gradient tests run in milliseconds; same grids as lite.
-TINY = PRESETS["lite"].replace(d_model=32, n_heads=2, ffn_dim=64, density_hidden=32, lite_widths=(8, 16, 24), lite_stem=8)
+TINY = PRESETS["lite"].replace(d_model=32, n_heads=2, ffn_dim=64, density_hidden=32, lite_widths=(8, 16, 24),
+                               lite_stem=8)
 
 
 def make_batch(cfg: ModelConfig, B: int = 2, seed: int = 0, sensors=None) -> dict:

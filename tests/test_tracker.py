@@ -76,7 +76,8 @@ def test_greedy_association_takes_the_nearest_pairs_first():
 def test_new_track_uses_the_decoded_speed_and_forecast_in_ego_frame():
     trk = Tracker()
     ego_xy, ego_yaw = np.array([3.0, 4.0]), np.pi / 2
-    trk.update(dets_from_world([[3.0, 14.0]], ego_xy, ego_yaw, heading_world=np.pi / 2, speed=2.0), ego_xy, ego_yaw, 0.0)
+    dets = dets_from_world([[3.0, 14.0]], ego_xy, ego_yaw, heading_world=np.pi / 2, speed=2.0)
+    trk.update(dets, ego_xy, ego_yaw, 0.0)
     fc = trk.forecast((1.0,), ego_xy=ego_xy, ego_yaw=ego_yaw)
     np.testing.assert_allclose(fc.at(1.0)[0, :3], [12.0, 0.0, 0.0], atol=1e-9)  # 10 m ahead + 2 m/s x 1 s
     with pytest.raises(ValueError, match="horizon"):

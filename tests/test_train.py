@@ -211,7 +211,7 @@ def test_same_seed_same_metrics_and_resume_mid_epoch_continues(tmp_path, monkeyp
     kw = dict(epochs=2, val_every=2)
     train_set, val_set = SyntheticDataset(12), SyntheticDataset(4, seed=1)
     straight = T.train(tiny_config(tmp_path / "a", **kw), train_set, val_set)
-    again = T.train(tiny_config(tmp_path / "b", **kw), train_set, val_set)
+    T.train(tiny_config(tmp_path / "b", **kw), train_set, val_set)
     ma = json.loads((tmp_path / "a" / "run" / "metrics.json").read_text())
     mb = json.loads((tmp_path / "b" / "run" / "metrics.json").read_text())
     assert [m["step"] for m in ma] == [2, 3, 4, 6]

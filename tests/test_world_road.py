@@ -38,8 +38,8 @@ def test_town_has_four_way_and_t_junctions_and_every_control():
     assert 4 in arms and 3 in arms
     controls = {j.control for j in town.junctions if len(j.arms) >= 3}
     assert controls == {LIGHTS, STOP, NONE}
-    lanes = [l for l in town.network.lanes.values() if l.kind == ROAD]
-    assert {l.index for l in lanes} == {0, 1}          # two lanes per direction on its avenues
+    lanes = [lane for lane in town.network.lanes.values() if lane.kind == ROAD]
+    assert {lane.index for lane in lanes} == {0, 1}          # two lanes per direction on its avenues
     assert town.static.buildings and town.parked and town.crosswalks and town.static.sidewalks
 
 

@@ -79,7 +79,7 @@ def test_idm_following_never_collides_on_a_straight_road(extra_gaps, speeds, dec
 
 
 def straight_lane(town):
-    return max((l for l in town.network.lanes.values() if l.kind == ROAD), key=lambda l: l.length)
+    return max((lane for lane in town.network.lanes.values() if lane.kind == ROAD), key=lambda lane: lane.length)
 
 
 def test_npc_halts_behind_a_stopped_car():

@@ -21,7 +21,8 @@ check, hint, solution = lesson.check, lesson.hint, lesson.solution
 @lesson.exercise(
     "to_ego_frame", task=1,
     hints=[
-        "First the translation: d = points_world - ego_xy (the vector from the ego to each point, still in world axes).",
+        "First the translation: d = points_world - ego_xy (the vector from the ego to each point, "
+        "still in world axes).",
         "Then turn the axes by the ego's yaw: x_ego = cos(yaw) dx + sin(yaw) dy, y_ego = -sin(yaw) dx + cos(yaw) dy.",
     ],
     success="Everything the car perceives and plans - LiDAR cells, waypoints, the density map - lives in this "

@@ -91,8 +91,10 @@ def _counts_with(points: np.ndarray, grid: dict, split: float, *, rows_from_ego:
 @lesson.exercise(
     "point_cells", task=1,
     hints=[
-        "Row: how many whole cells lie between the far edge (x = ahead_m) and the point: (ahead_m - x) / cell_m, rounded down.",
-        "Column: the same from the left edge (y = +half_width_m, since y points left): (half_width_m - y) / cell_m, rounded down.",
+        "Row: how many whole cells lie between the far edge (x = ahead_m) and the point: "
+        "(ahead_m - x) / cell_m, rounded down.",
+        "Column: the same from the left edge (y = +half_width_m, since y points left): "
+        "(half_width_m - y) / cell_m, rounded down.",
         "np.floor(...).astype(np.int64) rounds down for negative numbers too (astype alone rounds towards zero). "
         "Stack with np.stack([rows, cols], axis=1).",
     ],
@@ -104,7 +106,8 @@ def _check_point_cells(fn):
     for seed, grid in ((0, DEFAULT_GRID), (1, ODD_GRID)):
         pts = _cloud(seed, 2000, grid)
         want = _cells_reference(pts, **grid)
-        what = f"point_cells(points, ahead_m={grid['ahead_m']}, half_width_m={grid['half_width_m']}, cell_m={grid['cell_m']})"
+        what = (f"point_cells(points, ahead_m={grid['ahead_m']}, half_width_m={grid['half_width_m']}, "
+                f"cell_m={grid['cell_m']})")
         got = call(fn, pts, what=what, **grid)
         x, y = pts[:, 0].astype(np.float64), pts[:, 1].astype(np.float64)
         a, h, c = grid["ahead_m"], grid["half_width_m"], grid["cell_m"]
@@ -119,8 +122,8 @@ def _check_point_cells(fn):
                       variant=np.stack([want[:, 0], np.floor((y + h) / c)], 1)),
             Diagnosis("your columns look flipped: column 0 is the left edge, y = +half_width_m (y points left).",
                       variant=np.stack([want[:, 0], int(round(2 * h / c)) - 1 - want[:, 1]], 1)),
-            Diagnosis("astype(int) rounds towards zero, so points just beyond the far or left edge land in row/column 0 "
-                      "instead of -1: round down with np.floor first.",
+            Diagnosis("astype(int) rounds towards zero, so points just beyond the far or left edge land in "
+                      "row/column 0 instead of -1: round down with np.floor first.",
                       variant=np.stack([np.trunc((a - x) / c), np.trunc((h - y) / c)], 1)),
             Diagnosis("you rounded to the nearest cell: a cell covers [edge, edge + cell_m), so round down (np.floor).",
                       variant=np.stack([np.round((a - x) / c), np.round((h - y) / c)], 1)),
@@ -151,7 +154,8 @@ def _check_bev_counts(fn):
     for seed, grid in ((2, DEFAULT_GRID), (3, ODD_GRID)):
         pts = _cloud(seed, 4000, grid)
         want = bev.bev_counts(pts, bev.BevGrid(**grid), split)
-        what = f"bev_counts(points, ahead_m={grid['ahead_m']}, half_width_m={grid['half_width_m']}, cell_m={grid['cell_m']}, split_height_m={split})"
+        what = (f"bev_counts(points, ahead_m={grid['ahead_m']}, half_width_m={grid['half_width_m']}, "
+                f"cell_m={grid['cell_m']}, split_height_m={split})")
         got = call(fn, pts, what=what, split_height_m=split, **grid)
         diagnoses = [
             Diagnosis("the two channels are swapped: channel 0 is below the split (z <= split), channel 1 above.",

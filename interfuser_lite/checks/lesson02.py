@@ -29,8 +29,9 @@ def _scene_points(seed: int, n: int = 400) -> np.ndarray:
     angle = rng.uniform(-math.pi, math.pi, n)
     dist = rng.uniform(2.0, 60.0, n)
     pts = np.stack([dist * np.cos(angle), dist * np.sin(angle), rng.uniform(-0.5, 6.0, n)], axis=1)
-    pts[:5] = [[20.0, 0.0, 2.3], [10.0, 0.0, 0.0], [1.3 + 5 * math.cos(math.radians(60)), 5 * math.sin(math.radians(60)), 2.3],
-               [-10.0, 0.0, 1.0], [1.3, 0.0, 2.3]]  # on the front axis, ground ahead, on the left axis, behind, at the lens
+    on_left_axis = [1.3 + 5 * math.cos(math.radians(60)), 5 * math.sin(math.radians(60)), 2.3]
+    # on the front axis, ground ahead, on the left axis, behind, at the lens
+    pts[:5] = [[20.0, 0.0, 2.3], [10.0, 0.0, 0.0], on_left_axis, [-10.0, 0.0, 1.0], [1.3, 0.0, 2.3]]
     return pts
 
 
@@ -113,7 +114,8 @@ def _check_project(fn):
             "check the focal length: fx = (width / 2) / tan(fov / 2), with the HALF field of view in radians.":
                 _uv_variant(cam, pts, fx=0.5 * cam.width / math.tan(math.radians(cam.fov_deg))),
             "your uv are half a pixel off: pixel centres are at integers, so the principal point is "
-            "((width - 1) / 2, (height - 1) / 2), not (width / 2, height / 2).": _uv_variant(cam, pts, centre_offset=0.5),
+            "((width - 1) / 2, (height - 1) / 2), not (width / 2, height / 2).":
+                _uv_variant(cam, pts, centre_offset=0.5),
         }
         _expect_projection(got, cam, pts, what, variants)
     # Invariant: moving a point twice as far from the lens along its ray keeps its pixel and doubles its depth.
@@ -149,15 +151,17 @@ def _check_resize(fn):
         want = preprocess.resize_shorter(img, shorter)
         what = f"resize_shorter(image of shape {img.shape}, {shorter})"
         got = call(fn, img, shorter, what=what)
+        size = (want.shape[1], want.shape[0])  # cv2 takes (width, height)
         diagnoses = [
             Diagnosis("the picture is squashed: keep the aspect ratio, only the SHORTER side becomes `shorter`.",
                       predicate=lambda g, s=shorter: np.shape(g)[:2] == (s, s)),
             Diagnosis("height and width are swapped: cv2.resize wants the size as (width, height).",
                       predicate=lambda g, t=want.shape: np.shape(g)[:2] == (t[1], t[0])),
-            Diagnosis("use interpolation=cv2.INTER_AREA: the default (bilinear) skips pixels when shrinking and aliases.",
-                      variant=cv2.resize(img, (want.shape[1], want.shape[0]), interpolation=cv2.INTER_LINEAR), atol=0.5),
+            Diagnosis("use interpolation=cv2.INTER_AREA: the default (bilinear) skips pixels when shrinking "
+                      "and aliases.",
+                      variant=cv2.resize(img, size, interpolation=cv2.INTER_LINEAR), atol=0.5),
             Diagnosis("use interpolation=cv2.INTER_AREA (averaging), not nearest-neighbour.",
-                      variant=cv2.resize(img, (want.shape[1], want.shape[0]), interpolation=cv2.INTER_NEAREST), atol=0.5),
+                      variant=cv2.resize(img, size, interpolation=cv2.INTER_NEAREST), atol=0.5),
         ]
         expect_array(got, want, what, atol=0, dtype=np.uint8, axes=("row", "column", "channel"), diagnoses=diagnoses)
 
@@ -174,12 +178,14 @@ def _check_resize(fn):
     reference=preprocess.centre_crop,
 )
 def _check_crop(fn):
-    for seed, shape, side in ((6, (128, 171, 3), 112), (7, (80, 107, 3), 64), (8, (300, 400, 3), 64), (9, (101, 90, 3), 33)):
+    cases = ((6, (128, 171, 3), 112), (7, (80, 107, 3), 64), (8, (300, 400, 3), 64), (9, (101, 90, 3), 33))
+    for seed, shape, side in cases:
         img = _smooth_image(seed, *shape[:2])
         want = preprocess.centre_crop(img, side)
         what = f"centre_crop(image of shape {img.shape}, {side})"
         got = call(fn, img, side, what=what)
         h, w = img.shape[:2]
+        top, left = (h - side) // 2, (w - side) // 2
         diagnoses = [
             Diagnosis("that is the top-left corner: a centre crop starts at ((h - side) // 2, (w - side) // 2).",
                       variant=img[:side, :side]),
@@ -188,9 +194,9 @@ def _check_crop(fn):
                       if max(h, w) - side < min(h, w) else None),
             Diagnosis("off by one pixel: round the start down, top = (h - side) // 2.",
                       predicate=lambda g: any(np.shape(g) == want.shape and np.array_equal(
-                          g, img[(h - side) // 2 + a:(h - side) // 2 + a + side, (w - side) // 2 + b:(w - side) // 2 + b + side])
+                          g, img[top + a:top + a + side, left + b:left + b + side])
                           for a in (0, 1) for b in (0, 1) if (a, b) != (0, 0)
-                          and (h - side) // 2 + a + side <= h and (w - side) // 2 + b + side <= w)),
+                          and top + a + side <= h and left + b + side <= w)),
         ]
         expect_array(got, want, what, atol=0, dtype=np.uint8, axes=("row", "column", "channel"), diagnoses=diagnoses)
     # Bad input must say what is wrong: numpy slicing would silently return a smaller array.

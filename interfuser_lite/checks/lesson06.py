@@ -244,7 +244,8 @@ def _groups_by_param(groups, model, what: str) -> dict[str, tuple[float, float]]
                                           "'params', 'lr' and 'weight_decay'.")
         for p in list(g["params"]):
             name = name_of.get(id(p))
-            expect(name is not None, "wrong_values", f"{what}[{g_i}] holds a tensor that is not a parameter of the model.")
+            expect(name is not None, "wrong_values",
+                   f"{what}[{g_i}] holds a tensor that is not a parameter of the model.")
             expect(name not in seen, "wrong_values",
                    f"{what}: parameter {name!r} is in two groups; AdamW needs each parameter in exactly one.")
             seen[name] = (float(g["lr"]), float(g["weight_decay"]))
@@ -296,8 +297,9 @@ def _check_parameter_groups(fn):
                 hint_ = f"the parameters of {', '.join(which)} are backbone parameters too: lr * backbone_lr_ratio."
             else:
                 hint_ = "only the backbones' parameters get lr * backbone_lr_ratio; the rest gets lr."
-            raise CheckFailure("wrong_values", f"{what}: {len(bad)} of {len(names)} parameters have the wrong "
-                                               f"learning rate, e.g. {wrong_lr[0]!r} ({got[wrong_lr[0]][0]:g}); {hint_}")
+            raise CheckFailure("wrong_values",
+                               f"{what}: {len(bad)} of {len(names)} parameters have the wrong learning rate, "
+                               f"e.g. {wrong_lr[0]!r} ({got[wrong_lr[0]][0]:g}); {hint_}")
         wrong_wd = [n for n in names if not math.isclose(got[n][1], want[n][1], rel_tol=1e-9, abs_tol=1e-12)]
         if wrong_wd:
             decays_all = all(math.isclose(got[n][1], wd) for n in names)

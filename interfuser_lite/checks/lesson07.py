@@ -61,7 +61,8 @@ def _maxima_with(prob: np.ndarray, neighbours, strict_before: bool = True, stric
     "local_maxima", task=1,
     hints=[
         "Pad the map with -inf on every side (np.full((H + 2, W + 2), -np.inf), then copy prob into the middle): "
-        "the neighbour at offset (di, dj) of every cell is then the slice padded[1 + di : 1 + di + H, 1 + dj : 1 + dj + W].",
+        "the neighbour at offset (di, dj) of every cell is then the slice "
+        "padded[1 + di : 1 + di + H, 1 + dj : 1 + dj + W].",
         "Loop over the 8 offsets (di, dj) in {-1, 0, 1}^2 except (0, 0), and AND together one comparison per offset.",
         "The tie rule: compare with `>` for the neighbours before the cell in raster order (di < 0, or di == 0 and "
         "dj < 0) and with `>=` for the ones after it, so of two equal neighbours only the first is a maximum.",
@@ -141,12 +142,14 @@ def _check_object_cells(fn):
                           variant=(prob > t1) & (prob > t2) & is_max),
                 Diagnosis("a cell exactly at a threshold passes in your answer; the comparisons are strict (`>`).",
                           variant=(prob >= t1) | ((prob >= t2) & is_max)),
-                Diagnosis("a cell exactly at threshold1 passes in your answer; criterion 1 is strict, prob > threshold1.",
+                Diagnosis("a cell exactly at threshold1 passes in your answer; criterion 1 is strict, "
+                          "prob > threshold1.",
                           variant=(prob >= t1) | ((prob > t2) & is_max)),
                 Diagnosis("a local maximum exactly at threshold2 passes in your answer; criterion 2 is strict, "
                           "prob > threshold2.", variant=(prob > t1) | ((prob >= t2) & is_max)),
-                Diagnosis("you keep every cell above threshold2: criterion 2 needs the cell to be a local maximum as "
-                          "well, and threshold1 (the higher one) is the one for any cell (are the thresholds swapped?).",
+                Diagnosis("you keep every cell above threshold2: criterion 2 needs the cell to be a local maximum "
+                          "as well, and threshold1 (the higher one) is the one for any cell "
+                          "(are the thresholds swapped?).",
                           variant=(prob > t1) | (prob > t2)),
                 Diagnosis("criterion 1 is missing: a cell above threshold1 is an object even when a neighbour is "
                           "higher.", variant=(prob > t2) & is_max),
@@ -211,9 +214,11 @@ def _check_cell_boxes(fn):
         got = call(fn, m, rows, cols, what=what)
         diagnoses = [
             Diagnosis("the offsets are added to the wrong axes: channel 1 (offset_x) is forward and goes to x, "
-                      "channel 2 (offset_y) is left and goes to y.", variant=_boxes_with(m, rows, cols, swap_offsets=True)),
+                      "channel 2 (offset_y) is left and goes to y.",
+                      variant=_boxes_with(m, rows, cols, swap_offsets=True)),
             Diagnosis("the heading has the wrong sign: channel 3 is already the heading relative to the ego "
-                      "(counter-clockwise positive); copy it as it is.", variant=_boxes_with(m, rows, cols, heading_sign=-1)),
+                      "(counter-clockwise positive); copy it as it is.",
+                      variant=_boxes_with(m, rows, cols, heading_sign=-1)),
             Diagnosis("your y points right: column j has its centre 9.5 - j m to the LEFT (y = 9.5 - j), since "
                       "column 0 is the left edge.", variant=_boxes_with(m, rows, cols, y_right=True)),
             Diagnosis("rows and columns are swapped: the row gives x (forward, 17.5 - i), the column gives y.",

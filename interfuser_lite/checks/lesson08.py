@@ -59,7 +59,8 @@ def _check_to_world(fn):
             Diagnosis("the rotation goes the wrong way: from the ego frame to the world frame rotate by PLUS the "
                       "ego's yaw (x_w = cos x - sin y, y_w = sin x + cos y), the inverse of lesson 00's.",
                       variant=np.stack([c * xy[:, 0] + s * xy[:, 1], -s * xy[:, 0] + c * xy[:, 1]], 1) + ego),
-            Diagnosis("did you forget to add the ego's position after rotating?", variant=ego_to_world(xy, np.zeros(2), yaw)),
+            Diagnosis("did you forget to add the ego's position after rotating?",
+                      variant=ego_to_world(xy, np.zeros(2), yaw)),
             Diagnosis("you added the ego's position before rotating; rotate the ego-frame vector first, then add "
                       "the position (which is already in the world frame).",
                       variant=ego_to_world(xy + ego, np.zeros(2), yaw)),
@@ -160,7 +161,8 @@ def _check_associate(fn):
                    if missed_gate else
                    " Take the pairs in order of increasing distance over ALL (track, detection) pairs, not track by "
                    "track: a track's nearest detection may be closer still to another track.")
-            raise CheckFailure("wrong_values", f"{what}: you made {len(arr)} pair(s), {len(_pair_set(arr) & _pair_set(want))} "
+            n_greedy = len(_pair_set(arr) & _pair_set(want))
+            raise CheckFailure("wrong_values", f"{what}: you made {len(arr)} pair(s), {n_greedy} "
                                                f"of them as the greedy rule makes them; it makes {len(want)}.{why}")
 
 

@@ -50,10 +50,14 @@ def _scenes() -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
         b2 = np.concatenate([b2, _boxes(rng, int(rng.integers(0, 2)), wp[1:])])
         scenes.append((wp, b1, b2, (2.0, 1.0, 3.0)[i % 3]))
     wp = _path("straight")
-    scenes.append((wp, np.array([[9.0, 0.3, 0.0, 1.6, 1.6]]), np.array([[5.0, 0.0, 0.3, 4.4, 1.9]]), 2.0))  # t2 closer
-    scenes.append((wp, np.array([[1.0, 0.5, 0.0, 1.6, 1.6]]), np.array([[1.0, 0.5, 0.0, 1.6, 1.6]]), 2.0))  # overlaps now
-    scenes.append((wp, np.array([[8.0, 6.0, 0.0, 4.4, 1.9]]), np.zeros((0, 5)), 2.0))                       # nothing on the path
-    scenes.append((wp, np.array([[3.8, 0.0, 0.0, 1.6, 1.6]]), np.array([[3.4, 0.0, 0.0, 1.6, 1.6]]), 2.0))  # s' < s_bar
+    # t2 closer
+    scenes.append((wp, np.array([[9.0, 0.3, 0.0, 1.6, 1.6]]), np.array([[5.0, 0.0, 0.3, 4.4, 1.9]]), 2.0))
+    # overlaps now
+    scenes.append((wp, np.array([[1.0, 0.5, 0.0, 1.6, 1.6]]), np.array([[1.0, 0.5, 0.0, 1.6, 1.6]]), 2.0))
+    # nothing on the path
+    scenes.append((wp, np.array([[8.0, 6.0, 0.0, 4.4, 1.9]]), np.zeros((0, 5)), 2.0))
+    # s' < s_bar
+    scenes.append((wp, np.array([[3.8, 0.0, 0.0, 1.6, 1.6]]), np.array([[3.4, 0.0, 0.0, 1.6, 1.6]]), 2.0))
     return scenes
 
 
@@ -148,16 +152,17 @@ def _linprog_v1(v0, s1, s2, p: LPParams, *, drop_first: bool = False, drop_dv1: 
     from scipy.optimize import linprog
 
     T, D = p.T, p.a_max / p.T
-    A, b = [], []
+    rows = []  # (coefficients of [v1, v2], bound): one row of A_ub and of b_ub each
     if not drop_dist1:
-        A.append([T, 0.0]); b.append(s1 - v0 * T)                                        # (v0 + v1) T <= s1
+        rows.append(([T, 0.0], s1 - v0 * T))                                  # (v0 + v1) T <= s1
     if drop_first:
-        A.append([T, T]); b.append(s2)                                                  # (v1 + v2) T <= s2
+        rows.append(([T, T], s2))                                             # (v1 + v2) T <= s2
     else:
-        A.append([2 * T, T]); b.append(s2 - v0 * T)                                     # (v0 + 2 v1 + v2) T <= s2
+        rows.append(([2 * T, T], s2 - v0 * T))                                # (v0 + 2 v1 + v2) T <= s2
     if not drop_dv1:
-        A += [[1.0, 0.0], [-1.0, 0.0]]; b += [v0 + D, D - v0]                            # |v1 - v0| <= D
-    A += [[-1.0, 1.0], [1.0, -1.0]]; b += [D, D]                                        # |v2 - v1| <= D
+        rows += [([1.0, 0.0], v0 + D), ([-1.0, 0.0], D - v0)]                 # |v1 - v0| <= D
+    rows += [([-1.0, 1.0], D), ([1.0, -1.0], D)]                              # |v2 - v1| <= D
+    A, b = zip(*rows)
     res = linprog([-1.0, 0.0], A_ub=np.array(A), b_ub=np.array(b), bounds=[(0, p.v_max), (0, p.v_max)],
                   method="highs")
     return (float(res.x[0]), True) if res.status == 0 else (0.0, False)

@@ -73,7 +73,8 @@ async def _run_one(path: Path, fast: bool, cell_timeout_s: float, sem: asyncio.S
         return Executed(path, json.loads(nbformat.writes(nb)), error, time.perf_counter() - start)
 
 
-def execute(paths: list[Path], fast: bool = True, workers: int = 2, cell_timeout_s: float = 180.0) -> dict[Path, Executed]:
+def execute(paths: list[Path], fast: bool = True, workers: int = 2,
+            cell_timeout_s: float = 180.0) -> dict[Path, Executed]:
     """Execute notebooks concurrently (workers kernels at a time); never raises for a failing cell."""
     async def run_all() -> list[Executed]:
         sem = asyncio.Semaphore(max(1, workers))

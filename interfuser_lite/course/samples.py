@@ -111,7 +111,8 @@ def expert_drive(town: str = DRIVE_TOWN, route: str = DRIVE_ROUTE, seed: int = D
 
 
 def _in_bev(actors: np.ndarray, ahead_m: float = 28.0, half_width_m: float = 14.0) -> int:
-    return int(((actors["x_ego"] >= 0) & (actors["x_ego"] <= ahead_m) & (np.abs(actors["y_ego"]) <= half_width_m)).sum())
+    inside = (actors["x_ego"] >= 0) & (actors["x_ego"] <= ahead_m) & (np.abs(actors["y_ego"]) <= half_width_m)
+    return int(inside.sum())
 
 
 def busiest_index(root: str | Path | None = None, clear_weather: bool = False) -> int:

@@ -226,8 +226,8 @@ def _clipped_pixels(camera: Camera, poly: list) -> np.ndarray:
     """Clipped polygon (list of camera-frame vertices, forward >= near) -> int32 (K, 2) pixels << SHIFT."""
     scale = 1 << SHIFT
     fx, cx, cy = camera.fx, camera.cx, camera.cy
-    return np.array([[round((cx - fx * l / f) * scale), round((cy - fx * u / f) * scale)] for f, l, u in poly],
-                    dtype=np.int32)
+    return np.array([[round((cx - fx * left / fwd) * scale), round((cy - fx * up / fwd) * scale)]
+                     for fwd, left, up in poly], dtype=np.int32)
 
 
 def _to_pixels(camera: Camera, cam: np.ndarray) -> np.ndarray:
@@ -343,7 +343,8 @@ def ground_colours(weather: Weather) -> dict[str, tuple[int, int, int]]:
     tint = np.array(weather.tint_rgb)
     wet = 1.0 - WET_ROAD_DARKEN * weather.rain
     base = {"road": np.array(ROAD_RGB) * wet, "sidewalk": np.array(SIDEWALK_RGB) * (0.5 + 0.5 * wet),
-            "crosswalk": np.array(CROSSWALK_RGB) * (0.6 + 0.4 * wet), "marking": np.array(MARKING_RGB) * (0.6 + 0.4 * wet)}
+            "crosswalk": np.array(CROSSWALK_RGB) * (0.6 + 0.4 * wet),
+            "marking": np.array(MARKING_RGB) * (0.6 + 0.4 * wet)}
     return {k: tuple(int(x) for x in np.clip(np.rint(v * tint), 0, 255)) for k, v in base.items()}
 
 

@@ -50,7 +50,8 @@ def straight_road_map(length_m: float = 300.0, start_m: float = -100.0, building
         for i, bx in enumerate(np.arange(x0 + 5.0, x1 - 20.0, 30.0)):
             h = 8.0 + 6.0 * ((i * 7) % 3)
             blocks.append(Building(_rect(bx, bx + 24.0, edge + 1.0, edge + 16.0), h, colours[i % 4]))
-            blocks.append(Building(_rect(bx + 10.0, bx + 30.0, -edge - 18.0, -edge - 1.0), h + 3.0, colours[(i + 1) % 4]))
+            blocks.append(Building(_rect(bx + 10.0, bx + 30.0, -edge - 18.0, -edge - 1.0), h + 3.0,
+                                   colours[(i + 1) % 4]))
     return StaticMap(road=road, sidewalks=sidewalks, crosswalks=crosswalks, lane_markings=markings,
                      buildings=blocks, bounds=(x0, -40.0, x1, 40.0))
 

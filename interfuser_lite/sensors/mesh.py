@@ -248,7 +248,8 @@ class _StaticCache:
             heights.append(h)
             quads += [q, bands]
             normals += [n, band_n]
-            rgb += [np.array(b.color, float)[None] * _shade(n)[:, None], np.array(GLASS_RGB, float)[None] * _shade(band_n)[:, None]]
+            rgb += [np.array(b.color, float)[None] * _shade(n)[:, None],
+                    np.array(GLASS_RGB, float)[None] * _shade(band_n)[:, None]]
             quad_b.append(np.full(len(q) + len(bands), index))
             window.append(np.r_[np.zeros(len(q), bool), np.ones(len(bands), bool)])
             starts.append(starts[-1] + k)
@@ -309,7 +310,8 @@ def _actor_parts(item: int, a, night: bool) -> tuple[list[Box], list[tuple[np.nd
         for dx in (0.5 * L - 0.5 * wheel, -0.5 * L + 0.5 * wheel):
             wx, wy = at(dx)
             parts.append(Box(item, wx, wy, a.yaw_rad, wheel, 0.12 * W, 0.0, wheel, (30, 30, 34), REFLECT_SOFT, False))
-        parts.append(Box(item, a.x, a.y, a.yaw_rad, 0.6 * L, 0.12 * W, 0.75 * wheel, 0.55 * H, rgb, REFLECT_SOFT, False))
+        parts.append(Box(item, a.x, a.y, a.yaw_rad, 0.6 * L, 0.12 * W, 0.75 * wheel, 0.55 * H, rgb,
+                         REFLECT_SOFT, False))
         rx, ry = at(-0.1 * L)
         parts.append(Box(item, rx, ry, a.yaw_rad, 0.3 * L, 0.7 * W, 0.55 * H, 0.86 * H, rgb, REFLECT_SOFT, False))
         parts.append(Box(item, rx, ry, a.yaw_rad, 0.14 * L, 0.4 * W, 0.86 * H, H, skin, REFLECT_SOFT, False))

@@ -24,7 +24,8 @@ from interfuser_lite.world.geometry import box_corners, convex_overlap
 from interfuser_lite.world.road import LANE_WIDTH_M
 from interfuser_lite.world.scene import PEDESTRIAN, RED
 
-COLLISION_PEDESTRIAN, COLLISION_VEHICLE, COLLISION_STATIC = "collision_pedestrian", "collision_vehicle", "collision_static"
+COLLISION_PEDESTRIAN, COLLISION_VEHICLE, COLLISION_STATIC = ("collision_pedestrian", "collision_vehicle",
+                                                              "collision_static")
 RED_LIGHT, STOP_SIGN, OUTSIDE_LANES = "red_light", "stop_sign", "outside_route_lanes"
 ROUTE_DEVIATION, AGENT_BLOCKED, ROUTE_TIMEOUT, ROUTE_COMPLETED = ("route_deviation", "agent_blocked",
                                                                   "route_timeout", "route_completed")

@@ -182,7 +182,8 @@ def _place_events(town, route_lanes, path_s, path_lane, junctions, rng_geo, rng_
             e.params = {"actor": "bicycle" if bike else "pedestrian",
                         "speed_mps": float(rng_seed.uniform(3.0, 4.0) if bike else rng_seed.uniform(1.4, 2.0))}
         elif e.kind == LEAD_BRAKING:
-            e.params = {"cruise_mps": float(rng_seed.uniform(4.5, 5.5)), "decel_mps2": float(rng_seed.uniform(6.0, 8.0))}
+            e.params = {"cruise_mps": float(rng_seed.uniform(4.5, 5.5)),
+                        "decel_mps2": float(rng_seed.uniform(6.0, 8.0))}
         else:
             e.params = {"speed_mps": float(rng_seed.uniform(7.0, 9.0)), "from_left": bool(rng_seed.random() < 0.5)}
     return events

@@ -161,7 +161,7 @@ class JunctionIntruder(Event):
 
     def _plan(self, world):
         """Pick the crossing approach and its straight connector; the conflict point on both paths."""
-        town, route = world.town, world.route
+        town = world.town
         jc = self.crossing
         jn = town.junctions[jc.junction_id]
         ego_arm = jn.approaches[jc.approach].arm

@@ -133,8 +133,9 @@ class World:
         for jn in self.town.junctions:
             for a, ap in enumerate(jn.approaches):
                 if jn.control == LIGHTS:
-                    self._heads.append((jn.junction_id, a, TrafficLightHead(jn.junction_id * 10 + a, float(ap.head_xy[0]),
-                                        float(ap.head_xy[1]), ap.heading_rad + np.pi, "red", stop_line=ap.stop_line)))
+                    head = TrafficLightHead(jn.junction_id * 10 + a, float(ap.head_xy[0]), float(ap.head_xy[1]),
+                                            ap.heading_rad + np.pi, "red", stop_line=ap.stop_line)
+                    self._heads.append((jn.junction_id, a, head))
                 elif jn.control == STOP:
                     self._signs.append(StopSign(jn.junction_id * 10 + a, float(ap.head_xy[0]), float(ap.head_xy[1]),
                                                 ap.heading_rad + np.pi, stop_line=ap.stop_line))

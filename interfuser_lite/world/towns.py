@@ -269,8 +269,9 @@ def _build(cfg: TownConfig) -> Town:
                 half_road = hy if arm in ("E", "W") else hx
                 mid = c + d * (core + 0.5 + CROSSWALK_M / 2)
                 a_pt, b_pt = mid - side * (half_road + 1.0), mid + side * (half_road + 1.0)
-                poly = np.array([mid - side * half_road - d * CROSSWALK_M / 2, mid - side * half_road + d * CROSSWALK_M / 2,
-                                 mid + side * half_road + d * CROSSWALK_M / 2, mid + side * half_road - d * CROSSWALK_M / 2])
+                across, along = side * half_road, d * CROSSWALK_M / 2
+                poly = np.array([mid - across - along, mid - across + along,
+                                 mid + across + along, mid + across - along])
                 crosswalks.append(Crosswalk(jn.junction_id, a_pt, b_pt, poly))
 
     # The lane graph: a connector starts at an incoming lane's end, ends at an outgoing lane's start.
