@@ -1,7 +1,9 @@
 """The exercise checks are tested like code (interfuser_lite.checks).
 
 Every check: passes the reference, reports not attempted on the stub, and fails each
-enumerated plausible wrong answer with its intended outcome and message.
+enumerated plausible wrong answer with its intended outcome and message. The cases of lessons
+00-02 are below; those of the later lessons are the CASES of tests/test_checks_lessonNN.py, run
+here by the same tests.
 """
 from __future__ import annotations
 
@@ -400,16 +402,9 @@ CASES = {
 CASES = {m: ex for m, ex in CASES.items() if m in LESSON_MODULES}
 
 
-def _all_cases():
-    for module_name, exercises in CASES.items():
-        for name, (_, wrongs) in exercises.items():
-            for i, (fn, outcome, phrase) in enumerate(wrongs):
-                yield pytest.param(module_name, name, fn, outcome, phrase, id=f"{module_name}.{name}.wrong{i}")
-
-
 def _every_case() -> dict:
-    """These cases and those of the per-lesson files (tests/test_checks_lessonNN.py, same layout,
-    tested there): every check module must be covered by one of them."""
+    """These cases and those of the per-lesson files (tests/test_checks_lessonNN.py): {module: {exercise:
+    (reference, [(wrong answer, outcome, phrase)])}}. The generic tests below run every one of them."""
     import sys
 
     sys.path.insert(0, str(REPO / "tests"))
@@ -423,6 +418,34 @@ def _every_case() -> dict:
     return cases
 
 
+# Every lesson's cases, of the check modules that exist.
+EVERY_CASE = {m: ex for m, ex in _every_case().items() if m in LESSON_MODULES}
+
+
+def _all_cases():
+    for module_name, exercises in EVERY_CASE.items():
+        for name, (_, wrongs) in exercises.items():
+            for i, (fn, outcome, phrase) in enumerate(wrongs):
+                yield pytest.param(module_name, name, fn, outcome, phrase, id=f"{module_name}.{name}.wrong{i}")
+
+
+def _lesson_stub(module_name: str):
+    def _stub(*args, **kwargs):
+        raise NotImplementedError(f"Lesson {module_name.removeprefix('lesson')}, task 1: a stub")
+    return _stub
+
+
+@pytest.fixture()
+def _one_torch_thread():
+    """The checks of the torch lessons run their cases on one thread (restored afterwards)."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 def test_every_lesson_check_module_has_cases():
     every = _every_case()
     assert set(every) == set(LESSON_MODULES), f"check modules without cases: {set(LESSON_MODULES) - set(every)}"
@@ -430,19 +453,21 @@ def test_every_lesson_check_module_has_cases():
         module = importlib.import_module(f"interfuser_lite.checks.{module_name}")
         assert set(exercises) == set(module.lesson.exercises), module_name
         for name, (_, wrongs) in exercises.items():
-            assert len(wrongs) >= 2, f"{module_name}.{name}: enumerate at least two wrong answers"
+            assert len(wrongs) >= 3, f"{module_name}.{name}: enumerate at least three wrong answers"
 
 
-@pytest.mark.parametrize("module_name,name", [(m, n) for m, ex in CASES.items() for n in ex])
+@pytest.mark.usefixtures("_one_torch_thread")
+@pytest.mark.parametrize("module_name,name", [(m, n) for m, ex in EVERY_CASE.items() for n in ex])
 def test_check_passes_the_reference_and_reports_the_stub(module_name, name):
     module = importlib.import_module(f"interfuser_lite.checks.{module_name}")
-    reference = CASES[module_name][name][0]
+    reference = EVERY_CASE[module_name][name][0]
     result = getattr(module.check, name)(reference)
     assert result.outcome == "correct", str(result)
-    stub = getattr(module.check, name)(_stub)
+    stub = getattr(module.check, name)(_lesson_stub(module_name))
     assert stub.outcome == "not_attempted", str(stub)
 
 
+@pytest.mark.usefixtures("_one_torch_thread")
 @pytest.mark.parametrize("module_name,name,fn,outcome,phrase", list(_all_cases()))
 def test_check_fails_a_plausible_wrong_answer(module_name, name, fn, outcome, phrase):
     module = importlib.import_module(f"interfuser_lite.checks.{module_name}")

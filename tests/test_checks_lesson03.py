@@ -3,22 +3,18 @@ the stub, and fails each plausible wrong answer below with its intended outcome 
 
 CASES has the layout of tests/test_checks.py's CASES: {module: {exercise: (reference, [(wrong
 answer, outcome, phrase of the message)])}}.
+
+The generic tests that run CASES are in tests/test_checks.py (they cover every lesson's CASES).
 """
 from __future__ import annotations
 
-import importlib
 import math
 
-import pytest
 import torch
 
 from interfuser_lite.model import fusion
 
 torch.set_num_threads(1)
-
-
-def _stub(*args, **kwargs):
-    raise NotImplementedError("Lesson 03, task 1: a stub")
 
 
 # ---------------------------------------------------------------- wrong answers a learner may write
@@ -131,32 +127,3 @@ CASES = {
         ]),
     },
 }
-
-
-# ---------------------------------------------------------------- the tests
-def _module(name):
-    return importlib.import_module(f"interfuser_lite.checks.{name}")
-
-
-def test_cases_cover_every_exercise():
-    for module_name, exercises in CASES.items():
-        assert set(exercises) == set(_module(module_name).lesson.exercises)
-        for name, (_, wrongs) in exercises.items():
-            assert len(wrongs) >= 3, f"{module_name}.{name}: at least three wrong answers"
-
-
-@pytest.mark.parametrize("module_name,name", [(m, n) for m, ex in CASES.items() for n in ex])
-def test_check_passes_the_reference_and_reports_the_stub(module_name, name):
-    check = _module(module_name).check
-    result = getattr(check, name)(CASES[module_name][name][0])
-    assert result.outcome == "correct", str(result)
-    assert getattr(check, name)(_stub).outcome == "not_attempted"
-
-
-@pytest.mark.parametrize("module_name,name,fn,outcome,phrase", [
-    pytest.param(m, n, fn, o, p, id=f"{m}.{n}.wrong{i}")
-    for m, ex in CASES.items() for n, (_, wrongs) in ex.items() for i, (fn, o, p) in enumerate(wrongs)])
-def test_check_fails_a_plausible_wrong_answer(module_name, name, fn, outcome, phrase):
-    result = getattr(_module(module_name).check, name)(fn)
-    assert result.outcome == outcome, str(result)
-    assert phrase in result.message, str(result)

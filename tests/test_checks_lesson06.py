@@ -2,6 +2,7 @@
 
 Each check passes the reference, reports not attempted on the stub, and fails each
 plausible wrong answer below with its intended outcome and message.
+The generic tests that run CASES are in tests/test_checks.py (they cover every lesson's CASES).
 """
 from __future__ import annotations
 
@@ -21,10 +22,6 @@ def _one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
-
-
-def _stub(*args, **kwargs):
-    raise NotImplementedError("Lesson 06, task 1: a stub")
 
 
 # ---------------------------------------------------------------- lr factor
@@ -139,27 +136,6 @@ CASES = {
         (_groups("forgot_no_decay"), "wrong_values", "in no group"),
     ]),
 }
-
-
-def test_every_exercise_has_cases():
-    assert set(CASES) == set(lesson06.lesson.exercises)
-    assert all(len(wrongs) >= 3 for _, wrongs in CASES.values())
-
-
-@pytest.mark.parametrize("name", sorted(CASES))
-def test_check_passes_the_reference_and_reports_the_stub(name):
-    result = getattr(lesson06.check, name)(CASES[name][0])
-    assert result.outcome == "correct", str(result)
-    assert getattr(lesson06.check, name)(_stub).outcome == "not_attempted"
-
-
-@pytest.mark.parametrize("name,fn,outcome,phrase", [
-    pytest.param(name, fn, outcome, phrase, id=f"{name}.wrong{i}")
-    for name, (_, wrongs) in CASES.items() for i, (fn, outcome, phrase) in enumerate(wrongs)])
-def test_check_fails_a_plausible_wrong_answer(name, fn, outcome, phrase):
-    result = getattr(lesson06.check, name)(fn)
-    assert result.outcome == outcome, str(result)
-    assert phrase in result.message, str(result)
 
 
 def test_the_train_step_check_is_fast_and_leaves_torch_settings_alone():

@@ -2,18 +2,14 @@
 
 Each check passes the reference, reports not attempted on the stub, and fails each
 plausible wrong answer below with its intended outcome and message.
+The generic tests that run CASES are in tests/test_checks.py (they cover every lesson's CASES).
 """
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from interfuser_lite import decode
 from interfuser_lite.checks import lesson07
-
-
-def _stub(*args, **kwargs):
-    raise NotImplementedError("Lesson 07, task 1: a stub")
 
 
 # ---------------------------------------------------------------- local maxima
@@ -120,27 +116,6 @@ CASES = {
         (_cell_boxes("list"), "wrong_type", "np.asarray"),
     ]),
 }
-
-
-def test_every_exercise_has_cases():
-    assert set(CASES) == set(lesson07.lesson.exercises)
-    assert all(len(wrongs) >= 3 for _, wrongs in CASES.values())
-
-
-@pytest.mark.parametrize("name", sorted(CASES))
-def test_check_passes_the_reference_and_reports_the_stub(name):
-    result = getattr(lesson07.check, name)(CASES[name][0])
-    assert result.outcome == "correct", str(result)
-    assert getattr(lesson07.check, name)(_stub).outcome == "not_attempted"
-
-
-@pytest.mark.parametrize("name,fn,outcome,phrase", [
-    pytest.param(name, fn, outcome, phrase, id=f"{name}.wrong{i}")
-    for name, (_, wrongs) in CASES.items() for i, (fn, outcome, phrase) in enumerate(wrongs)])
-def test_check_fails_a_plausible_wrong_answer(name, fn, outcome, phrase):
-    result = getattr(lesson07.check, name)(fn)
-    assert result.outcome == outcome, str(result)
-    assert phrase in result.message, str(result)
 
 
 def test_library_decoder_agrees_with_the_exercises():

@@ -2,21 +2,17 @@
 
 Each check passes the reference, reports not attempted on the stub, and fails each
 plausible wrong answer below with its intended outcome and message.
+The generic tests that run CASES are in tests/test_checks.py (they cover every lesson's CASES).
 """
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from interfuser_lite import tracker
 from interfuser_lite.checks import lesson08
 from interfuser_lite.decode import Detections
 from interfuser_lite.tracker import Track, Tracker
 from interfuser_lite.world.geometry import ego_to_world, wrap_angle
-
-
-def _stub(*args, **kwargs):
-    raise NotImplementedError("Lesson 08, task 1: a stub")
 
 
 # ---------------------------------------------------------------- ego -> world
@@ -167,29 +163,8 @@ CASES = {
 }
 
 
-def test_every_exercise_has_cases():
-    assert set(CASES) == set(lesson08.lesson.exercises)
-    assert all(len(wrongs) >= 3 for _, wrongs in CASES.values())
-
-
-@pytest.mark.parametrize("name", sorted(CASES))
-def test_check_passes_the_reference_and_reports_the_stub(name):
-    result = getattr(lesson08.check, name)(CASES[name][0])
-    assert result.outcome == "correct", str(result)
-    assert getattr(lesson08.check, name)(_stub).outcome == "not_attempted"
-
-
 def test_associate_accepts_a_list_of_pairs_in_any_order():
     assert lesson08.check.associate(_associate_as_list).outcome == "correct"
-
-
-@pytest.mark.parametrize("name,fn,outcome,phrase", [
-    pytest.param(name, fn, outcome, phrase, id=f"{name}.wrong{i}")
-    for name, (_, wrongs) in CASES.items() for i, (fn, outcome, phrase) in enumerate(wrongs)])
-def test_check_fails_a_plausible_wrong_answer(name, fn, outcome, phrase):
-    result = getattr(lesson08.check, name)(fn)
-    assert result.outcome == outcome, str(result)
-    assert phrase in result.message, str(result)
 
 
 def _pairs_of_tracker_update(predicted_xy, detected_xy, gate_m):

@@ -1,17 +1,15 @@
 """Lesson 09's checks (interfuser_lite.checks.lesson09): each passes the reference, reports the stub as not
-attempted, and fails plausible wrong answers with its intended message."""
+attempted, and fails plausible wrong answers with its intended message.
+
+The generic tests that run CASES are in tests/test_checks.py (they cover every lesson's CASES).
+"""
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from interfuser_lite import safety
 from interfuser_lite.checks import lesson09
 from interfuser_lite.safety_lp import LPParams, desired_speed
-
-
-def _stub(*args, **kwargs):
-    raise NotImplementedError("Lesson 09, task 1: a stub")
 
 
 # ---------------------------------------------------------------- safe distances
@@ -105,28 +103,6 @@ CASES = {
         (_cf("no_lower"), "wrong_values", "lower bound max(0, v0 - D)"),
     ]),
 }
-
-
-def test_every_exercise_has_cases():
-    assert set(CASES) == set(lesson09.lesson.exercises)
-    for name, (_, wrongs) in CASES.items():
-        assert len(wrongs) >= 3, name
-
-
-@pytest.mark.parametrize("name", list(CASES))
-def test_check_passes_the_reference_and_reports_the_stub(name):
-    result = getattr(lesson09.check, name)(CASES[name][0])
-    assert result.outcome == "correct", str(result)
-    assert getattr(lesson09.check, name)(_stub).outcome == "not_attempted"
-
-
-@pytest.mark.parametrize("name,fn,outcome,phrase",
-                         [pytest.param(n, fn, o, ph, id=f"{n}.wrong{i}")
-                          for n, (_, wrongs) in CASES.items() for i, (fn, o, ph) in enumerate(wrongs)])
-def test_check_fails_a_plausible_wrong_answer(name, fn, outcome, phrase):
-    result = getattr(lesson09.check, name)(fn)
-    assert result.outcome == outcome, str(result)
-    assert phrase in result.message, str(result)
 
 
 def test_scenes_cover_blocked_free_and_overlapping_paths():

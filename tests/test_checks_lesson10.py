@@ -1,19 +1,17 @@
 """Lesson 10's checks (interfuser_lite.checks.lesson10): each passes the reference, reports the stub as not
-attempted, and fails plausible wrong answers with its intended message."""
+attempted, and fails plausible wrong answers with its intended message.
+
+The generic tests that run CASES are in tests/test_checks.py (they cover every lesson's CASES).
+"""
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from interfuser_lite.checks import lesson10
 from interfuser_lite.world import metrics
 from interfuser_lite.world.infractions import PENALTY
 
 PER_KM = ("collision_static", "collision_pedestrian", "collision_vehicle", "red_light", "agent_blocked")
-
-
-def _stub(*args, **kwargs):
-    raise NotImplementedError("Lesson 10, task 1: a stub")
 
 
 def _route_scores(event_kinds, completed_m, route_length_m, outside_m, kind="ok"):
@@ -66,28 +64,6 @@ CASES = {
         (_sm("route_km"), "wrong_values", "km actually driven"),
     ]),
 }
-
-
-def test_every_exercise_has_cases():
-    assert set(CASES) == set(lesson10.lesson.exercises)
-    for name, (_, wrongs) in CASES.items():
-        assert len(wrongs) >= 3, name
-
-
-@pytest.mark.parametrize("name", list(CASES))
-def test_check_passes_the_reference_and_reports_the_stub(name):
-    result = getattr(lesson10.check, name)(CASES[name][0])
-    assert result.outcome == "correct", str(result)
-    assert getattr(lesson10.check, name)(_stub).outcome == "not_attempted"
-
-
-@pytest.mark.parametrize("name,fn,outcome,phrase",
-                         [pytest.param(n, fn, o, ph, id=f"{n}.wrong{i}")
-                          for n, (_, wrongs) in CASES.items() for i, (fn, o, ph) in enumerate(wrongs)])
-def test_check_fails_a_plausible_wrong_answer(name, fn, outcome, phrase):
-    result = getattr(lesson10.check, name)(fn)
-    assert result.outcome == outcome, str(result)
-    assert phrase in result.message, str(result)
 
 
 def test_the_cases_make_mean_ds_differ_from_mean_rc_times_mean_is():

@@ -1,19 +1,16 @@
 """Lesson 11's checks (interfuser_lite.checks.lesson11): each passes the reference, reports the stub as not
-attempted, and fails plausible wrong answers with its intended message. Neither needs committed results."""
+attempted, and fails plausible wrong answers with its intended message. Neither needs committed results.
+
+The generic tests that run CASES are in tests/test_checks.py (they cover every lesson's CASES).
+"""
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from interfuser_lite import viz
-from interfuser_lite.checks import lesson11
 from interfuser_lite.world import metrics
 
 SCORES = ("DS", "RC", "IS")
-
-
-def _stub(*args, **kwargs):
-    raise NotImplementedError("Lesson 11, task 1: a stub")
 
 
 def _table_row(results, kind="ok"):
@@ -69,25 +66,3 @@ CASES = {
         (_va("shifted"), "wrong_values", "shifted by one token"),
     ]),
 }
-
-
-def test_every_exercise_has_cases():
-    assert set(CASES) == set(lesson11.lesson.exercises)
-    for name, (_, wrongs) in CASES.items():
-        assert len(wrongs) >= 3, name
-
-
-@pytest.mark.parametrize("name", list(CASES))
-def test_check_passes_the_reference_and_reports_the_stub(name):
-    result = getattr(lesson11.check, name)(CASES[name][0])
-    assert result.outcome == "correct", str(result)
-    assert getattr(lesson11.check, name)(_stub).outcome == "not_attempted"
-
-
-@pytest.mark.parametrize("name,fn,outcome,phrase",
-                         [pytest.param(n, fn, o, ph, id=f"{n}.wrong{i}")
-                          for n, (_, wrongs) in CASES.items() for i, (fn, o, ph) in enumerate(wrongs)])
-def test_check_fails_a_plausible_wrong_answer(name, fn, outcome, phrase):
-    result = getattr(lesson11.check, name)(fn)
-    assert result.outcome == outcome, str(result)
-    assert phrase in result.message, str(result)
