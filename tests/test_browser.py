@@ -7,9 +7,13 @@ cell's output area changed (screenshots before and after).
 
 Skips, with the reason, when Chromium or Playwright is missing, unless
 INTERFUSER_REQUIRE_BROWSER=1 (set by .ci/run), in which case it fails.
+
+The fixture and the shared steps (_browser_page, _open_lesson, _click_run_all_cells, _widget_cell,
+_move_slider_and_capture, ...) are imported by the other lessons' browser tests (test_browser_lessonNN.py).
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
 import shutil
@@ -113,16 +117,25 @@ def _screenshot(locator, timeout_s: float) -> bytes | None:
         return None
 
 
-def _wait_changed(locator, before: bytes, timeout_s: float) -> bytes:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        time.sleep(1.0)
-        after = _screenshot(locator, 10.0)
-        if after is not None and after != before:
-            # Let the redraw settle: take a second screenshot a moment later.
-            time.sleep(1.0)
-            return _screenshot(locator, 10.0) or after
-    return before
+def _keep_screenshot(locator, path: Path) -> bytes:
+    """A screenshot of the element, also written to `path`."""
+    shot = locator.screenshot()
+    path.write_bytes(shot)
+    return shot
+
+
+def _wait_for_new_figure(locator, before: bytes, timeout_s: float, poll_s: float = 1.0) -> tuple[bytes, float | None]:
+    """Poll screenshots every poll_s until the figure differs from `before`: (settled screenshot, seconds until
+    the first different one), or (before, None) when it did not change within timeout_s."""
+    start = time.monotonic()
+    while time.monotonic() - start < timeout_s:
+        time.sleep(poll_s)
+        now = _screenshot(locator, 10.0)
+        if now is not None and now != before:
+            latency = time.monotonic() - start
+            time.sleep(1.0)  # let the redraw settle, then keep the final picture
+            return _screenshot(locator, 10.0) or now, latency
+    return before, None
 
 
 class _Budget:
@@ -138,49 +151,79 @@ class _Budget:
         return min(limit_s, left) * 1000.0
 
 
-def test_lesson01_slider_redraws_the_bev_in_jupyterlab(jupyter_lab, tmp_path):
+@contextlib.contextmanager
+def _browser_page(default_timeout_ms: float):
+    """A page of headless Chromium (Playwright), closed on the way out; its waits default to default_timeout_ms."""
     from playwright.sync_api import sync_playwright
 
-    base, token = jupyter_lab
-    budget = _Budget(TOTAL_S - SERVER_START_S)
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
         try:
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
-            page.set_default_timeout(budget.ms(RUN_ALL_S))
-            page.goto(f"{base}/lab/tree/{LESSON}?token={token}")
-            page.wait_for_selector(".jp-NotebookPanel .jp-Cell", timeout=budget.ms(SERVER_START_S))
-            page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']",
-                                   timeout=budget.ms(SERVER_START_S))
-            time.sleep(2.0)  # the kernel reports idle a moment before the notebook accepts commands
-            # Run all cells from the Run menu, as a learner would.
-            page.locator(".lm-MenuBar-itemLabel", has_text="Run").first.click()
-            page.locator(".lm-Menu-itemLabel", has_text="Run All Cells").first.click()
-
-            slider = page.locator(".widget-slider .noUi-handle").first
-            try:
-                slider.wait_for(state="attached", timeout=budget.ms(RUN_ALL_S))
-            except Exception:
-                page.screenshot(path=str(tmp_path / "no_slider.png"))
-                raise
-            cell = page.locator(".jp-CodeCell", has=page.locator(".widget-slider")).first
-            cell.scroll_into_view_if_needed()
-            figure = cell.locator(".jp-OutputArea-output img").first
-            figure.wait_for(state="visible", timeout=budget.ms(RUN_ALL_S))
-            time.sleep(1.0)
-            # The figure only: the slider's own value label changes too, and must not count.
-            area = figure
-            before = area.screenshot()
-            (tmp_path / "before.png").write_bytes(before)
-
-            slider.focus()
-            for _ in range(3):
-                page.keyboard.press("ArrowRight")
-            after = _wait_changed(area, before, budget.ms(REDRAW_S) / 1000.0)
-            (tmp_path / "after.png").write_bytes(after)
-            assert after != before, f"the figure did not change after moving the slider (screenshots in {tmp_path})"
+            page.set_default_timeout(default_timeout_ms)
+            yield page
         finally:
             browser.close()
+
+
+def _open_lesson(page, jupyter_lab, lesson: str, budget: _Budget) -> None:
+    """Open the lesson in JupyterLab and wait until its kernel is idle and the notebook accepts commands."""
+    base, token = jupyter_lab
+    page.goto(f"{base}/lab/tree/{lesson}?token={token}")
+    page.wait_for_selector(".jp-NotebookPanel .jp-Cell", timeout=budget.ms(SERVER_START_S))
+    page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=budget.ms(SERVER_START_S))
+    time.sleep(2.0)  # the kernel reports idle a moment before the notebook accepts commands
+
+
+def _click_run_all_cells(page) -> None:
+    """Run > Run All Cells from the menu bar, as a learner would."""
+    page.locator(".lm-MenuBar-itemLabel", has_text="Run").first.click()
+    page.locator(".lm-Menu-itemLabel", has_text="Run All Cells").first.click()
+
+
+def _widget_cell(page, budget: _Budget, limit_s: float, failure_png: Path, slider_text: str | None = None,
+                 figure_css: str = ".jp-OutputArea-output img"):
+    """Wait for the widget cell that Run All draws: the first code cell with a slider (one labelled
+    `slider_text` when given), scrolled into view, and its figure (`figure_css`) visible. Returns
+    (cell, the slider's handle, figure); a screenshot of the page goes to failure_png when either does not come."""
+    slider_of = page.locator(".widget-slider", has_text=slider_text) if slider_text else page.locator(".widget-slider")
+    cell = page.locator(".jp-CodeCell", has=slider_of).first
+    figure = cell.locator(figure_css).first
+    try:
+        cell.wait_for(state="attached", timeout=budget.ms(limit_s))
+        cell.scroll_into_view_if_needed()
+        figure.wait_for(state="visible", timeout=budget.ms(limit_s))
+    except Exception:
+        page.screenshot(path=str(failure_png))
+        raise
+    slider = cell.locator(".widget-slider", has_text=slider_text) if slider_text else cell.locator(".widget-slider")
+    return cell, slider.locator(".noUi-handle").first, figure
+
+
+def _move_slider_and_capture(page, slider, figure, tmp_path: Path, budget: _Budget, redraw_s: float,
+                             poll_s: float = 1.0, presses: int = 3) -> tuple[bytes, bytes, float | None]:
+    """Screenshot the figure (before.png), press ArrowRight `presses` times on the focused slider, and wait
+    up to redraw_s for a different figure (after.png). Returns (before, after, seconds until the new figure,
+    None when it did not change)."""
+    time.sleep(1.0)
+    # The figure only: the slider's own value label changes too, and must not count.
+    before = _keep_screenshot(figure, tmp_path / "before.png")
+    slider.focus()
+    for _ in range(presses):
+        page.keyboard.press("ArrowRight")
+    after, latency_s = _wait_for_new_figure(figure, before, budget.ms(redraw_s) / 1000.0, poll_s=poll_s)
+    (tmp_path / "after.png").write_bytes(after)
+    return before, after, latency_s
+
+
+def test_lesson01_slider_redraws_the_bev_in_jupyterlab(jupyter_lab, tmp_path):
+    budget = _Budget(TOTAL_S - SERVER_START_S)
+    with _browser_page(budget.ms(RUN_ALL_S)) as page:
+        _open_lesson(page, jupyter_lab, LESSON, budget)
+        _click_run_all_cells(page)
+        _, slider, figure = _widget_cell(page, budget, RUN_ALL_S, tmp_path / "no_slider.png")
+        before, after, _ = _move_slider_and_capture(page, slider, figure, tmp_path, budget, REDRAW_S)
+        assert after != before, f"the figure did not change after moving the slider (screenshots in {tmp_path})"
 
 
 def test_missing_browser_skips_unless_required(monkeypatch, tmp_path):

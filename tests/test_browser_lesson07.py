@@ -16,7 +16,15 @@ import statistics
 import time
 
 import pytest
-from test_browser import CHROMIUM, CHROMIUM_ARGS, SERVER_START_S, _Budget, _screenshot, jupyter_lab  # noqa: F401
+from test_browser import (  # noqa: F401
+    SERVER_START_S,
+    _browser_page,
+    _Budget,
+    _click_run_all_cells,
+    _open_lesson,
+    _screenshot,
+    jupyter_lab,
+)
 
 LESSON = "07_decoding.ipynb"
 RUN_ALL_S = 120.0      # [s] all cells of lesson 07 (the model over 100 frames) plus the first widget render
@@ -87,8 +95,7 @@ def _run_all_cells(page, budget: _Budget, tries: int = 3) -> None:
     started = ("() => [...document.querySelectorAll('.jp-InputPrompt')]"
                ".some(p => /\\[(\\*|\\d+)\\]/.test(p.textContent))")
     for _ in range(tries):
-        page.locator(".lm-MenuBar-itemLabel", has_text="Run").first.click()
-        page.locator(".lm-Menu-itemLabel", has_text="Run All Cells").first.click()
+        _click_run_all_cells(page)
         try:
             page.wait_for_function(started, polling=250, timeout=budget.ms(20.0))
             return
@@ -98,20 +105,10 @@ def _run_all_cells(page, budget: _Budget, tries: int = 3) -> None:
 
 
 def test_lesson07_threshold2_slider_changes_figure_and_f1(jupyter_lab, tmp_path):
-    from playwright.sync_api import sync_playwright
-
-    base, token = jupyter_lab
     budget = _Budget(TOTAL_S - SERVER_START_S)
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
-        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+    with _browser_page(budget.ms(RUN_ALL_S)) as page:
         try:
-            page.set_default_timeout(budget.ms(RUN_ALL_S))
-            page.goto(f"{base}/lab/tree/{LESSON}?token={token}")
-            page.wait_for_selector(".jp-NotebookPanel .jp-Cell", timeout=budget.ms(SERVER_START_S))
-            page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']",
-                                   timeout=budget.ms(SERVER_START_S))
-            time.sleep(2.0)  # the kernel reports idle a moment before the notebook accepts commands
+            _open_lesson(page, jupyter_lab, LESSON, budget)
             _run_all_cells(page, budget)
 
             # The widget's first render (readout and figure), then the end of Run All.
@@ -147,5 +144,3 @@ def test_lesson07_threshold2_slider_changes_figure_and_f1(jupyter_lab, tmp_path)
             page.screenshot(path=str(tmp_path / "failure.png"))
             (tmp_path / "failure_cell.txt").write_text(str(page.evaluate(_DUMP_JS)))
             raise
-        finally:
-            browser.close()

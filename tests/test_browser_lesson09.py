@@ -14,7 +14,16 @@ import statistics
 import time
 
 import pytest
-from test_browser import CHROMIUM, CHROMIUM_ARGS, SERVER_START_S, _Budget, jupyter_lab  # noqa: F401
+from test_browser import (  # noqa: F401
+    SERVER_START_S,
+    _browser_page,
+    _Budget,
+    _click_run_all_cells,
+    _keep_screenshot,
+    _open_lesson,
+    _widget_cell,
+    jupyter_lab,
+)
 
 LESSON = "09_safety_controller.ipynb"
 RUN_ALL_S = 120.0      # [s] all cells of lesson 09 (fast mode) plus the first widget render
@@ -40,57 +49,33 @@ _CHANGED_JS = """([cell, src]) => {
 
 
 def test_lesson09_safety_factor_slider_changes_the_lp_and_the_speed_profile(jupyter_lab, tmp_path):
-    from playwright.sync_api import sync_playwright
-
-    base, token = jupyter_lab
     budget = _Budget(TOTAL_S - SERVER_START_S)
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
-        try:
-            page = browser.new_page(viewport={"width": 1400, "height": 1000})
-            page.set_default_timeout(budget.ms(RUN_ALL_S))
-            page.goto(f"{base}/lab/tree/{LESSON}?token={token}")
-            page.wait_for_selector(".jp-NotebookPanel .jp-Cell", timeout=budget.ms(SERVER_START_S))
-            page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']",
-                                   timeout=budget.ms(SERVER_START_S))
-            time.sleep(2.0)  # the kernel reports idle a moment before the notebook accepts commands
-            page.locator(".lm-MenuBar-itemLabel", has_text="Run").first.click()
-            page.locator(".lm-Menu-itemLabel", has_text="Run All Cells").first.click()
+    with _browser_page(budget.ms(RUN_ALL_S)) as page:
+        _open_lesson(page, jupyter_lab, LESSON, budget)
+        _click_run_all_cells(page)
+        # The widget cell: the one whose sliders include the safety factor.
+        cell, slider, figure = _widget_cell(page, budget, RUN_ALL_S, tmp_path / "no_widget.png",
+                                            slider_text="safety factor",
+                                            figure_css=".widget-output img, .jp-OutputArea-output img")
+        handle = cell.element_handle()
+        page.wait_for_function(f"(cell) => {{ const s = ({_STATE_JS})(cell); return s.text && s.src; }}",
+                               arg=handle, timeout=budget.ms(RUN_ALL_S))
+        first = handle.evaluate(_STATE_JS)
+        _keep_screenshot(figure, tmp_path / "before.png")
 
-            # The widget cell: the one whose sliders include the safety factor.
-            cell = page.locator(".jp-CodeCell", has=page.locator(".widget-slider", has_text="safety factor")).first
-            try:
-                cell.wait_for(state="attached", timeout=budget.ms(RUN_ALL_S))
-                cell.locator(".widget-output img, .jp-OutputArea-output img").first.wait_for(
-                    state="visible", timeout=budget.ms(RUN_ALL_S))
-            except Exception:
-                page.screenshot(path=str(tmp_path / "no_widget.png"))
-                raise
-            cell.scroll_into_view_if_needed()
-            handle = cell.element_handle()
-            page.wait_for_function(f"(cell) => {{ const s = ({_STATE_JS})(cell); return s.text && s.src; }}",
-                                   arg=handle, timeout=budget.ms(RUN_ALL_S))
-            first = handle.evaluate(_STATE_JS)
-            figure = cell.locator(".widget-output img, .jp-OutputArea-output img").first
-            (tmp_path / "before.png").write_bytes(figure.screenshot())
-
-            slider = cell.locator(".widget-slider", has_text="safety factor").locator(".noUi-handle").first
-            state, latencies = first, []
-            for _ in range(MOVES):
-                slider.focus()
-                start = time.perf_counter()
-                page.keyboard.press("ArrowRight")
-                page.wait_for_function(_CHANGED_JS, arg=[handle, state["src"]], polling=25,
-                                       timeout=budget.ms(REDRAW_S))
-                latencies.append(time.perf_counter() - start)
-                time.sleep(0.2)   # the readout and the image of one redraw land together; let both settle
-                state = handle.evaluate(_STATE_JS)
-            (tmp_path / "after.png").write_bytes(figure.screenshot())
-            print(f"\nlesson 09 safety-factor slider: redraw latency per move "
-                  f"{', '.join(f'{s:.2f}' for s in latencies)} s (median {statistics.median(latencies):.2f} s); "
-                  f"readout before: {first['text'].strip()!r}, after: {state['text'].strip()!r}")
-            assert state["src"] != first["src"], f"the figure did not change (screenshots in {tmp_path})"
-            assert state["text"] != first["text"], (
-                f"the LP readout did not change after {MOVES} moves of the safety factor: {state['text']!r}")
-        finally:
-            browser.close()
+        state, latencies = first, []
+        for _ in range(MOVES):
+            slider.focus()
+            start = time.perf_counter()
+            page.keyboard.press("ArrowRight")
+            page.wait_for_function(_CHANGED_JS, arg=[handle, state["src"]], polling=25, timeout=budget.ms(REDRAW_S))
+            latencies.append(time.perf_counter() - start)
+            time.sleep(0.2)   # the readout and the image of one redraw land together; let both settle
+            state = handle.evaluate(_STATE_JS)
+        _keep_screenshot(figure, tmp_path / "after.png")
+        print(f"\nlesson 09 safety-factor slider: redraw latency per move "
+              f"{', '.join(f'{s:.2f}' for s in latencies)} s (median {statistics.median(latencies):.2f} s); "
+              f"readout before: {first['text'].strip()!r}, after: {state['text'].strip()!r}")
+        assert state["src"] != first["src"], f"the figure did not change (screenshots in {tmp_path})"
+        assert state["text"] != first["text"], (
+            f"the LP readout did not change after {MOVES} moves of the safety factor: {state['text']!r}")
