@@ -30,12 +30,17 @@ MIXES = (("model", "interfuser"), ("model waypoints + true objects", "interfuser
 
 def diagnose(checkpoint: str | None, routes: str = "short", seeds: list[int] | None = None, weather: str = "dusk",
              controller: str = "lp", workers: int = 1, max_routes: int | None = None,
-             max_steps: int | None = None, progress: bool = True) -> dict:
-    """{"mixes": [{"mix", "agent", "aggregate", "end_reasons", "results"}...], ...} (see module docstring)."""
+             max_steps: int | None = None, progress: bool = True, agents: list[str] | None = None) -> dict:
+    """{"mixes": [{"mix", "agent", "aggregate", "end_reasons", "results"}...], ...} (see module docstring).
+
+    agents: run only these of MIXES' agents (e.g. the two mixes, when the model and the oracle
+    rows were measured by `evaluate` already); None: all four."""
     seeds = [0] if seeds is None else seeds
     out = {"checkpoint": checkpoint or "datasets/pretrained/interfuser_lite.pt", "routes": routes, "seeds": seeds,
            "weather": weather, "controller": controller, "mixes": []}
     for label, agent in MIXES:
+        if agents is not None and agent not in agents:
+            continue
         options = {"controller": controller} if agent == "oracle" else {"checkpoint": checkpoint,
                                                                          "controller": controller, "threads": 1}
         rep = evaluate(agent, "town05", routes, seeds, None, weather=weather, agent_options=options,
@@ -66,10 +71,16 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="route processes (default 2)")
     ap.add_argument("--max-routes", type=int, default=None, help="only the first N routes (default all)")
     ap.add_argument("--out", default=None, help="folder for diagnosis.json and diagnosis.md (default: none)")
+    ap.add_argument("--agents", default=",".join(agent for _, agent in MIXES),
+                    help="comma list, a subset of: " + ", ".join(agent for _, agent in MIXES) + " (default: all)")
     args = ap.parse_args()
+    agents = [a for a in args.agents.split(",") if a]
+    unknown = set(agents) - {agent for _, agent in MIXES}
+    if unknown:
+        ap.error(f"unknown --agents {sorted(unknown)}; choose from {[agent for _, agent in MIXES]}")
     t0 = time.perf_counter()
     result = diagnose(args.checkpoint, args.routes, parse_seeds(args.seeds), args.weather, args.controller,
-                      args.workers, args.max_routes)
+                      args.workers, args.max_routes, agents=agents)
     summary = {"benchmark": "diagnose_driver", "checkpoint": result["checkpoint"], "weather": args.weather,
                "seeds": result["seeds"], "wall_s": round(time.perf_counter() - t0, 1), "mixes": {
                    m["mix"]: {**{k: round(m["aggregate"]["mean"][k], 2) for k in ("DS", "RC", "IS")},
