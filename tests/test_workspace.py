@@ -52,6 +52,8 @@ def test_learners_answers_survive_updates_and_unchanged_copies_follow(course):
     mine, untouched = work / names[0], work / names[1]
     _filled_in(mine)
     answers = mine.read_bytes()
+    quiet = workspace.sync_workspace(les, work)   # nothing changed in the course: nothing offered
+    assert quiet.kept == [names[0]] and quiet.offered == [] and not list(work.glob("*" + workspace.UPDATED_SUFFIX))
     # The course is updated (a pull): both lessons change, and a new lesson arrives.
     for src in sol.glob("*.ipynb"):
         nb = json.loads(src.read_text())

@@ -97,6 +97,8 @@ def sync_workspace(lessons_dir: Path = LESSONS_DIR, work_dir: Path = WORK_DIR) -
             report.updated.append(name)
             continue
         report.kept.append(name)                   # the learner's work: never written
+        if copies.get(name) == lesson_hash:        # the lesson has not changed since their copy
+            continue
         beside = work_dir / (lesson.stem + UPDATED_SUFFIX)
         if not beside.exists() or _sha256(beside) != lesson_hash:
             _copy_atomic(lesson, beside)
