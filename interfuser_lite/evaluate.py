@@ -350,6 +350,15 @@ def _choices_help() -> dict[str, str]:
                      "short-19)"}
 
 
+def _add_world_options(p: argparse.ArgumentParser, c: dict[str, str], out: str) -> None:
+    """The options drive and evaluate share: agent, town, weather, output folder, events."""
+    p.add_argument("--agent", default="expert", metavar="AGENT", help=f"one of: {c['agent']}")
+    p.add_argument("--town", default="town05", metavar="TOWN", help=f"one of: {c['town']}")
+    p.add_argument("--weather", default="clear_noon", metavar="WEATHER", help=f"one of: {c['weather']}")
+    p.add_argument("--out", default=out, help="output folder")
+    p.add_argument("--no-events", action="store_true", help="disable the adversarial events")
+
+
 def add_commands(subparsers) -> None:
     fmt = argparse.ArgumentDefaultsHelpFormatter
     c = _choices_help()
@@ -358,13 +367,9 @@ def add_commands(subparsers) -> None:
                               "OUT/metrics.json (leaderboard metrics and events), OUT/drive.gif and "
                               "OUT/last_frame.png. Example: python -m interfuser_lite drive --town town05 "
                               "--route short-00 --agent interfuser --mind-map --out runs/mind")
-    p.add_argument("--town", default="town05", metavar="TOWN", help=f"one of: {c['town']}")
+    _add_world_options(p, c, out="runs/drive")
     p.add_argument("--route", default="short-00", metavar="ROUTE", help=c["route"])
-    p.add_argument("--agent", default="expert", metavar="AGENT", help=f"one of: {c['agent']}")
     p.add_argument("--seed", type=int, default=0, help="traffic and event details")
-    p.add_argument("--weather", default="clear_noon", metavar="WEATHER", help=f"one of: {c['weather']}")
-    p.add_argument("--out", default="runs/drive", help="output folder")
-    p.add_argument("--no-events", action="store_true", help="disable the adversarial events")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF and PNG")
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many 1/20 s steps (None: "
                                                                "the whole route)")
@@ -376,13 +381,9 @@ def add_commands(subparsers) -> None:
                               "write OUT/results.json (per route and seed) and OUT/results.md (mean +- std over "
                               "seeds, the paper's layout). Example: python -m interfuser_lite evaluate --agent "
                               "oracle --controller lp --town town05 --routes short --seeds 0,1,2 --workers 2")
-    q.add_argument("--agent", default="expert", metavar="AGENT", help=f"one of: {c['agent']}")
-    q.add_argument("--town", default="town05", metavar="TOWN", help=f"one of: {c['town']}")
+    _add_world_options(q, c, out="runs/evaluate")
     q.add_argument("--routes", default="short", help="short, long, all, or a comma list of route names")
     q.add_argument("--seeds", default="0,1,2", help="comma list of seeds")
-    q.add_argument("--weather", default="clear_noon", metavar="WEATHER", help=f"one of: {c['weather']}")
-    q.add_argument("--out", default="runs/evaluate", help="output folder")
-    q.add_argument("--no-events", action="store_true", help="disable the adversarial events")
     q.add_argument("--max-routes", type=int, default=None, help="only the first N routes (None: all)")
     q.add_argument("--max-steps", type=int, default=None, help="stop each route after this many steps (None: "
                                                                "the whole route)")
