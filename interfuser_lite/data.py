@@ -1045,11 +1045,12 @@ def contact_sheet(frame: dict[str, np.ndarray], path: str | Path | None = None, 
     ax.add_patch(plt.Rectangle((-half, near), 2 * half, labels.GRID_SIZE * labels.CELL_M, fill=False,
                                ec="cyan", lw=0.8, ls="--"))
     from interfuser_lite.world.geometry import box_corners
+    from interfuser_lite.world.vehicle import EGO_LENGTH_M, EGO_WIDTH_M
 
     for o in density_objects(dm):
         c = box_corners(o["x"], o["y"], o["heading"], 2 * o["half_length"], 2 * o["half_width"])
         ax.add_patch(Polygon(np.stack([-c[:, 1], c[:, 0]], 1), closed=True, fill=False, ec="white", lw=1.2))
-    ego = box_corners(0.0, 0.0, 0.0, 4.5, 2.0)
+    ego = box_corners(0.0, 0.0, 0.0, EGO_LENGTH_M, EGO_WIDTH_M)   # the ego's own footprint (1.9 m wide)
     ax.add_patch(Polygon(np.stack([-ego[:, 1], ego[:, 0]], 1), closed=True, fc="gold", ec="k", lw=0.5))
     wp = frame["waypoints"]
     ax.plot(-wp[:, 1], wp[:, 0], "o-", color="dodgerblue", ms=3, lw=1)
