@@ -132,8 +132,8 @@ class InterFuserAgent:
         x = to_model_input(views)
         batch = {k: torch.from_numpy(v)[None].to(self.device) for k, v in x.items()}
         batch["lidar"] = torch.from_numpy(lidar_bev(obs.sensors["lidar"], self.preset))[None].to(self.device)
-        goals = np.asarray(obs.goal_points_world, dtype=np.float64).reshape(-1, 2)
-        goal = world_to_ego(goals[0], obs.gps_xy, obs.compass_rad) if len(goals) else np.zeros(2)
+        goal = labels.select_goal(obs.goal_points_world, obs.gps_xy, self.model.cfg.goal_lookahead_m)
+        goal = world_to_ego(goal, obs.gps_xy, obs.compass_rad) if goal is not None else np.zeros(2)
         batch["goal"] = torch.tensor(goal, dtype=torch.float32)[None].to(self.device)
         return batch, views
 

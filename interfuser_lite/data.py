@@ -316,6 +316,7 @@ class GenerateConfig:
     max_chunk_frames: int = MAX_CHUNK_FRAMES
     split_height_m: float = 0.2         # LiDAR BEV split height [m] (bev.SPLIT_HEIGHT_M)
     recovery_noise_hz: float = 0.0      # steering perturbations per second (world.expert.NoisyExpert); 0 = clean expert
+    goal_lookahead_m: float = 0.0       # the goal label skips goals nearer than this (labels.select_goal); 0 = paper
     compress_level: int = COMPRESS_LEVEL
     code: str = ""                      # fingerprint of the generating code (set by generate)
     format: str = FORMAT
@@ -406,7 +407,7 @@ def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
             frames[k].append(v)
         counts = bev_counts(raw["lidar"], grid, cfg.split_height_m)
         frames["lidar_counts"].append(np.minimum(counts, COUNT_SATURATION).astype(np.uint8))
-        lab = labels.make_labels(scene)
+        lab = labels.make_labels(scene, cfg.goal_lookahead_m)
         for k in ("waypoints", "goal", "speed", "density_map", "traffic"):
             frames[k].append(lab[k])
         frames["ego_pose"].append(np.array([scene.ego.x, scene.ego.y, scene.ego.yaw_rad]))
@@ -928,7 +929,7 @@ def sample_config() -> GenerateConfig:
 def _cmd_generate(args: argparse.Namespace) -> int:
     cfg = GenerateConfig(towns=parse_towns(args.towns), weathers=parse_weathers(args.weathers),
                          frames=args.frames, seed=args.seed, raw=args.raw,
-                         recovery_noise_hz=args.recovery_noise_hz)
+                         recovery_noise_hz=args.recovery_noise_hz, goal_lookahead_m=args.goal_lookahead_m)
     if fast_mode():
         cfg.frames = min(cfg.frames, 40)
     stats: dict = {}
@@ -979,6 +980,9 @@ def add_commands(subparsers) -> None:
     g.add_argument("--recovery-noise-hz", type=float, default=0.0,
                    help="recovery data: steering perturbations of the expert per second (0: the clean "
                         "expert, as in the paper; the shipped checkpoint's training set uses 0.5)")
+    g.add_argument("--goal-lookahead-m", type=float, default=0.0,
+                   help="the goal label is the first goal point at least this far away (0: the next goal, "
+                        "as in the paper); must match the model's goal_lookahead_m")
     g.set_defaults(func=_cmd_generate)
     s = subparsers.add_parser("sample", help="make the small committed sample (100 frames, raw sensors)",
                               formatter_class=fmt)

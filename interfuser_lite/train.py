@@ -382,6 +382,18 @@ def open_dataset(root: str, augment: bool, seed: int = 0):
     return MinitownDataset(root, augment=augment, seed=seed)
 
 
+def check_goal_rule(name: str, dataset, mcfg: ModelConfig) -> None:
+    """Refuse a data set whose goal labels follow another rule than the model's goal input."""
+    config = getattr(dataset, "manifest", {}).get("config") if dataset is not None else None
+    if config is None:
+        return   # not a MinitownDataset (a test's in-memory set): nothing recorded to compare
+    have = float(config.get("goal_lookahead_m", 0.0))
+    if have != mcfg.goal_lookahead_m:
+        raise ValueError(f"{name}: the data set's goal labels skip goals nearer than {have:g} m, the model's goal "
+                         f"input {mcfg.goal_lookahead_m:g} m; generate it with --goal-lookahead-m "
+                         f"{mcfg.goal_lookahead_m:g} or train with --goal-lookahead-m {have:g}")
+
+
 TURN_LATERAL_M = 4.0  # [m] a frame "turns" when its last waypoint (20 m ahead) lies this far to a side
 
 
@@ -472,13 +484,15 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
             train_set = open_dataset(cfg.data, augment=cfg.augment, seed=cfg.seed)
         if val_set is None and cfg.val is not None:
             val_set = open_dataset(cfg.val, augment=False)
+        mcfg = model_config_for(cfg)
+        for name, ds in (("--data", train_set), ("--val", val_set)):
+            check_goal_rule(name, ds, mcfg)
         if len(train_set) < cfg.batch_size * world:
             raise ValueError(f"training set has {len(train_set)} frames, fewer than one batch "
                              f"({cfg.batch_size} x {world} processes); lower --batch-size")
         if main_process:   # only once the inputs are known good: a failed start leaves no empty run folder
             out.mkdir(parents=True, exist_ok=True)
 
-        mcfg = model_config_for(cfg)
         model = InterFuserLite(mcfg).to(device)
         optimizer = torch.optim.AdamW(parameter_groups(model, cfg.lr, cfg.backbone_lr_ratio, cfg.weight_decay))
         history = {"train": [], "val": []}
@@ -498,7 +512,8 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
             torch.set_rng_state(ckpt["torch_rng"])
         elif cfg.init_from:
             init = load_pretrained(cfg.init_from, map_location=str(device))
-            if init.cfg != mcfg:
+            # the goal rule changes what the goal input means, not a weight: fine-tuning may change it
+            if init.cfg.replace(goal_lookahead_m=mcfg.goal_lookahead_m) != mcfg:
                 raise ValueError(f"--init-from: {cfg.init_from} has another model config than --preset "
                                  f"{cfg.preset} with these ablation flags; use a matching checkpoint")
             model.load_state_dict(init.state_dict())
@@ -775,6 +790,9 @@ def add_commands(subparsers) -> None:
                    help="weight each traffic output's positives by the training set's negative/positive ratio")
     r.add_argument("--turn-weight", type=float, default=1.0,
                    help="draw frames whose plan turns or that lie in a junction this many times as often (default 1)")
+    r.add_argument("--goal-lookahead-m", type=float, default=0.0,
+                   help="the goal input is the first goal point at least this far away (0: the next goal, as in "
+                        "the paper); the data must be generated with the same value")
     r.add_argument("--init-from", default=None,
                    help="start from this checkpoint's weights (a fresh optimizer and schedule); default: random init")
     g = p.add_argument_group("ablations (paper tables 3 and 4)")
@@ -798,6 +816,8 @@ def _run_cli(args: argparse.Namespace) -> int:
         overrides["concat_views"] = True
     if args.view_mask:
         overrides["view_mask"] = True
+    if args.goal_lookahead_m:
+        overrides["goal_lookahead_m"] = args.goal_lookahead_m
     max_steps = args.max_steps
     if fast_mode() and max_steps is None:
         max_steps = 5  # CI: a smoke run

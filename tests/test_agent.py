@@ -157,3 +157,21 @@ def test_mixed_perception_takes_each_output_from_its_source():
         assert np.allclose(wp, outs[wp_src][0])
         assert np.allclose(dens, outs[obj_src][1]) and np.allclose(traffic, outs[obj_src][2])
     assert not np.allclose(outs["model"][0], outs["oracle"][0])   # the mixes are not trivially equal
+
+
+def test_model_input_goal_follows_the_models_goal_rule():
+    """The agent feeds the goal its model was trained on: the first goal at least goal_lookahead_m away."""
+    torch = pytest.importorskip("torch")
+    from interfuser_lite.model import PRESETS, InterFuserLite
+
+    rng = np.random.default_rng(0)
+    obs = sensor_obs(0, rng)
+    obs = Observation(obs.t_s, obs.speed_mps, 0.0, np.zeros(2), np.array([[8.0, 0.0], [8.0, 15.0]]), None,
+                      obs.sensors)
+    goals = {}
+    for lookahead in (0.0, 20.0):
+        model = InterFuserLite(PRESETS["lite"].replace(goal_lookahead_m=lookahead))
+        batch, _ = InterFuserAgent(model, perception="model").model_inputs(obs)
+        goals[lookahead] = batch["goal"][0].tolist()
+    assert goals[0.0] == pytest.approx([8.0, 0.0]) and goals[20.0] == pytest.approx([8.0, 15.0])
+    assert torch.is_tensor(batch["goal"])

@@ -204,6 +204,19 @@ def test_goal_and_speed_and_make_labels():
     np.testing.assert_array_equal(orc["traffic"], lab["traffic"])
 
 
+def test_select_goal_skips_goals_nearer_than_the_lookahead():
+    goals = np.array([[8.0, 0.0], [8.0, 15.0], [40.0, 15.0]])    # junction entry, its exit, further on
+    ego = np.array([0.0, 0.0])
+    np.testing.assert_array_equal(labels.select_goal(goals, ego), goals[0])          # 0 m: the paper's next goal
+    np.testing.assert_array_equal(labels.select_goal(goals, ego, 8.0), goals[0])     # exactly 8 m counts
+    np.testing.assert_array_equal(labels.select_goal(goals, ego, 10.0), goals[1])    # the exit shows the turn
+    np.testing.assert_array_equal(labels.select_goal(goals, ego, 100.0), goals[2])   # none that far: the last
+    assert labels.select_goal(np.zeros((0, 2)), ego, 20.0) is None
+    sc = make_scene(goals=goals.tolist(), ego_yaw=0.0)
+    np.testing.assert_allclose(labels.make_labels(sc, goal_lookahead_m=10.0)["goal"], [8.0, 15.0], atol=1e-5)
+    np.testing.assert_allclose(labels.goal_ego(sc), [8.0, 0.0], atol=1e-5)
+
+
 @pytest.mark.parametrize("traffic, expect", [
     (EgoTraffic(RED, 12.0, False, math.inf, False), [1, 0, 0]),
     (EgoTraffic(YELLOW, 14.0, False, math.inf, False), [1, 0, 0]),

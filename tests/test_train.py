@@ -306,6 +306,11 @@ def test_init_from_starts_from_a_checkpoints_weights(tmp_path):
         T.train_step = real_step
     start = T.load_pretrained(ckpt).state_dict()
     assert all(torch.equal(seen["weights"][k], v) for k, v in start.items())
+    # a new goal rule changes what the goal input means, not a weight: fine-tuning may change it
+    regoaled = dict(TINY_OVERRIDES, goal_lookahead_m=20.0)
+    T.train(tiny_config(tmp_path / "d", max_steps=1, init_from=str(ckpt), model_overrides=regoaled),
+            SyntheticDataset(8))
+    assert T.load_pretrained(tmp_path / "d" / "run" / "model.pt").cfg.goal_lookahead_m == 20.0
     other = dict(TINY_OVERRIDES, d_model=TINY_OVERRIDES.get("d_model", 32) * 2)
     with pytest.raises(ValueError, match="init-from"):
         T.train(tiny_config(tmp_path / "c", max_steps=1, init_from=str(ckpt), model_overrides=other),
@@ -468,6 +473,18 @@ def test_cli_trains_on_the_real_sample_data_set(tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics[-1]["step"] == 2 and metrics[-1]["frames"] > 0 and metrics[-1]["objects"] > 0
     T.load_pretrained(out / "model.pt")
+
+
+@pytest.mark.skipif(not (SAMPLE / "manifest.json").exists(), reason="the committed sample data set is not there")
+def test_data_with_another_goal_rule_is_refused_with_the_fix(tmp_path):
+    from interfuser_lite.data import MinitownDataset
+
+    sample = MinitownDataset(SAMPLE)
+    have = sample.manifest["config"].get("goal_lookahead_m", 0.0)
+    cfg = tiny_config(tmp_path, max_steps=1, model_overrides=dict(TINY_OVERRIDES, goal_lookahead_m=have + 20.0))
+    with pytest.raises(ValueError, match="--goal-lookahead-m") as err:
+        T.train(cfg, sample)
+    assert "--data" in str(err.value) and not (tmp_path / "run").exists()
 
 
 def test_time_budget_ends_the_run_on_time(tmp_path):

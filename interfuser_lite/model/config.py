@@ -57,6 +57,7 @@ class ModelConfig:
     gru_hidden: int = 64  # GRU hidden size, h0 = linear embedding of the goal (paper: 64)
     waypoint_spacing_m: float = 2.0  # label spacing along the path; the GRU head starts straight ahead at it
     goal_scale_m: float = 50.0  # goal / this before its embedding (goal points at most 50 m apart): h0 is O(1)
+    goal_lookahead_m: float = 0.0  # the goal input skips goals nearer than this (labels.select_goal); 0 = paper
     n_traffic: int = 3  # [light not green, stop sign ahead, in junction]
     # --- ablation switches (paper tables 3 and 4)
     sensors: tuple[str, ...] = ALL_SENSORS  # which inputs feed the encoder (SENSOR_SUBSETS)
