@@ -22,6 +22,7 @@ import os
 import time
 from pathlib import Path
 
+from interfuser_lite import atomic
 from interfuser_lite.evaluate import evaluate, parse_seeds, results_table
 
 MIXES = (("model", "interfuser"), ("model waypoints + true objects", "interfuser-waypoints"),
@@ -90,9 +91,7 @@ def main() -> None:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         for name, text in (("diagnosis.json", json.dumps(result, indent=2)), ("diagnosis.md", markdown(result))):
-            tmp = out / (name + ".tmp")
-            tmp.write_text(text)
-            os.replace(tmp, out / name)
+            atomic.write_text(out / name, text)
     print(json.dumps(summary))
 
 

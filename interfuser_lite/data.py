@@ -46,7 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
-from interfuser_lite import fast_mode, labels
+from interfuser_lite import atomic, fast_mode, labels
+from interfuser_lite.atomic import atomic_path
 from interfuser_lite.world.geometry import world_to_ego, wrap_angle
 from interfuser_lite.world.scene import ACTOR_KINDS, Scene
 from interfuser_lite.world.weather import WEATHER_SPLITS, WEATHERS
@@ -120,9 +121,8 @@ def write_shard(path: str | Path, arrays: dict[str, np.ndarray], compress_level:
     differ in bytes; here every member gets ZIP_DATE and members go in sorted order.
     """
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
     method = zipfile.ZIP_DEFLATED if compress_level > 0 else zipfile.ZIP_STORED
-    with zipfile.ZipFile(tmp, "w", compression=method, allowZip64=True) as zf:
+    with atomic_path(path) as tmp, zipfile.ZipFile(tmp, "w", compression=method, allowZip64=True) as zf:
         for name in sorted(arrays):
             info = zipfile.ZipInfo(name + ".npy", date_time=ZIP_DATE)
             info.compress_type = method
@@ -132,7 +132,6 @@ def write_shard(path: str | Path, arrays: dict[str, np.ndarray], compress_level:
             info.external_attr = 0o644 << 16
             with zf.open(info, "w", force_zip64=True) as member:
                 np.lib.format.write_array(member, np.asarray(arrays[name]), allow_pickle=False)
-    os.replace(tmp, path)
     return sha256_file(path)
 
 
@@ -225,11 +224,9 @@ def actor_records(scene: Scene, frame: int) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- manifest
-def write_json_atomic(path: str | Path, obj: dict) -> None:
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+def write_manifest(path: str | Path, manifest: dict) -> None:
+    """`manifest.json` atomically, in the stable layout (sorted keys, one-space indent)."""
+    atomic.write_text(path, json.dumps(manifest, indent=1, sort_keys=True) + "\n")
 
 
 def _fix_hint(root: Path, config: dict | None = None) -> str:
@@ -641,7 +638,7 @@ def _generate_locked(cfg: GenerateConfig, out: Path, workers: int, resume: bool,
             total += entry["frames"]
             manifest["shards"] = entries
             manifest["total_frames"] = total
-            write_json_atomic(out / MANIFEST, manifest)
+            write_manifest(out / MANIFEST, manifest)
             bar.update(entry["frames"])
             empty_runs = 0 if entry["frames"] else empty_runs + 1
             if empty_runs > 50:
@@ -654,7 +651,7 @@ def _generate_locked(cfg: GenerateConfig, out: Path, workers: int, resume: bool,
         for stray in list(out.glob("*.part")) + list(out.glob("*.part.tmp")):
             stray.unlink()
     manifest["complete"] = True
-    write_json_atomic(out / MANIFEST, manifest)
+    write_manifest(out / MANIFEST, manifest)
     return manifest
 
 
@@ -1085,8 +1082,7 @@ def contact_sheet(frame: dict[str, np.ndarray], path: str | Path | None = None, 
     if path is not None:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.stem + ".tmp.png")
-        fig.savefig(tmp, metadata={"Software": None})
-        os.replace(tmp, path)
+        with atomic_path(path, keep_suffix=True) as tmp:   # savefig picks the format from the suffix
+            fig.savefig(tmp, metadata={"Software": None})
         plt.close(fig)
     return fig

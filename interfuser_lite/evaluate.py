@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 from typing import Callable
 
 from tqdm.auto import tqdm
 
-from interfuser_lite import fast_mode
+from interfuser_lite import atomic, fast_mode
 from interfuser_lite.world.agent_api import BOTH, SENSORS, Agent
 from interfuser_lite.world.expert import ExpertAgent, NaiveAgent
 from interfuser_lite.world.metrics import aggregate
@@ -136,12 +135,6 @@ class _OnDemandRig:
         return self.last
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def resolve_routes(town: str, routes: str) -> list[str]:
     """"short", "long", "all" or a comma list of names -> validated route names."""
     load_town(town)
@@ -201,7 +194,7 @@ def drive(town: str, route: str, agent_name: str, seed: int = 0, out: str | Path
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        _atomic_write(out / "metrics.json", json.dumps(result.metrics, indent=2))
+        atomic.write_text(out / "metrics.json", json.dumps(result.metrics, indent=2))
         if animate and scenes:
             from interfuser_lite import viz
 
@@ -265,8 +258,8 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        _atomic_write(out / "results.json", json.dumps(report, indent=2))
-        _atomic_write(out / "results.md", results_table([report]))
+        atomic.write_text(out / "results.json", json.dumps(report, indent=2))
+        atomic.write_text(out / "results.md", results_table([report]))
     return report
 
 

@@ -53,7 +53,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from interfuser_lite import fast_mode
+from interfuser_lite import atomic, fast_mode
 from interfuser_lite.losses import total_loss
 from interfuser_lite.model import PRESETS, SENSOR_SUBSETS, InterFuserLite, ModelConfig, count_parameters
 
@@ -312,19 +312,6 @@ def evaluate(model: nn.Module, loader, device: torch.device, progress: bool = Tr
 
 
 # ----------------------------------------------------------------------------- files
-def atomic_save(obj, path: Path) -> None:
-    """torch.save to path.tmp, then os.replace (a crash never leaves a half-written file)."""
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
-def atomic_write_text(text: str, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def plot_curves(history: dict, path: Path) -> None:
     """Training loss per log interval, validation loss and metrics per epoch -> PNG."""
     import matplotlib.pyplot as plt
@@ -357,10 +344,9 @@ def plot_curves(history: dict, path: Path) -> None:
         axes[2].set_title("validation detection and traffic")
         axes[2].legend(fontsize=8)
     fig.subplots_adjust(left=0.05, right=0.98, bottom=0.13, top=0.9, wspace=0.25)  # (tight_layout is slow)
-    tmp = path.with_name(path.name + ".tmp")
-    fig.savefig(tmp, dpi=90, format="png")
+    with atomic.atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 # ----------------------------------------------------------------------------- the loop
@@ -552,10 +538,9 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
         warmup_steps = max(1, int(WARMUP_FRACTION * total_steps))
 
         if main_process:
-            atomic_write_text(json.dumps({"train": asdict(cfg), "model": mcfg.to_dict(),
-                                          "parameters": count_parameters(raw_model), "world_size": world,
-                                          "device": str(device), "threads": torch.get_num_threads()},
-                                         indent=2), out / "config.json")
+            atomic.write_text(out / "config.json", json.dumps(
+                {"train": asdict(cfg), "model": mcfg.to_dict(), "parameters": count_parameters(raw_model),
+                 "world_size": world, "device": str(device), "threads": torch.get_num_threads()}, indent=2))
             log(out, f"{'resume at step ' + str(step) if cfg.resume else 'start'}: preset {cfg.preset}, "
                      f"{count_parameters(raw_model):,} parameters, {len(train_set)} training frames, "
                      f"{steps_per_epoch} steps/epoch x {cfg.epochs} epochs -> {total_steps} steps "
@@ -581,12 +566,12 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
                         "optimizer": optimizer.state_dict(), "epoch": epoch, "batches_done": batches_done,
                         "step": step, "best": best, "history": history,
                         "train_config": json.loads(json.dumps(asdict(cfg))), "torch_rng": torch.get_rng_state()}
-                atomic_save(ckpt, last_path)
+                atomic.save_torch(last_path, ckpt)
                 if improved:
-                    atomic_save(ckpt, out / "best.pt")
-                    atomic_save({"format": CHECKPOINT_FORMAT, "config": mcfg.to_dict(),
-                                 "model": raw_model.state_dict(), "metrics": entry}, out / "model.pt")
-                atomic_write_text(json.dumps(history["val"] or [entry], indent=2), out / "metrics.json")
+                    atomic.save_torch(out / "best.pt", ckpt)
+                    atomic.save_torch(out / "model.pt", {"format": CHECKPOINT_FORMAT, "config": mcfg.to_dict(),
+                                                         "model": raw_model.state_dict(), "metrics": entry})
+                atomic.write_text(out / "metrics.json", json.dumps(history["val"] or [entry], indent=2))
                 if plot and history["train"]:
                     plot_curves(history, out / "curves.png")
                 log(out, "validation " + " ".join(f"{k}={_fmt(v)}" for k, v in entry.items()))

@@ -6,7 +6,6 @@ self-contained.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Sequence
 
@@ -16,6 +15,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.collections import PolyCollection
 
+from interfuser_lite.atomic import atomic_path
 from interfuser_lite.world.geometry import box_corners
 from interfuser_lite.world.scene import BICYCLE, GREEN, PEDESTRIAN, RED, TRUCK, YELLOW, Scene, StaticMap
 
@@ -134,19 +134,17 @@ def _save_gif(fig: plt.Figure, update, n_frames: int, path: Path, fps: float, dp
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     anim = FuncAnimation(fig, update, frames=n_frames, blit=False)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    anim.save(str(tmp), writer=PillowWriter(fps=fps), dpi=dpi)
-    plt.close(fig)
-    os.replace(tmp, path)
+    with atomic_path(path, keep_suffix=True) as tmp:   # PIL picks the format from the suffix
+        anim.save(str(tmp), writer=PillowWriter(fps=fps), dpi=dpi)
+        plt.close(fig)
     return path
 
 
 def save_figure(fig: plt.Figure, path: str | Path, dpi: int = 110) -> Path:
     """Save a figure atomically (tmp + os.replace)."""
     path = Path(path)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
-    os.replace(tmp, path)
+    with atomic_path(path, keep_suffix=True) as tmp:   # savefig picks the format from the suffix
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
     return path
 
 

@@ -18,11 +18,10 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from interfuser_lite import atomic
 from interfuser_lite.course.build import LESSONS_DIR, REPO_ROOT
 
 WORK_DIR = REPO_ROOT / "work"
@@ -51,12 +50,6 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _copy_atomic(src: Path, dst: Path) -> None:
-    tmp = dst.with_name(dst.name + ".tmp")
-    shutil.copyfile(src, tmp)
-    os.replace(tmp, dst)
-
-
 def _load_state(work_dir: Path) -> dict:
     path = work_dir / STATE_FILE
     if not path.exists():
@@ -83,7 +76,7 @@ def sync_workspace(lessons_dir: Path = LESSONS_DIR, work_dir: Path = WORK_DIR) -
         name, mine = lesson.name, work_dir / lesson.name
         lesson_hash = _sha256(lesson)
         if not mine.exists():
-            _copy_atomic(lesson, mine)
+            atomic.copy_file(mine, lesson)
             copies[name] = lesson_hash
             report.copied.append(name)
             continue
@@ -92,7 +85,7 @@ def sync_workspace(lessons_dir: Path = LESSONS_DIR, work_dir: Path = WORK_DIR) -
             copies[name] = lesson_hash
             continue
         if copies.get(name) == mine_hash:          # untouched since we wrote it: follow the lesson
-            _copy_atomic(lesson, mine)
+            atomic.copy_file(mine, lesson)
             copies[name] = lesson_hash
             report.updated.append(name)
             continue
@@ -101,11 +94,9 @@ def sync_workspace(lessons_dir: Path = LESSONS_DIR, work_dir: Path = WORK_DIR) -
             continue
         beside = work_dir / (lesson.stem + UPDATED_SUFFIX)
         if not beside.exists() or _sha256(beside) != lesson_hash:
-            _copy_atomic(lesson, beside)
+            atomic.copy_file(beside, lesson)
             report.offered.append(name)
-    tmp = work_dir / (STATE_FILE + ".tmp")
-    tmp.write_text(json.dumps(state, indent=1, sort_keys=True), encoding="utf-8")
-    os.replace(tmp, work_dir / STATE_FILE)
+    atomic.write_text(work_dir / STATE_FILE, json.dumps(state, indent=1, sort_keys=True))
     return report
 
 
