@@ -115,8 +115,7 @@ def bench_agent(steps: int = 30, threads: int = 2) -> dict:
     import torch
 
     from interfuser_lite.agent import InterFuserAgent
-    from interfuser_lite.model import PRESETS, InterFuserLite
-    from interfuser_lite.train import PRETRAINED_PATH
+    from interfuser_lite.model import PRESETS, PRETRAINED_PATH, InterFuserLite
     from interfuser_lite.world.agent_api import Observation
 
     torch.set_num_threads(threads)

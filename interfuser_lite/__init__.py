@@ -16,7 +16,7 @@ def fast_mode() -> bool:
 
 
 def load_pretrained(*args, **kwargs):
-    """Load the committed pretrained InterFuserLite checkpoint (see `interfuser_lite.train`)."""
-    from interfuser_lite.train import load_pretrained as _load
+    """Load the committed pretrained InterFuserLite checkpoint (see `interfuser_lite.model.checkpoint`)."""
+    from interfuser_lite.model.checkpoint import load_pretrained as _load
 
     return _load(*args, **kwargs)

@@ -88,13 +88,11 @@ class InterFuserAgent:
     def _load_model(self, checkpoint: Any):
         import torch
 
-        from interfuser_lite.model import InterFuserLite
+        from interfuser_lite.model import InterFuserLite, load_pretrained
 
         if isinstance(checkpoint, InterFuserLite):
             model = checkpoint
         else:
-            from interfuser_lite.train import load_pretrained
-
             model = load_pretrained(None if checkpoint is None else Path(checkpoint), map_location=self.device)
         self._torch = torch
         return model.to(self.device).eval()

@@ -175,3 +175,14 @@ def test_model_input_goal_follows_the_models_goal_rule():
         goals[lookahead] = batch["goal"][0].tolist()
     assert goals[0.0] == pytest.approx([8.0, 0.0]) and goals[20.0] == pytest.approx([8.0, 15.0])
     assert torch.is_tensor(batch["goal"])
+
+
+def test_driving_with_the_pretrained_model_never_imports_the_trainer():
+    """Checkpoint loading lives in model/checkpoint.py: the agent and evaluate do not need train.py."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import sys\nimport interfuser_lite.evaluate\nfrom interfuser_lite.agent import InterFuserAgent\n"
+            "InterFuserAgent(None)\nassert 'interfuser_lite.train' not in sys.modules, 'train imported'\n")
+    subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ, "OMP_NUM_THREADS": "1"})

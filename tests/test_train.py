@@ -14,7 +14,7 @@ import torch
 
 from interfuser_lite import train as T
 from interfuser_lite.labels import cell_centres
-from interfuser_lite.model import PRESETS, InterFuserLite
+from interfuser_lite.model import CHECKPOINT_FORMAT, PRESETS, PRETRAINED_PATH, InterFuserLite, load_pretrained
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]
@@ -196,7 +196,7 @@ def test_train_writes_run_dir_and_checkpoint_round_trip(tmp_path):
     assert metrics[0]["step"] == 4 and "detection_f1" in metrics[0]
     assert (out / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # round trip: the loaded model predicts what the saved metrics say
-    model = T.load_pretrained(out / "model.pt")
+    model = load_pretrained(out / "model.pt")
     assert not model.training and model.cfg == PRESETS["lite"].replace(**TINY_OVERRIDES)
     loader = torch.utils.data.DataLoader(SyntheticDataset(4, seed=1), batch_size=4)
     again = T.evaluate(model, loader, torch.device("cpu"), progress=False)
@@ -304,13 +304,13 @@ def test_init_from_starts_from_a_checkpoints_weights(tmp_path):
         T.train(tiny_config(tmp_path / "b", max_steps=1, init_from=str(ckpt), seed=5), SyntheticDataset(8))
     finally:
         T.train_step = real_step
-    start = T.load_pretrained(ckpt).state_dict()
+    start = load_pretrained(ckpt).state_dict()
     assert all(torch.equal(seen["weights"][k], v) for k, v in start.items())
     # a new goal rule changes what the goal input means, not a weight: fine-tuning may change it
     regoaled = dict(TINY_OVERRIDES, goal_lookahead_m=20.0)
     T.train(tiny_config(tmp_path / "d", max_steps=1, init_from=str(ckpt), model_overrides=regoaled),
             SyntheticDataset(8))
-    assert T.load_pretrained(tmp_path / "d" / "run" / "model.pt").cfg.goal_lookahead_m == 20.0
+    assert load_pretrained(tmp_path / "d" / "run" / "model.pt").cfg.goal_lookahead_m == 20.0
     other = dict(TINY_OVERRIDES, d_model=TINY_OVERRIDES.get("d_model", 32) * 2)
     with pytest.raises(ValueError, match="init-from"):
         T.train(tiny_config(tmp_path / "c", max_steps=1, init_from=str(ckpt), model_overrides=other),
@@ -331,15 +331,15 @@ def test_resume_without_checkpoint_and_bad_inputs_are_clear(tmp_path):
 
 def test_load_pretrained_missing_file_names_path_and_command(tmp_path):
     with pytest.raises(FileNotFoundError, match=r"nope\.pt.*interfuser_lite train"):
-        T.load_pretrained(tmp_path / "nope.pt")
+        load_pretrained(tmp_path / "nope.pt")
     torch.save({"model": {}}, tmp_path / "bad.pt")
     with pytest.raises(ValueError, match="config"):
-        T.load_pretrained(tmp_path / "bad.pt")
+        load_pretrained(tmp_path / "bad.pt")
     # a config that does not fit the weights
     state = InterFuserLite(TINY).state_dict()
     torch.save({"config": PRESETS["lite"].to_dict(), "model": state}, tmp_path / "mismatch.pt")
     with pytest.raises(ValueError, match="do not match"):
-        T.load_pretrained(tmp_path / "mismatch.pt")
+        load_pretrained(tmp_path / "mismatch.pt")
 
 
 def test_every_bad_checkpoint_file_is_named_with_its_problem_and_a_fix(tmp_path):
@@ -348,7 +348,7 @@ def test_every_bad_checkpoint_file_is_named_with_its_problem_and_a_fix(tmp_path)
     import pickle
 
     good = tmp_path / "good.pt"
-    torch.save({"format": T.CHECKPOINT_FORMAT, "config": TINY.to_dict(), "model": InterFuserLite(TINY).state_dict()},
+    torch.save({"format": CHECKPOINT_FORMAT, "config": TINY.to_dict(), "model": InterFuserLite(TINY).state_dict()},
                good)
     cases = {}
     (tmp_path / "random.pt").write_bytes(np.random.default_rng(0).integers(0, 256, 4096, dtype=np.uint8).tobytes())
@@ -375,13 +375,13 @@ def test_every_bad_checkpoint_file_is_named_with_its_problem_and_a_fix(tmp_path)
     cases["future.pt"] = "another version"
     for name, what in cases.items():
         with pytest.raises(ValueError) as err:
-            T.load_pretrained(tmp_path / name)
+            load_pretrained(tmp_path / name)
         msg = str(err.value)
         assert str(tmp_path / name) in msg and what in msg, msg
         assert "interfuser_lite train" in msg and "weights_only=False" not in msg, msg
         assert "\n" not in msg
     assert not (tmp_path / "pwned.txt").exists()
-    T.load_pretrained(good)   # and the good one still loads
+    load_pretrained(good)   # and the good one still loads
 
 
 def test_a_bad_checkpoint_on_the_cli_is_one_line(tmp_path, capsys):
@@ -472,7 +472,7 @@ def test_cli_trains_on_the_real_sample_data_set(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics[-1]["step"] == 2 and metrics[-1]["frames"] > 0 and metrics[-1]["objects"] > 0
-    T.load_pretrained(out / "model.pt")
+    load_pretrained(out / "model.pt")
 
 
 @pytest.mark.skipif(not (SAMPLE / "manifest.json").exists(), reason="the committed sample data set is not there")
@@ -499,8 +499,8 @@ def test_time_budget_ends_the_run_on_time(tmp_path):
 
 def test_committed_pretrained_checkpoint_loads():
     """datasets/pretrained/interfuser_lite.pt: small, weights_only, the lite preset, with its metrics."""
-    assert T.PRETRAINED_PATH.stat().st_size <= 20 * 2**20
-    model = T.load_pretrained()
+    assert PRETRAINED_PATH.stat().st_size <= 20 * 2**20
+    model = load_pretrained()
     assert not model.training and model.cfg == PRESETS["lite"]
     assert model.metrics["frames"] == 2000 and 0 < model.metrics["waypoint_l1_m"] < 2
     batch = {k: v[None] for k, v in SyntheticDataset(1)[0].items()}

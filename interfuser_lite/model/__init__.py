@@ -2,10 +2,12 @@
 
 config.py (sizes, presets, ablation switches) -> backbone.py (ResNets) -> fusion.py
 (position encoding, attention, encoder, decoder) -> heads.py (GRU waypoints, density MLP,
-traffic) -> interfuser.py (the whole model).
+traffic) -> interfuser.py (the whole model); checkpoint.py reads a saved one
+(`load_pretrained`, `read_checkpoint`).
 """
 from __future__ import annotations
 
+from .checkpoint import CHECKPOINT_FORMAT, PRETRAINED_PATH, load_pretrained, read_checkpoint
 from .config import ALL_SENSORS, CAMERA_VIEWS, PRESETS, SENSOR_SUBSETS, ModelConfig
 from .interfuser import InterFuserLite, count_parameters
 
@@ -14,10 +16,14 @@ PAPER_PARAMETERS = 52_935_567  # the reference implementation's count (InterFuse
 __all__ = [
     "ALL_SENSORS",
     "CAMERA_VIEWS",
+    "CHECKPOINT_FORMAT",
     "PAPER_PARAMETERS",
     "PRESETS",
+    "PRETRAINED_PATH",
     "SENSOR_SUBSETS",
     "InterFuserLite",
     "ModelConfig",
     "count_parameters",
+    "load_pretrained",
+    "read_checkpoint",
 ]
