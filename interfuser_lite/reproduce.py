@@ -156,7 +156,7 @@ FULL = Recipe(
     val_data=dict(towns=["town05"], weathers=["test"], frames=2000, seed=1, goal_lookahead_m=GOAL_LOOKAHEAD_M),
     train_root=f"datasets/minitown-g{GOAL_LOOKAHEAD_M:g}", val_root=f"datasets/minitown-val-g{GOAL_LOOKAHEAD_M:g}",
     # From scratch, a fixed step count (not a time budget: steps make the rows reproducible).
-    train=dict(preset="lite", epochs=10, batch_size=32, lr=1e-3, max_steps=3000, workers=0, threads=1,
+    train=dict(preset="lite", epochs=10, batch_size=32, lr=1e-3, max_steps=3000, workers=0, threads=1, device="cpu",
                val_every=1000, seed=0, balance_traffic=True, turn_weight=2.0, log_every=50),
 )
 FAST = Recipe(
