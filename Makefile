@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 SAMPLE := datasets/sample/manifest.json
 
-.PHONY: lab test setup data checkpoint lessons benchmarks clean-venv
+.PHONY: lab test setup data paper checkpoint lessons benchmarks clean-venv
 
 # Re-install whenever the pinned requirements or the package metadata change.
 $(STAMP): environment.txt pyproject.toml
@@ -43,6 +43,11 @@ data: setup
 	    --frames 20000 --out datasets/minitown --seed 0 --workers 2 --resume --recovery-noise-hz 0.5
 	$(PY) -m interfuser_lite generate --towns town05 --weathers test \
 	    --frames 2000 --out datasets/minitown-val --seed 1 --workers 2 --resume
+
+# The paper's ablation tables and safety-factor sweep into results/ (many hours on 2 cores;
+# `python -m interfuser_lite reproduce --plan` prints the cost; a killed run continues).
+paper: setup
+	$(PY) -m interfuser_lite reproduce --workers 2
 
 # Regenerate lessons/ from solutions/ (the single source).
 lessons: setup

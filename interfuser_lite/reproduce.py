@@ -350,9 +350,10 @@ def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: 
 
 
 # ----------------------------------------------------------------------------- cost
-# Prior cost of a job on one core [s] before any has finished here (measured on this project's
-# 2-core machine: a lite training step of batch 32 on one thread, a model route, an oracle route).
-PRIOR_S = {"train_step": 1.3, "eval_model": 60.0, "eval_oracle": 8.0}
+# Prior cost of a job on one core [s] before any has finished here, measured on this project's
+# 2-core machine: a lite training step of batch 32 on one thread (1.0-1.3 s), a town05 short
+# route with the model (30 routes in 12 min on 2 workers) and with ground truth (30 in 83 s).
+PRIOR_S = {"train_step": 1.3, "eval_model": 50.0, "eval_oracle": 3.0}
 
 
 def _cost_kind(job: Job) -> str:
