@@ -48,6 +48,7 @@ import numpy as np
 
 from interfuser_lite import atomic, fast_mode, labels
 from interfuser_lite.atomic import atomic_path
+from interfuser_lite.labels import density_objects
 from interfuser_lite.world.geometry import world_to_ego, wrap_angle
 from interfuser_lite.world.scene import ACTOR_KINDS, Scene
 from interfuser_lite.world.weather import WEATHER_SPLITS, WEATHERS
@@ -989,19 +990,6 @@ def add_commands(subparsers) -> None:
 
 
 # ----------------------------------------------------------------------------- contact sheets
-def density_objects(density_si: np.ndarray, min_prob: float = 0.0) -> list[dict]:
-    """The distinct objects a ground-truth density map (20, 20, 7) SI describes, ego frame:
-    [{"x", "y", "heading", "half_length", "half_width", "speed"}] (cells + offsets, merged)."""
-    centres = labels.cell_centres()
-    occ = density_si[..., 0] > min_prob
-    seen: dict[tuple[float, float], dict] = {}
-    for (x, y), m in zip(centres[occ] + density_si[occ][:, 1:3], density_si[occ]):
-        key = (round(float(x), 2), round(float(y), 2))
-        seen.setdefault(key, {"x": float(x), "y": float(y), "heading": float(m[3]),
-                              "half_length": float(m[4]), "half_width": float(m[5]), "speed": float(m[6])})
-    return list(seen.values())
-
-
 def contact_sheet(frame: dict[str, np.ndarray], path: str | Path | None = None, title: str | None = None):
     """Draw one frame: the three cameras, the focus view, the LiDAR BEV with the density
     map and waypoints over it. `frame`: a dict as `load_frame` returns (raw images when

@@ -70,6 +70,8 @@ PROB_RADIUS_M = 0.5                # probability 1 within 0.5 m of the actor cen
 DENSITY_KINDS = (CAR, TRUCK, BICYCLE, PEDESTRIAN)
 SMALL_KINDS = (BICYCLE, PEDESTRIAN)
 
+SAME_OBJECT_M = 0.3                # [m] positive cells whose stored actor centres are closer are one object
+
 # Meta-channel scales: normalised = SI / scale (channel 0, the probability, is unscaled).
 DENSITY_META_SCALE = np.array([1.0, 1.0, 1.0, np.pi, 2.5, 1.0, 5.0], dtype=np.float32)
 DENSITY_CHANNEL_NAMES = ("probability", "offset_x_m", "offset_y_m", "heading_rad",
@@ -217,6 +219,27 @@ def density_map(scene: Scene) -> np.ndarray:
     flat[cells, 5] = 0.5 * width[idx][k]
     flat[cells, 6] = np.array([actors[i].speed_mps for i in idx])[k]
     return out
+
+
+def density_objects(density_si: np.ndarray, min_prob: float = 0.0, tol_m: float = SAME_OBJECT_M) -> list[dict]:
+    """The distinct objects a ground-truth density map (20, 20, 7) SI describes, ego frame [m, rad, m/s]:
+    [{"x", "y", "heading", "half_length", "half_width", "speed"}], in row-major order of their first cell.
+
+    Every cell with prob > min_prob stores its actor's centre as cell centre + offset
+    (`density_map`: a cell belongs to one actor), so the cells of one actor agree to float32
+    precision (measured: within 3e-7 m on the sample and minitown-val) and two actors' centres
+    are metres apart (at least 2.2 m there): centres closer than `tol_m` are one object. A
+    distance rule, not equal rounded keys: rounding to a grid can split one actor whose
+    centre lies on a rounding boundary. The meta channels are those of the object's first cell.
+    """
+    occ = density_si[..., 0] > min_prob
+    centres = cell_centres()[occ] + density_si[occ][:, 1:3]     # (K, 2) [m]
+    objects: list[dict] = []
+    for (x, y), m in zip(centres, density_si[occ]):
+        if not any(np.hypot(x - o["x"], y - o["y"]) < tol_m for o in objects):
+            objects.append({"x": float(x), "y": float(y), "heading": float(m[3]), "half_length": float(m[4]),
+                            "half_width": float(m[5]), "speed": float(m[6])})
+    return objects
 
 
 def normalize_density(density_si):

@@ -33,6 +33,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+TARGET_KEYS = ("waypoints", "density", "traffic")   # the target entries total_loss reads
+
 POSITIVE_THRESHOLD = 0.0  # a density cell is positive when its target probability is > this
 LAMBDA_PT = 0.4  # waypoint loss weight (paper table 6)
 LAMBDA_MAP = 0.4  # density map loss weight

@@ -20,21 +20,8 @@ A run directory holds: `last.pt`, `best.pt` (lowest validation loss; full checkp
 (the best weights and config only, what `load_pretrained` reads), `metrics.json` (one
 entry per validation), `log.txt`, `curves.png`, `config.json`.
 
-Validation metrics, the ones a driving researcher reads:
-- waypoint_l1_m: mean over waypoints of |dx| + |dy| [m] (the L1 distance of each point);
-  waypoint_mae_m (per coordinate, the reference's nn.L1Loss) and waypoint_ade_m (L2);
-- detection precision / recall / F1: objects decoded from the predicted density map with
-  the paper's two-threshold rule (`decode.decode_density`: prob > 0.9, or a 3x3 local
-  maximum over all 8 neighbours and > 0.5) matched one-to-one, greedily by distance, to
-  the ground-truth objects within 1.5 m; ground-truth objects are the distinct actor
-  centres (cell centre + offset) of the positive cells of the target map. The paper's
-  rule fires criterion 1 in every cell with prob > 0.9, so one object can give two
-  detections (the second counts as a false positive): decoded from the ground-truth map
-  itself, the rule scores precision 0.73, recall 0.97, F1 0.83 on minitown. The
-  `detection_*_merged` metrics also merge detections within 1 m (`decode_density(...,
-  merge_m=1.0)`): the ground truth then scores F1 0.98;
-- accuracy of light (not green), stop sign and junction (logit > 0 vs label), and the
-  balanced accuracy (rare labels: "always no" scores the negative rate) with the label rate.
+Validation metrics: `interfuser_lite.val_metrics` (the waypoint, detection and traffic numbers
+in metrics.json).
 """
 from __future__ import annotations
 
@@ -53,16 +40,13 @@ import torch
 import torch.nn as nn
 
 from interfuser_lite import atomic, fast_mode
-from interfuser_lite.losses import total_loss
-from interfuser_lite.model import PRESETS, SENSOR_SUBSETS, InterFuserLite, ModelConfig, count_parameters
+from interfuser_lite.losses import TARGET_KEYS, total_loss
+from interfuser_lite.model import INPUT_KEYS, PRESETS, SENSOR_SUBSETS, InterFuserLite, ModelConfig, count_parameters
 from interfuser_lite.model.checkpoint import CHECKPOINT_FORMAT, load_pretrained, read_checkpoint
+from interfuser_lite.val_metrics import evaluate, to_device
 
-MATCH_RADIUS_M = 1.5  # a detection matches a ground-truth object within this distance
-MERGE_RADIUS_M = 1.0  # "_merged" metrics: detections within 1 m of a likelier one are one object
 WARMUP_FRACTION = 5 / 35  # paper: 5 warm-up epochs of 35
 MIN_LR_FRACTION = 0.01  # the cosine decays to 1% of the initial learning rate
-INPUT_KEYS = ("front", "left", "right", "focus", "lidar", "goal")
-TARGET_KEYS = ("waypoints", "density", "traffic")
 
 
 @dataclass
@@ -177,10 +161,6 @@ def lr_factor_at(progress: float, warmup_fraction: float = WARMUP_FRACTION) -> f
     return MIN_LR_FRACTION + (1 - MIN_LR_FRACTION) * 0.5 * (1 + math.cos(math.pi * min(q, 1.0)))
 
 
-def to_device(batch: dict, device: torch.device) -> dict:
-    return {k: v.to(device, non_blocking=True) for k, v in batch.items() if torch.is_tensor(v)}
-
-
 def train_step(model: nn.Module, batch: dict, optimizer: torch.optim.Optimizer, grad_clip: float,
                traffic_pos_weight: torch.Tensor | None = None) -> dict[str, float]:
     """One optimizer step on one batch (already on the device). Returns the loss parts and grad norm."""
@@ -191,116 +171,6 @@ def train_step(model: nn.Module, batch: dict, optimizer: torch.optim.Optimizer, 
     parts["grad_norm"] = float(torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip))
     optimizer.step()
     return parts
-
-
-# ----------------------------------------------------------------------------- metrics
-def target_objects(density_si: np.ndarray, tol_m: float = 0.3) -> np.ndarray:
-    """Ground-truth object centres (M, 2) [m] ego frame from a target map (20, 20, 7) in SI units.
-
-    Every positive cell stores its actor's centre as cell centre + offset; cells of one
-    actor agree to float precision, so centres closer than tol_m are one object.
-    """
-    from interfuser_lite.labels import cell_centres
-
-    pos = density_si[..., 0] > 0
-    centres = cell_centres()[pos] + density_si[pos][:, 1:3]  # (K, 2)
-    objects: list[np.ndarray] = []
-    for c in centres:
-        if not any(np.hypot(*(c - o)) < tol_m for o in objects):
-            objects.append(c)
-    return np.array(objects).reshape(-1, 2)
-
-
-def match_count(pred_xy: np.ndarray, true_xy: np.ndarray, radius_m: float = MATCH_RADIUS_M) -> int:
-    """Number of one-to-one matches within radius_m, greedily closest pair first."""
-    if len(pred_xy) == 0 or len(true_xy) == 0:
-        return 0
-    dist = np.linalg.norm(pred_xy[:, None, :] - true_xy[None, :, :], axis=-1)  # (N, M)
-    used_p, used_t, matches = set(), set(), 0
-    for flat in np.argsort(dist, axis=None, kind="stable"):
-        i, j = divmod(int(flat), dist.shape[1])
-        if dist[i, j] > radius_m:
-            break
-        if i not in used_p and j not in used_t:
-            used_p.add(i)
-            used_t.add(j)
-            matches += 1
-    return matches
-
-
-@torch.no_grad()
-def evaluate(model: nn.Module, loader, device: torch.device, progress: bool = True) -> dict[str, float]:
-    """Validation loss parts and driving metrics (module docstring) over a whole loader."""
-    from tqdm.auto import tqdm
-
-    from interfuser_lite.decode import decode_density
-    from interfuser_lite.labels import denormalize_density
-
-    was_training = model.training
-    model.eval()
-    sums: dict[str, float] = {}
-    n = 0
-    tp = n_pred = n_true = 0
-    tp_merged = n_pred_merged = 0
-    traffic_correct = np.zeros(3)
-    traffic_tp, traffic_pos, traffic_tn = np.zeros(3), np.zeros(3), np.zeros(3)
-    for batch in tqdm(loader, desc="validate", leave=False, disable=not progress):
-        batch = to_device(batch, device)
-        pred = model({k: batch[k] for k in INPUT_KEYS if k in batch})
-        _, parts = total_loss(pred, {k: batch[k] for k in TARGET_KEYS})
-        B = batch["waypoints"].shape[0]
-        err = (pred["waypoints"] - batch["waypoints"]).abs()  # (B, L, 2) [m]
-        parts["waypoint_l1_m"] = float(err.sum(-1).mean())
-        parts["waypoint_mae_m"] = float(err.mean())
-        parts["waypoint_ade_m"] = float((pred["waypoints"] - batch["waypoints"]).norm(dim=-1).mean())
-        for k, v in parts.items():
-            sums[k] = sums.get(k, 0.0) + v * B
-        n += B
-        said = (pred["traffic"] > 0).cpu().numpy()
-        truth_tf = batch["traffic"].cpu().numpy() > 0.5
-        traffic_correct += (said == truth_tf).sum(0)
-        traffic_tp += (said & truth_tf).sum(0)
-        traffic_tn += (~said & ~truth_tf).sum(0)
-        traffic_pos += truth_tf.sum(0)
-        pred_si = denormalize_density(pred["density"].float()).cpu().numpy()
-        true_si = denormalize_density(batch["density"].float()).cpu().numpy()
-        for b in range(B):
-            det = decode_density(pred_si[b])
-            truth = target_objects(true_si[b])
-            tp += match_count(det.xy, truth)
-            n_pred += len(det)
-            n_true += len(truth)
-            merged = decode_density(pred_si[b], merge_m=MERGE_RADIUS_M)
-            tp_merged += match_count(merged.xy, truth)
-            n_pred_merged += len(merged)
-    model.train(was_training)
-    if n == 0:
-        raise ValueError("the validation set is empty")
-    metrics = {k: v / n for k, v in sums.items()}
-    precision = tp / n_pred if n_pred else 0.0
-    recall = tp / n_true if n_true else 0.0
-    precision_m = tp_merged / n_pred_merged if n_pred_merged else 0.0
-    recall_m = tp_merged / n_true if n_true else 0.0
-    metrics.update(
-        detection_precision_merged=precision_m,
-        detection_recall_merged=recall_m,
-        detection_f1_merged=2 * precision_m * recall_m / (precision_m + recall_m) if precision_m + recall_m else 0.0,
-        detection_precision=precision,
-        detection_recall=recall,
-        detection_f1=2 * precision * recall / (precision + recall) if precision + recall else 0.0,
-        detections=n_pred,
-        objects=n_true,
-        frames=n,
-    )
-    # Accuracy, and balanced accuracy (mean of the recall on positives and on negatives):
-    # stop signs and junctions are rare, so "always no" already scores a high accuracy.
-    for k, name in enumerate(("light", "stop", "junction")):
-        recall_pos = traffic_tp[k] / traffic_pos[k] if traffic_pos[k] else float("nan")
-        recall_neg = traffic_tn[k] / (n - traffic_pos[k]) if n - traffic_pos[k] else float("nan")
-        metrics[f"{name}_accuracy"] = traffic_correct[k] / n
-        metrics[f"{name}_balanced_accuracy"] = 0.5 * (recall_pos + recall_neg)
-        metrics[f"{name}_positive_rate"] = traffic_pos[k] / n
-    return {k: float(v) for k, v in metrics.items()}
 
 
 # ----------------------------------------------------------------------------- files

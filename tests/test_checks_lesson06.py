@@ -13,7 +13,8 @@ import torch
 
 from interfuser_lite import train
 from interfuser_lite.checks import lesson06
-from interfuser_lite.losses import total_loss, waypoint_loss
+from interfuser_lite.losses import TARGET_KEYS, total_loss, waypoint_loss
+from interfuser_lite.model import INPUT_KEYS
 
 
 @pytest.fixture(autouse=True)
@@ -45,8 +46,8 @@ def _lr_factor(kind):
 # ---------------------------------------------------------------- train step
 def _train_step(kind):
     def train_step(model, batch, optimizer, grad_clip):
-        pred = model({k: batch[k] for k in train.INPUT_KEYS})
-        targets = {k: batch[k] for k in train.TARGET_KEYS}
+        pred = model({k: batch[k] for k in INPUT_KEYS})
+        targets = {k: batch[k] for k in TARGET_KEYS}
         loss, parts = total_loss(pred, targets)
         if kind == "waypoints_only":
             loss = waypoint_loss(pred["waypoints"], targets["waypoints"])

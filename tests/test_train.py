@@ -15,6 +15,7 @@ import torch
 from interfuser_lite import train as T
 from interfuser_lite.labels import cell_centres
 from interfuser_lite.model import CHECKPOINT_FORMAT, PRESETS, PRETRAINED_PATH, InterFuserLite, load_pretrained
+from interfuser_lite.val_metrics import evaluate, match_count, target_objects
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]
@@ -133,19 +134,19 @@ def test_target_objects_and_matching():
         dens[i, j, 1:3] = centre - cell_centres()[i, j]
     dens[0, 0, 0] = 0.7
     dens[0, 0, 1:3] = [0.2, 0.1]
-    objs = T.target_objects(dens)
+    objs = target_objects(dens)
     assert objs.shape == (2, 2)
     assert np.allclose(sorted(objs.tolist()), sorted([centre.tolist(), (cell_centres()[0, 0] + [0.2, 0.1]).tolist()]))
     pred = np.array([[5.0, -1.0], [5.5, -1.5], [10.0, 9.0]])
-    assert T.match_count(pred, objs) == 1  # two near the same object: one match, one false positive
-    assert T.match_count(pred, objs, radius_m=8.0) == 2  # (10, 9) now reaches (17.7, 9.6)
-    assert T.match_count(np.zeros((0, 2)), objs) == 0
+    assert match_count(pred, objs) == 1  # two near the same object: one match, one false positive
+    assert match_count(pred, objs, radius_m=8.0) == 2  # (10, 9) now reaches (17.7, 9.6)
+    assert match_count(np.zeros((0, 2)), objs) == 0
 
 
 def test_evaluate_reports_driving_metrics():
     model = InterFuserLite(TINY)
     loader = torch.utils.data.DataLoader(SyntheticDataset(6), batch_size=3)
-    m = T.evaluate(model, loader, torch.device("cpu"), progress=False)
+    m = evaluate(model, loader, torch.device("cpu"), progress=False)
     for key in ("total", "waypoint_l1_m", "waypoint_mae_m", "waypoint_ade_m", "detection_precision",
                 "detection_recall", "detection_f1", "light_accuracy", "stop_accuracy", "junction_accuracy"):
         assert key in m and np.isfinite(m[key])
@@ -174,12 +175,12 @@ class OracleModel(torch.nn.Module):
 def test_evaluate_on_the_ground_truth_scores_perfectly():
     data = SyntheticDataset(10)
     loader = torch.utils.data.DataLoader(data, batch_size=5)
-    m = T.evaluate(OracleModel(data), loader, torch.device("cpu"), progress=False)
+    m = evaluate(OracleModel(data), loader, torch.device("cpu"), progress=False)
     assert m["waypoint_l1_m"] == 0 and m["waypoint_ade_m"] == 0
     assert m["light_accuracy"] == m["stop_accuracy"] == m["junction_accuracy"] == 1
     assert m["detection_recall"] == 1 and m["detection_precision"] >= 0.5  # two cells > 0.9 count twice
     assert m["detection_f1_merged"] == 1
-    wrong = T.evaluate(OracleModel(data, flip_traffic=True), loader, torch.device("cpu"), progress=False)
+    wrong = evaluate(OracleModel(data, flip_traffic=True), loader, torch.device("cpu"), progress=False)
     assert wrong["light_accuracy"] == 0 and wrong["light_balanced_accuracy"] == 0
     rate = np.mean([float(data[i]["traffic"][0]) for i in range(10)])
     assert wrong["light_positive_rate"] == pytest.approx(rate)
@@ -199,7 +200,7 @@ def test_train_writes_run_dir_and_checkpoint_round_trip(tmp_path):
     model = load_pretrained(out / "model.pt")
     assert not model.training and model.cfg == PRESETS["lite"].replace(**TINY_OVERRIDES)
     loader = torch.utils.data.DataLoader(SyntheticDataset(4, seed=1), batch_size=4)
-    again = T.evaluate(model, loader, torch.device("cpu"), progress=False)
+    again = evaluate(model, loader, torch.device("cpu"), progress=False)
     assert again["total"] == pytest.approx(metrics[0]["total"], rel=1e-5)
     ckpt = torch.load(out / "last.pt", weights_only=True)
     for k, v in model.state_dict().items():

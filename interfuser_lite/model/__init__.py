@@ -8,7 +8,7 @@ traffic) -> interfuser.py (the whole model); checkpoint.py reads a saved one
 from __future__ import annotations
 
 from .checkpoint import CHECKPOINT_FORMAT, PRETRAINED_PATH, load_pretrained, read_checkpoint
-from .config import ALL_SENSORS, CAMERA_VIEWS, PRESETS, SENSOR_SUBSETS, ModelConfig
+from .config import ALL_SENSORS, CAMERA_VIEWS, INPUT_KEYS, PRESETS, SENSOR_SUBSETS, ModelConfig
 from .interfuser import InterFuserLite, count_parameters
 
 PAPER_PARAMETERS = 52_935_567  # the reference implementation's count (InterFuser, CoRL 2022)
@@ -17,6 +17,7 @@ __all__ = [
     "ALL_SENSORS",
     "CAMERA_VIEWS",
     "CHECKPOINT_FORMAT",
+    "INPUT_KEYS",
     "PAPER_PARAMETERS",
     "PRESETS",
     "PRETRAINED_PATH",

@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass, fields, replace
 # The five sensor inputs, in token order (docs/DESIGN.md section 2).
 CAMERA_VIEWS = ("front", "left", "right", "focus")
 ALL_SENSORS = CAMERA_VIEWS + ("lidar",)
+INPUT_KEYS = ALL_SENSORS + ("goal",)   # the batch entries forward() reads (a data set item has more)
 
 # Rows of the paper's sensor ablation (table 3): F front, LR left+right, Fc focus, Li LiDAR.
 SENSOR_SUBSETS: dict[str, tuple[str, ...]] = {
