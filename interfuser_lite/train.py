@@ -133,8 +133,10 @@ def parameter_groups(model: InterFuserLite, lr: float, backbone_lr_ratio: float,
     return out
 
 
-def lr_factor(step: int, total_steps: int, warmup_steps: int) -> float:
-    """Learning-rate multiplier at optimizer step `step` (0-based): linear warm-up, then cosine."""
+def lr_factor(step: float, total_steps: int, warmup_steps: int) -> float:
+    """Learning-rate multiplier at optimizer step `step` (0-based): linear warm-up, then cosine
+    down to MIN_LR_FRACTION at `total_steps`. The run's one schedule: a time-budget run asks it
+    at the step its clock has reached, `schedule_progress(...) * total_steps` (a float)."""
     if step < warmup_steps:
         return (step + 1) / warmup_steps
     progress = min(1.0, (step - warmup_steps) / max(1, total_steps - warmup_steps))
@@ -151,14 +153,6 @@ def schedule_progress(step: int, total_steps: int, elapsed_s: float, budget_s: f
     if budget_s:
         progress = max(progress, elapsed_s / budget_s)
     return min(progress, 1.0)
-
-
-def lr_factor_at(progress: float, warmup_fraction: float = WARMUP_FRACTION) -> float:
-    """lr_factor as a function of the fraction of the run done (time-budget runs)."""
-    if progress < warmup_fraction:
-        return max(progress / warmup_fraction, 0.01)
-    q = (progress - warmup_fraction) / (1 - warmup_fraction)
-    return MIN_LR_FRACTION + (1 - MIN_LR_FRACTION) * 0.5 * (1 + math.cos(math.pi * min(q, 1.0)))
 
 
 def train_step(model: nn.Module, batch: dict, optimizer: torch.optim.Optimizer, grad_clip: float,
@@ -467,10 +461,9 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
             bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not main_process,
                        initial=batches_done, total=steps_per_epoch, mininterval=5.0, dynamic_ncols=True)
             for batch in bar:
-                if budget_s is None:
-                    factor = lr_factor(step, total_steps, warmup_steps)
-                else:
-                    factor = lr_factor_at(schedule_progress(step, total_steps, time.time() - t_start, budget_s))
+                at = step if budget_s is None else (
+                    schedule_progress(step, total_steps, time.time() - t_start, budget_s) * total_steps)
+                factor = lr_factor(at, total_steps, warmup_steps)
                 for g in optimizer.param_groups:
                     g["lr"] = g["base_lr"] * factor
                 parts = train_step(model, to_device(batch, device), optimizer, cfg.grad_clip, pos_weight)

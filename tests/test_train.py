@@ -489,8 +489,10 @@ def test_data_with_another_goal_rule_is_refused_with_the_fix(tmp_path):
 
 
 def test_time_budget_ends_the_run_on_time(tmp_path):
-    assert T.lr_factor_at(0.0) == pytest.approx(0.01) and T.lr_factor_at(T.WARMUP_FRACTION) == pytest.approx(1.0)
-    assert T.lr_factor_at(1.0) == pytest.approx(T.MIN_LR_FRACTION)
+    # the clock-driven run asks the one schedule at the step its clock has reached (a float)
+    warm = int(T.WARMUP_FRACTION * 700)
+    assert T.lr_factor(warm - 1.0, 700, warm) == pytest.approx(1.0) and T.lr_factor(0.5 * warm, 700, warm) < 0.6
+    assert T.lr_factor(700.0, 700, warm) == pytest.approx(T.MIN_LR_FRACTION)
     assert T.schedule_progress(10, 100, elapsed_s=30, budget_s=60) == 0.5  # the clock is further along
     assert T.schedule_progress(80, 100, elapsed_s=30, budget_s=60) == 0.8
     result = T.train(tiny_config(tmp_path, epochs=1000, time_budget_min=0.05), SyntheticDataset(8))
