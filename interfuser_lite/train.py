@@ -13,7 +13,14 @@ metrics on the same machine; `--resume` continues from `last.pt` at an epoch bou
 
 Distributed: DistributedDataParallel only when launched by torchrun (env RANK and
 WORLD_SIZE set); gloo on CPU, nccl on GPU. A plain `python -m` run never touches the
-process group (the reference calls it unconditionally and crashes on one GPU).
+process group (the reference calls it unconditionally and crashes on one GPU;
+`distributed.py`).
+
+The loop, top to bottom: `train` seeds, opens and checks the inputs (`open_inputs`), builds
+the model and a `TrainState` (`train_state.py`: what the loop changes, saved and loaded for
+--resume), fixes the `Run` (`start_run`: DDP, sampler and loaders from `train_sampling.py`,
+step counts), then alternates `run_epoch` and `validate_and_checkpoint` until the epochs,
+the steps or the time budget run out. The CLI is built from `TrainConfig`'s fields.
 
 A run directory holds: `last.pt`, `best.pt` (lowest validation loss; full checkpoints;
 `--resume` continues from last.pt, mid-epoch too, with the same data order), `model.pt`
@@ -32,7 +39,8 @@ import os
 import random
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+import typing
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -40,74 +48,91 @@ import torch
 import torch.nn as nn
 
 from interfuser_lite import atomic, fast_mode
+from interfuser_lite.distributed import is_distributed, setup_distributed
 from interfuser_lite.losses import TARGET_KEYS, total_loss
 from interfuser_lite.model import INPUT_KEYS, PRESETS, SENSOR_SUBSETS, InterFuserLite, ModelConfig, count_parameters
-from interfuser_lite.model.checkpoint import CHECKPOINT_FORMAT, load_pretrained, read_checkpoint
+from interfuser_lite.model.checkpoint import load_pretrained
+from interfuser_lite.train_sampling import EpochSampler, label_arrays, traffic_pos_weight, turn_weights
+from interfuser_lite.train_state import Run, TrainState
 from interfuser_lite.val_metrics import evaluate, to_device
 
 WARMUP_FRACTION = 5 / 35  # paper: 5 warm-up epochs of 35
 MIN_LR_FRACTION = 0.01  # the cosine decays to 1% of the initial learning rate
 
 
+def opt(default, help: str, flag: str | None = None, group: str | None = None, **argparse_kw):
+    """A TrainConfig field and its CLI flag, written once: `help` and `argparse_kw` go to
+    add_argument; the flag is `--field-name` unless `flag` names another; `flag=""`: no flag."""
+    meta = {"help": help, "flag": flag, "group": group, "argparse": argparse_kw}
+    if isinstance(default, (dict, list)):
+        return field(default_factory=lambda: type(default)(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+RECIPE = "recipe switches not in the paper (default: off, the paper's recipe)"
+ABLATIONS = "ablations (paper tables 3 and 4)"
+
+
 @dataclass
 class TrainConfig:
-    """Arguments of a training run (the CLI flags, one to one)."""
+    """Arguments of a training run. Every field is the CLI flag `--field-name` (its help and
+    default written once, in the field: `add_commands` reads them), except `augment`, whose
+    flag is `--no-augment`, and `model_overrides`, which has no flag of its own: the ablation
+    flags and `--goal-lookahead-m` fill it (`MODEL_FLAGS`). On the CLI `--data` is required
+    (a caller of `train()` may pass the data set instead)."""
 
-    data: str | None = None  # training set root (a MinitownDataset directory)
-    val: str | None = None  # validation set root (held-out town and weathers)
-    preset: str = "lite"  # ModelConfig preset, see model.PRESETS
-    epochs: int = 4  # passes over the training set
-    out: str = "runs/lite"  # run directory
-    resume: bool = False  # continue from out/last.pt
-    batch_size: int = 32  # per process
-    lr: float = 1e-3  # transformer learning rate (the backbones get backbone_lr_ratio of it)
-    backbone_lr_ratio: float = 0.4  # paper: 1e-4 / 2.5e-4
-    weight_decay: float = 0.05  # paper table 6
-    grad_clip: float = 10.0  # max gradient norm, paper table 6
-    max_steps: int | None = None  # stop after this many optimizer steps (all epochs together)
-    workers: int = 2  # DataLoader worker processes
-    seed: int = 0
-    device: str = "auto"  # "auto" (cuda if available), "cpu", "cuda"
-    augment: bool = True  # random scaling and colour jitter in the training set
-    log_every: int = 25  # steps between training-loss log points
-    val_every: int = 0  # also validate and checkpoint every this many steps (0: at epoch ends only)
-    threads: int | None = None  # torch CPU threads (None: torch's default)
-    time_budget_min: float | None = None  # end by this wall time: the schedule follows elapsed time
-    model_overrides: dict = field(default_factory=dict)  # ModelConfig fields (ablations)
+    data: str | None = opt(None, "training set directory (with manifest.json)", required=True)
+    val: str | None = opt(None, "validation set directory (held-out town and weathers)")
+    preset: str = opt("lite", "model size: lite (trains on a CPU) or paper (d 256, 6 layers, ResNet-50/18)",
+                      choices=sorted(PRESETS))
+    epochs: int = opt(4, "passes over the training set")
+    out: str = opt("runs/lite", "run directory")
+    resume: bool = opt(False, "continue from OUT/last.pt")
+    batch_size: int = opt(32, "per process")
+    lr: float = opt(1e-3, "transformer learning rate (the backbones get backbone_lr_ratio of it)")
+    backbone_lr_ratio: float = opt(0.4, "backbone learning rate / transformer learning rate (paper: 1e-4 / 2.5e-4)")
+    weight_decay: float = opt(0.05, "AdamW weight decay (paper table 6)")
+    grad_clip: float = opt(10.0, "max gradient norm (paper table 6)")
+    max_steps: int | None = opt(None, "stop after this many optimizer steps, all epochs together "
+                                      "(INTERFUSER_FAST=1 on the CLI: 5)")
+    workers: int = opt(2, "DataLoader worker processes")
+    seed: int = opt(0, "initialisation, data order and augmentation")
+    device: str = opt("auto", "auto: cuda if available", choices=("auto", "cpu", "cuda"))
+    augment: bool = opt(True, "turn off scaling and colour jitter (augment: %(default)s without the flag)",
+                        flag="--no-augment")
+    log_every: int = opt(25, "steps between training-loss log lines")
+    val_every: int = opt(0, "also validate + checkpoint every N steps (0: at epoch ends only; resume "
+                            "continues mid-epoch)")
+    threads: int | None = opt(None, "torch CPU threads (None: torch's default)")
+    time_budget_min: float | None = opt(None, "stop after this many minutes; the lr schedule follows the clock "
+                                              "(not step-reproducible)")
+    model_overrides: dict = opt({}, "ModelConfig fields (ablations)", flag="")
     # Not in the paper (defaults = the paper's recipe); see datasets/pretrained/README.md for their effect.
-    balance_traffic: bool = False  # BCE positives weighted by the training set's negative/positive ratio
-    turn_weight: float = 1.0  # frames whose plan turns or that lie in a junction are drawn this many times as often
-    init_from: str | None = None  # start from this checkpoint's weights (new optimizer and schedule; not with resume)
+    balance_traffic: bool = opt(False, "weight each traffic output's positives by the training set's "
+                                       "negative/positive ratio", group=RECIPE)
+    turn_weight: float = opt(1.0, "draw frames whose plan turns or that lie in a junction this many times as "
+                                  "often", group=RECIPE)
+    init_from: str | None = opt(None, "start from this checkpoint's weights (a fresh optimizer and schedule; not "
+                                      "with --resume); default: random init", group=RECIPE)
 
 
-# ----------------------------------------------------------------------------- distributed
-def setup_distributed(device_pref: str = "auto") -> tuple[int, int, int, torch.device]:
-    """(rank, world_size, local_rank, device). Initialises a process group only under torchrun."""
-    use_cuda = torch.cuda.is_available() and device_pref != "cpu"
-    if device_pref == "cuda" and not torch.cuda.is_available():
-        raise ValueError("--device cuda but no CUDA device is visible; use --device cpu")
-    distributed = int(os.environ.get("RANK", -1)) != -1 and int(os.environ.get("WORLD_SIZE", 1)) > 1
-    if not distributed:
-        return 0, 1, 0, torch.device("cuda" if use_cuda else "cpu")
-    import torch.distributed as dist
-
-    rank, world = int(os.environ["RANK"]), int(os.environ["WORLD_SIZE"])
-    local_rank = int(os.environ.get("LOCAL_RANK", 0))
-    if use_cuda:
-        torch.cuda.set_device(local_rank)
-        device = torch.device("cuda", local_rank)
-    else:
-        device = torch.device("cpu")
-        # share the machine's cores instead of every process grabbing all of them
-        torch.set_num_threads(max(1, (os.cpu_count() or 1) // int(os.environ.get("LOCAL_WORLD_SIZE", world))))
-    dist.init_process_group(backend="nccl" if use_cuda else "gloo")
-    return rank, world, local_rank, device
-
-
-def is_distributed() -> bool:
-    import torch.distributed as dist
-
-    return dist.is_available() and dist.is_initialized()
+# CLI flags that fill TrainConfig.model_overrides: (group, flag, add_argument keywords, value -> overrides).
+MODEL_FLAGS = (
+    (ABLATIONS, "--sensors", dict(default=None, choices=sorted(SENSOR_SUBSETS), help="sensor subset"),
+     lambda v: {"sensors": SENSOR_SUBSETS[v]} if v else {}),
+    (ABLATIONS, "--no-sensor-embedding", dict(action="store_true", help="drop the learned sensor embedding"),
+     lambda v: {"use_sensor_embedding": False} if v else {}),
+    (ABLATIONS, "--no-position-encoding", dict(action="store_true", help="drop the 2D sine position encoding"),
+     lambda v: {"use_position_encoding": False} if v else {}),
+    (ABLATIONS, "--concat-views", dict(action="store_true", help="the three RGB views stacked as one image"),
+     lambda v: {"concat_views": True} if v else {}),
+    (ABLATIONS, "--view-mask", dict(action="store_true", help="no attention between views (block-diagonal mask)"),
+     lambda v: {"view_mask": True} if v else {}),
+    (RECIPE, "--goal-lookahead-m", dict(type=float, default=0.0, help=(
+        "the goal input is the first goal point at least this far away (0: the next goal, as in the paper); "
+        "the data must be generated with the same value")),
+     lambda v: {"goal_lookahead_m": v} if v else {}),
+)
 
 
 # ----------------------------------------------------------------------------- optimisation
@@ -167,45 +192,7 @@ def train_step(model: nn.Module, batch: dict, optimizer: torch.optim.Optimizer, 
     return parts
 
 
-# ----------------------------------------------------------------------------- files
-def plot_curves(history: dict, path: Path) -> None:
-    """Training loss per log interval, validation loss and metrics per epoch -> PNG."""
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    steps = [r["step"] for r in history["train"]]
-    ax = axes[0]
-    for key, label in (("total", "total"), ("pt", "L_pt"), ("map", "L_map"), ("tf", "L_tf")):
-        ax.plot(steps, [r[key] for r in history["train"]], label=f"train {label}")
-    val = history["val"]
-    if val:
-        ax.plot([r["step"] for r in val], [r["total"] for r in val], "ko-", label="val total")
-    ax.set_yscale("log")
-    ax.set_xlabel("optimizer step")
-    ax.set_title("loss (paper weights: 0.4 L_pt + 0.4 L_map + L_tf)")
-    ax.legend(fontsize=8)
-    if val:
-        ep = [r["epoch"] for r in val]
-        axes[1].plot(ep, [r["waypoint_l1_m"] for r in val], "o-", label="waypoint L1 [m]")
-        axes[1].plot(ep, [r["waypoint_ade_m"] for r in val], "s-", label="waypoint L2 (ADE) [m]")
-        axes[1].axhline(0.5, color="grey", ls="--", lw=1)
-        axes[1].set_xlabel("epoch")
-        axes[1].set_title("validation waypoint error")
-        axes[1].legend(fontsize=8)
-        for key in ("detection_f1", "detection_f1_merged", "detection_precision", "detection_recall",
-                    "light_accuracy", "stop_accuracy", "junction_accuracy"):
-            axes[2].plot(ep, [r[key] for r in val], "o-", label=key)
-        axes[2].set_ylim(0, 1.02)
-        axes[2].set_xlabel("epoch")
-        axes[2].set_title("validation detection and traffic")
-        axes[2].legend(fontsize=8)
-    fig.subplots_adjust(left=0.05, right=0.98, bottom=0.13, top=0.9, wspace=0.25)  # (tight_layout is slow)
-    with atomic.atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=90, format="png")
-    plt.close(fig)
-
-
-# ----------------------------------------------------------------------------- the loop
+# ----------------------------------------------------------------------------- inputs
 def model_config_for(cfg: TrainConfig) -> ModelConfig:
     if cfg.preset not in PRESETS:
         raise ValueError(f"unknown preset {cfg.preset!r}; choose one of {sorted(PRESETS)}")
@@ -236,71 +223,7 @@ def check_goal_rule(name: str, dataset, mcfg: ModelConfig) -> None:
                          f"{mcfg.goal_lookahead_m:g} or train with --goal-lookahead-m {have:g}")
 
 
-TURN_LATERAL_M = 4.0  # [m] a frame "turns" when its last waypoint (20 m ahead) lies this far to a side
-
-
-def label_arrays(dataset, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """Per-frame label arrays of a data set, in index order: {key: (N, ...)}.
-
-    A MinitownDataset is read shard by shard (labels only, no images decoded); any other
-    data set item by item."""
-    parts: dict[str, list] = {k: [] for k in keys}
-    if not hasattr(dataset, "shard_arrays"):
-        items = [dataset[i] for i in range(len(dataset))]
-        return {k: np.stack([np.asarray(it[k]) for it in items]) for k in keys}
-    for s in range(len(dataset.shards)):
-        arrays = dataset.shard_arrays(s)
-        for k in keys:
-            parts[k].append(np.asarray(arrays[k]))
-    return {k: np.concatenate(v) for k, v in parts.items()}
-
-
-def traffic_pos_weight(traffic: np.ndarray, max_weight: float = 100.0) -> torch.Tensor:
-    """(3,) negative/positive ratio of each traffic output over the training frames (N, 3), capped."""
-    pos = traffic.astype(np.float64).mean(axis=0)
-    ratio = (1.0 - pos) / np.maximum(pos, 1e-6)
-    return torch.tensor(np.clip(ratio, 1.0, max_weight), dtype=torch.float32)
-
-
-def turn_weights(waypoints: np.ndarray, traffic: np.ndarray, weight: float) -> np.ndarray:
-    """(N,) sampling weight per frame: `weight` where the plan turns (|y| of the last waypoint
-    > TURN_LATERAL_M) or the ego is in a junction, 1 elsewhere. waypoints (N, 10, 2) ego [m]."""
-    turning = (np.abs(waypoints[:, -1, 1]) > TURN_LATERAL_M) | (traffic[:, 2] > 0.5)
-    return np.where(turning, float(weight), 1.0)
-
-
-class EpochSampler(torch.utils.data.Sampler):
-    """This process's share of one epoch's seeded permutation, optionally skipping batches.
-
-    The order of epoch e is randperm(n) seeded by (seed, e), so a run resumed mid-epoch
-    sees exactly the frames it would have seen; under DDP rank r takes every world-th
-    index (the DistributedSampler rule), cut to whole batches so every rank steps alike.
-    """
-
-    def __init__(self, n: int, batch_size: int, seed: int, rank: int = 0, world: int = 1,
-                 weights: np.ndarray | None = None):
-        self.n, self.batch_size, self.seed, self.rank, self.world = n, batch_size, seed, rank, world
-        self.batches_per_epoch = n // world // batch_size
-        self.epoch, self.skip_batches = 0, 0
-        # weights (n,): an epoch is n draws with replacement, frame i with probability ~ weights[i]
-        self.weights = None if weights is None else torch.as_tensor(np.asarray(weights, dtype=np.float64))
-
-    def set_epoch(self, epoch: int, skip_batches: int = 0) -> None:
-        self.epoch, self.skip_batches = epoch, skip_batches
-
-    def __iter__(self):
-        g = torch.Generator().manual_seed(self.seed * 100_003 + self.epoch)
-        if self.weights is None:
-            perm = torch.randperm(self.n, generator=g)
-        else:
-            perm = torch.multinomial(self.weights, self.n, replacement=True, generator=g)
-        mine = perm[self.rank :: self.world][: self.batches_per_epoch * self.batch_size]
-        return iter(mine[self.skip_batches * self.batch_size :].tolist())
-
-    def __len__(self) -> int:
-        return (self.batches_per_epoch - self.skip_batches) * self.batch_size
-
-
+# ----------------------------------------------------------------------------- the loop
 def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
     """Run (or resume) a training run. Datasets default to MinitownDataset(cfg.data / cfg.val).
 
@@ -308,197 +231,202 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
     every val_every steps. Returns {"best": best validation entry (or the last one without
     a validation set), "last": the last entry, "out": run dir, "steps": optimizer steps}.
     """
-    from torch.utils.data import DataLoader
-    from tqdm.auto import tqdm
-
     rank, world, local_rank, device = setup_distributed(cfg.device)
-    main_process = rank == 0
     try:
-        if cfg.threads:
-            torch.set_num_threads(cfg.threads)
-        random.seed(cfg.seed)
-        np.random.seed(cfg.seed)
-        torch.manual_seed(cfg.seed)
+        seed_everything(cfg)
+        train_set, val_set, mcfg = open_inputs(cfg, train_set, val_set, world)
         out = Path(cfg.out)
-        if train_set is None:
-            if cfg.data is None:
-                raise ValueError("no training data: pass --data DIR")
-            train_set = open_dataset(cfg.data, augment=cfg.augment, seed=cfg.seed)
-        if val_set is None and cfg.val is not None:
-            val_set = open_dataset(cfg.val, augment=False)
-        mcfg = model_config_for(cfg)
-        for name, ds in (("--data", train_set), ("--val", val_set)):
-            check_goal_rule(name, ds, mcfg)
-        if len(train_set) < cfg.batch_size * world:
-            raise ValueError(f"training set has {len(train_set)} frames, fewer than one batch "
-                             f"({cfg.batch_size} x {world} processes); lower --batch-size")
-        if main_process:   # only once the inputs are known good: a failed start leaves no empty run folder
+        if rank == 0:   # only once the inputs are known good: a failed start leaves no empty run folder
             out.mkdir(parents=True, exist_ok=True)
-
         model = InterFuserLite(mcfg).to(device)
         optimizer = torch.optim.AdamW(parameter_groups(model, cfg.lr, cfg.backbone_lr_ratio, cfg.weight_decay))
-        history = {"train": [], "val": []}
-        epoch, batches_done, step, best = 0, 0, 0, None
-        last_path = out / "last.pt"
+        state = TrainState(cfg, model, optimizer)
         if cfg.resume:
-            if not last_path.exists():
-                raise FileNotFoundError(f"--resume: no checkpoint at {last_path}; start without --resume")
-            ckpt = read_checkpoint(last_path, map_location=str(device))
-            if ModelConfig.from_dict(ckpt["config"]) != mcfg:
-                raise ValueError(f"--resume: {last_path} was trained with another model config; "
-                                 "use the same --preset and ablation flags, or a new --out")
-            model.load_state_dict(ckpt["model"])
-            optimizer.load_state_dict(ckpt["optimizer"])
-            epoch, batches_done, step = ckpt["epoch"], ckpt["batches_done"], ckpt["step"]
-            best, history = ckpt["best"], ckpt["history"]
-            torch.set_rng_state(ckpt["torch_rng"])
+            state.load(out / "last.pt", device)
         elif cfg.init_from:
-            init = load_pretrained(cfg.init_from, map_location=str(device))
-            # the goal rule changes what the goal input means, not a weight: fine-tuning may change it
-            if init.cfg.replace(goal_lookahead_m=mcfg.goal_lookahead_m) != mcfg:
-                raise ValueError(f"--init-from: {cfg.init_from} has another model config than --preset "
-                                 f"{cfg.preset} with these ablation flags; use a matching checkpoint")
-            model.load_state_dict(init.state_dict())
-
-        raw_model = model
-        if world > 1:
-            from torch.nn.parallel import DistributedDataParallel as DDP
-
-            model = DDP(model, device_ids=[local_rank] if device.type == "cuda" else None)
-
-        pos_weight, weights = None, None
-        if cfg.balance_traffic or cfg.turn_weight != 1.0:
-            lab = label_arrays(train_set, ("waypoints", "traffic"))
-            if cfg.balance_traffic:
-                pos_weight = traffic_pos_weight(lab["traffic"]).to(device)
-            if cfg.turn_weight != 1.0:
-                weights = turn_weights(lab["waypoints"], lab["traffic"], cfg.turn_weight)
-            if main_process:
-                log(out, "not in the paper: "
-                    + (f"traffic BCE pos_weight {[round(float(w), 1) for w in pos_weight]} " if pos_weight is not None
-                       else "")
-                    + (f"turning/junction frames x{cfg.turn_weight:g} ({(weights > 1).mean():.1%} of the frames)"
-                       if weights is not None else ""))
-        sampler = EpochSampler(len(train_set), cfg.batch_size, cfg.seed, rank, world, weights)
-        pin = device.type == "cuda"
-        loader = DataLoader(train_set, batch_size=cfg.batch_size, sampler=sampler, drop_last=True,
-                            num_workers=cfg.workers, pin_memory=pin, persistent_workers=False)
-        val_loader = None
-        if val_set is not None and main_process:
-            val_loader = DataLoader(val_set, batch_size=cfg.batch_size, shuffle=False,
-                                    num_workers=cfg.workers, pin_memory=pin)
-        steps_per_epoch = sampler.batches_per_epoch
-        total_steps = cfg.epochs * steps_per_epoch
-        if cfg.max_steps is not None:
-            total_steps = min(total_steps, cfg.max_steps)
-        warmup_steps = max(1, int(WARMUP_FRACTION * total_steps))
-
-        if main_process:
-            atomic.write_text(out / "config.json", json.dumps(
-                {"train": asdict(cfg), "model": mcfg.to_dict(), "parameters": count_parameters(raw_model),
-                 "world_size": world, "device": str(device), "threads": torch.get_num_threads()}, indent=2))
-            log(out, f"{'resume at step ' + str(step) if cfg.resume else 'start'}: preset {cfg.preset}, "
-                     f"{count_parameters(raw_model):,} parameters, {len(train_set)} training frames, "
-                     f"{steps_per_epoch} steps/epoch x {cfg.epochs} epochs -> {total_steps} steps "
-                     + (f"(warm-up {warmup_steps}), " if not cfg.time_budget_min else
-                        f"or {cfg.time_budget_min:g} min, whichever ends first (the schedule follows the "
-                        f"clock: warm-up over the first {WARMUP_FRACTION:.0%}), ")
-                     + f"{world} process(es) on {device}, {torch.get_num_threads()} threads")
-        t_start = time.time() - (history["train"][-1]["time_s"] if history["train"] else 0.0)
-
-        def validate_and_checkpoint(epoch: int, batches_done: int, plot: bool = True) -> dict:
-            """Rank 0: validate, save last (and best), metrics, curves; all ranks meet after."""
-            nonlocal best
-            entry = {"epoch": round(epoch + batches_done / steps_per_epoch, 4), "step": step,
-                     "time_s": round(time.time() - t_start, 1)}
-            if main_process:
-                if val_loader is not None:
-                    entry.update(evaluate(raw_model, val_loader, device))
-                    history["val"].append(entry)
-                improved = val_loader is None or best is None or entry["total"] < best["total"]
-                if improved:
-                    best = entry
-                ckpt = {"format": CHECKPOINT_FORMAT, "config": mcfg.to_dict(), "model": raw_model.state_dict(),
-                        "optimizer": optimizer.state_dict(), "epoch": epoch, "batches_done": batches_done,
-                        "step": step, "best": best, "history": history,
-                        "train_config": json.loads(json.dumps(asdict(cfg))), "torch_rng": torch.get_rng_state()}
-                atomic.save_torch(last_path, ckpt)
-                if improved:
-                    atomic.save_torch(out / "best.pt", ckpt)
-                    atomic.save_torch(out / "model.pt", {"format": CHECKPOINT_FORMAT, "config": mcfg.to_dict(),
-                                                         "model": raw_model.state_dict(), "metrics": entry})
-                atomic.write_text(out / "metrics.json", json.dumps(history["val"] or [entry], indent=2))
-                if plot and history["train"]:
-                    plot_curves(history, out / "curves.png")
-                log(out, "validation " + " ".join(f"{k}={_fmt(v)}" for k, v in entry.items()))
-            if world > 1:
-                import torch.distributed as dist
-
-                dist.barrier()
-            return entry
-
-        budget_s = 60 * cfg.time_budget_min if cfg.time_budget_min else None
-
-        def out_of_time() -> bool:
-            """Rank 0's clock decides for every rank (a split decision would hang DDP)."""
-            if budget_s is None:
-                return False
-            stop = torch.tensor([float(time.time() - t_start >= budget_s)])
-            if world > 1:
-                import torch.distributed as dist
-
-                dist.broadcast(stop, src=0)
-            return bool(stop.item())
-
+            init_weights(model, cfg, device)
+        run = start_run(cfg, state, train_set, val_set, out, rank, world, local_rank, device)
         last_entry = None
-        while epoch < cfg.epochs and step < total_steps and not out_of_time():
-            sampler.set_epoch(epoch, skip_batches=batches_done)
-            if hasattr(train_set, "set_epoch"):  # MinitownDataset seeds augmentation by (seed, epoch, index)
-                train_set.set_epoch(epoch)
-            model.train()
-            acc: dict[str, float] = {}
-            n_acc = 0
-            bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not main_process,
-                       initial=batches_done, total=steps_per_epoch, mininterval=5.0, dynamic_ncols=True)
-            for batch in bar:
-                at = step if budget_s is None else (
-                    schedule_progress(step, total_steps, time.time() - t_start, budget_s) * total_steps)
-                factor = lr_factor(at, total_steps, warmup_steps)
-                for g in optimizer.param_groups:
-                    g["lr"] = g["base_lr"] * factor
-                parts = train_step(model, to_device(batch, device), optimizer, cfg.grad_clip, pos_weight)
-                step += 1
-                batches_done += 1
-                for k, v in parts.items():
-                    acc[k] = acc.get(k, 0.0) + v
-                n_acc += 1
-                if step % cfg.log_every == 0 or step == total_steps:
-                    row = {k: v / n_acc for k, v in acc.items()}
-                    row.update(step=step, epoch=epoch + batches_done / steps_per_epoch,
-                               lr=optimizer.param_groups[-1]["lr"], time_s=time.time() - t_start)
-                    history["train"].append(row)
-                    bar.set_postfix(loss=f"{row['total']:.3f}", pt=f"{row['pt']:.3f}", map=f"{row['map']:.3f}")
-                    acc, n_acc = {}, 0
-                if step >= total_steps or batches_done == steps_per_epoch:
-                    break
-                if out_of_time():
-                    break
-                if cfg.val_every and step % cfg.val_every == 0:
-                    last_entry = validate_and_checkpoint(epoch, batches_done, plot=step % (4 * cfg.val_every) == 0)
-                    model.train()
-            bar.close()
-            if batches_done == steps_per_epoch:
-                epoch, batches_done = epoch + 1, 0
-            last_entry = validate_and_checkpoint(epoch, batches_done)
-        if main_process:
-            log(out, f"done: {step} steps in {time.time() - t_start:.0f} s; best at step "
-                     f"{best['step'] if best else None}; run directory {out}")
-        return {"best": best, "last": last_entry, "out": str(out), "steps": step}
+        while state.epoch < cfg.epochs and state.step < run.total_steps and not run.out_of_time():
+            run_epoch(state, run)
+            last_entry = validate_and_checkpoint(state, run)
+        if run.main_process:
+            log(out, f"done: {state.step} steps in {time.time() - run.t_start:.0f} s; best at step "
+                     f"{state.best['step'] if state.best else None}; run directory {out}")
+        return {"best": state.best, "last": last_entry, "out": str(out), "steps": state.step}
     finally:
         if is_distributed():
             import torch.distributed as dist
 
             dist.destroy_process_group()
+
+
+def seed_everything(cfg: TrainConfig) -> None:
+    """Threads, then Python's, NumPy's and torch's RNG from cfg.seed."""
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    random.seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    torch.manual_seed(cfg.seed)
+
+
+def open_inputs(cfg: TrainConfig, train_set, val_set, world: int):
+    """(train_set, val_set or None, ModelConfig), checked: the goal rule and at least one batch."""
+    if train_set is None:
+        if cfg.data is None:
+            raise ValueError("no training data: pass --data DIR")
+        train_set = open_dataset(cfg.data, augment=cfg.augment, seed=cfg.seed)
+    if val_set is None and cfg.val is not None:
+        val_set = open_dataset(cfg.val, augment=False)
+    mcfg = model_config_for(cfg)
+    for name, ds in (("--data", train_set), ("--val", val_set)):
+        check_goal_rule(name, ds, mcfg)
+    if len(train_set) < cfg.batch_size * world:
+        raise ValueError(f"training set has {len(train_set)} frames, fewer than one batch "
+                         f"({cfg.batch_size} x {world} processes); lower --batch-size")
+    return train_set, val_set, mcfg
+
+
+def init_weights(model: InterFuserLite, cfg: TrainConfig, device: torch.device) -> None:
+    """--init-from: the checkpoint's weights; its config may differ from the run's only in goal_lookahead_m."""
+    init = load_pretrained(cfg.init_from, map_location=str(device))
+    # the goal rule changes what the goal input means, not a weight: fine-tuning may change it
+    if init.cfg.replace(goal_lookahead_m=model.cfg.goal_lookahead_m) != model.cfg:
+        raise ValueError(f"--init-from: {cfg.init_from} has another model config than --preset "
+                         f"{cfg.preset} with these ablation flags; use a matching checkpoint")
+    model.load_state_dict(init.state_dict())
+
+
+def start_run(cfg: TrainConfig, state: TrainState, train_set, val_set, out: Path, rank: int, world: int,
+              local_rank: int, device: torch.device) -> Run:
+    """Wrap the model for DDP, build the sampler and loaders, fix the step counts; rank 0 writes
+    config.json and the first log line."""
+    from torch.utils.data import DataLoader
+
+    model = state.model
+    if world > 1:
+        from torch.nn.parallel import DistributedDataParallel as DDP
+
+        model = DDP(model, device_ids=[local_rank] if device.type == "cuda" else None)
+    pos_weight, weights = recipe_weights(cfg, train_set, device, out if rank == 0 else None)
+    sampler = EpochSampler(len(train_set), cfg.batch_size, cfg.seed, rank, world, weights)
+    pin = device.type == "cuda"
+    loader = DataLoader(train_set, batch_size=cfg.batch_size, sampler=sampler, drop_last=True,
+                        num_workers=cfg.workers, pin_memory=pin, persistent_workers=False)
+    val_loader = None
+    if val_set is not None and rank == 0:
+        val_loader = DataLoader(val_set, batch_size=cfg.batch_size, shuffle=False,
+                                num_workers=cfg.workers, pin_memory=pin)
+    total_steps = cfg.epochs * sampler.batches_per_epoch
+    if cfg.max_steps is not None:
+        total_steps = min(total_steps, cfg.max_steps)
+    warmup_steps = max(1, int(WARMUP_FRACTION * total_steps))
+    run = Run(cfg, out, device, rank, world, model, sampler, loader, val_loader, total_steps, warmup_steps,
+              pos_weight)
+    if run.main_process:
+        n_params = count_parameters(state.model)
+        atomic.write_text(out / "config.json", json.dumps(
+            {"train": asdict(cfg), "model": state.model.cfg.to_dict(), "parameters": n_params,
+             "world_size": world, "device": str(device), "threads": torch.get_num_threads()}, indent=2))
+        log(out, f"{'resume at step ' + str(state.step) if cfg.resume else 'start'}: preset {cfg.preset}, "
+                 f"{n_params:,} parameters, {len(train_set)} training frames, "
+                 f"{run.steps_per_epoch} steps/epoch x {cfg.epochs} epochs -> {total_steps} steps "
+                 + (f"(warm-up {warmup_steps}), " if not cfg.time_budget_min else
+                    f"or {cfg.time_budget_min:g} min, whichever ends first (the schedule follows the "
+                    f"clock: warm-up over the first {WARMUP_FRACTION:.0%}), ")
+                 + f"{world} process(es) on {device}, {torch.get_num_threads()} threads")
+    run.t_start = time.time() - (state.history["train"][-1]["time_s"] if state.history["train"] else 0.0)
+    return run
+
+
+def recipe_weights(cfg: TrainConfig, train_set, device: torch.device, log_to: Path | None):
+    """(traffic BCE pos_weight (3,) or None, per-frame sampling weights (N,) or None): the
+    switches not in the paper, from the training labels; logged to `log_to` when given."""
+    if not cfg.balance_traffic and cfg.turn_weight == 1.0:
+        return None, None
+    pos_weight, weights = None, None
+    lab = label_arrays(train_set, ("waypoints", "traffic"))
+    if cfg.balance_traffic:
+        pos_weight = traffic_pos_weight(lab["traffic"]).to(device)
+    if cfg.turn_weight != 1.0:
+        weights = turn_weights(lab["waypoints"], lab["traffic"], cfg.turn_weight)
+    if log_to is not None:
+        log(log_to, "not in the paper: "
+            + (f"traffic BCE pos_weight {[round(float(w), 1) for w in pos_weight]} " if pos_weight is not None
+               else "")
+            + (f"turning/junction frames x{cfg.turn_weight:g} ({(weights > 1).mean():.1%} of the frames)"
+               if weights is not None else ""))
+    return pos_weight, weights
+
+
+def run_epoch(state: TrainState, run: Run) -> None:
+    """The rest of the current epoch (all of it, unless resumed mid-epoch): optimizer steps, training
+    log rows, and with val_every the mid-epoch validations. Stops early at total_steps or out of time."""
+    from tqdm.auto import tqdm
+
+    cfg = run.cfg
+    run.sampler.set_epoch(state.epoch, skip_batches=state.batches_done)
+    if hasattr(run.loader.dataset, "set_epoch"):  # MinitownDataset seeds augmentation by (seed, epoch, index)
+        run.loader.dataset.set_epoch(state.epoch)
+    run.model.train()
+    acc: dict[str, float] = {}
+    n_acc = 0
+    bar = tqdm(run.loader, desc=f"epoch {state.epoch + 1}/{cfg.epochs}", disable=not run.main_process,
+               initial=state.batches_done, total=run.steps_per_epoch, mininterval=5.0, dynamic_ncols=True)
+    for batch in bar:
+        at = state.step if run.budget_s is None else (   # a time budget: the clock's share of the run, as a step
+            schedule_progress(state.step, run.total_steps, time.time() - run.t_start, run.budget_s) * run.total_steps)
+        factor = lr_factor(at, run.total_steps, run.warmup_steps)
+        for g in state.optimizer.param_groups:
+            g["lr"] = g["base_lr"] * factor
+        parts = train_step(run.model, to_device(batch, run.device), state.optimizer, cfg.grad_clip, run.pos_weight)
+        state.step += 1
+        state.batches_done += 1
+        for k, v in parts.items():
+            acc[k] = acc.get(k, 0.0) + v
+        n_acc += 1
+        if state.step % cfg.log_every == 0 or state.step == run.total_steps:
+            row = {k: v / n_acc for k, v in acc.items()}
+            row.update(step=state.step, epoch=state.epoch + state.batches_done / run.steps_per_epoch,
+                       lr=state.optimizer.param_groups[-1]["lr"], time_s=time.time() - run.t_start)
+            state.history["train"].append(row)
+            bar.set_postfix(loss=f"{row['total']:.3f}", pt=f"{row['pt']:.3f}", map=f"{row['map']:.3f}")
+            acc, n_acc = {}, 0
+        if state.step >= run.total_steps or state.batches_done == run.steps_per_epoch or run.out_of_time():
+            break
+        if cfg.val_every and state.step % cfg.val_every == 0:
+            validate_and_checkpoint(state, run, plot=state.step % (4 * cfg.val_every) == 0)
+            run.model.train()
+    bar.close()
+    if state.batches_done == run.steps_per_epoch:
+        state.epoch, state.batches_done = state.epoch + 1, 0
+
+
+def validate_and_checkpoint(state: TrainState, run: Run, plot: bool = True) -> dict:
+    """Rank 0: validate, save last (and best, model.pt), metrics.json, curves; all ranks meet after."""
+    entry = {"epoch": round(state.epoch + state.batches_done / run.steps_per_epoch, 4), "step": state.step,
+             "time_s": round(time.time() - run.t_start, 1)}
+    if run.main_process:
+        if run.val_loader is not None:
+            entry.update(evaluate(state.model, run.val_loader, run.device))
+            state.history["val"].append(entry)
+        improved = run.val_loader is None or state.best is None or entry["total"] < state.best["total"]
+        if improved:
+            state.best = entry
+        state.save(run.out / "last.pt", *([run.out / "best.pt"] if improved else []))
+        if improved:
+            state.save_weights(run.out / "model.pt", entry)
+        atomic.write_text(run.out / "metrics.json", json.dumps(state.history["val"] or [entry], indent=2))
+        if plot and state.history["train"]:
+            from interfuser_lite.viz import plot_training_curves  # matplotlib only when drawing
+
+            plot_training_curves(state.history, run.out / "curves.png")
+        log(run.out, "validation " + " ".join(f"{k}={_fmt(v)}" for k, v in entry.items()))
+    if run.world > 1:
+        import torch.distributed as dist
+
+        dist.barrier()
+    return entry
 
 
 def _fmt(v) -> str:
@@ -518,75 +446,41 @@ class _HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefa
     """The module docstring as written, and every option's default."""
 
 
+def _flag(f) -> str:
+    """The CLI flag of a TrainConfig field ("" for none)."""
+    flag = f.metadata["flag"]
+    return f"--{f.name.replace('_', '-')}" if flag is None else flag
+
+
 def add_commands(subparsers) -> None:
-    """Register `train` on the package CLI."""
+    """Register `train` on the package CLI: one option per TrainConfig field (its metadata) and MODEL_FLAGS."""
     p = subparsers.add_parser("train", help="train InterFuserLite (CPU, GPU or torchrun)",
                               description=__doc__, formatter_class=_HelpFormatter)
-    d = TrainConfig()
-    p.add_argument("--data", required=True, help="training set directory (with manifest.json)")
-    p.add_argument("--val", default=None, help="validation set directory")
-    p.add_argument("--preset", default=d.preset, choices=sorted(PRESETS),
-                   help="model size: lite (trains on a CPU) or paper (d 256, 6 layers, ResNet-50/18)")
-    p.add_argument("--epochs", type=int, default=d.epochs, help="passes over the training set")
-    p.add_argument("--out", default=d.out, help="run directory")
-    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
-    p.add_argument("--batch-size", type=int, default=d.batch_size, help="per process")
-    p.add_argument("--lr", type=float, default=d.lr, help="transformer learning rate")
-    p.add_argument("--max-steps", type=int, default=None, help="stop after this many steps")
-    p.add_argument("--workers", type=int, default=d.workers, help="DataLoader workers")
-    p.add_argument("--seed", type=int, default=d.seed, help="initialisation, data order and augmentation")
-    p.add_argument("--device", default=d.device, choices=("auto", "cpu", "cuda"), help="auto: cuda if available")
-    p.add_argument("--no-augment", action="store_true", help="turn off scaling and colour jitter")
-    p.add_argument("--log-every", type=int, default=d.log_every, help="steps between training-loss log lines")
-    p.add_argument("--val-every", type=int, default=d.val_every,
-                   help="also validate + checkpoint every N steps (resume continues mid-epoch)")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    p.add_argument("--time-budget-min", type=float, default=None,
-                   help="stop after this many minutes; the lr schedule follows the clock (not step-reproducible)")
-    r = p.add_argument_group("recipe switches not in the paper (default: off, the paper's recipe)")
-    r.add_argument("--balance-traffic", action="store_true",
-                   help="weight each traffic output's positives by the training set's negative/positive ratio")
-    r.add_argument("--turn-weight", type=float, default=1.0,
-                   help="draw frames whose plan turns or that lie in a junction this many times as often (default 1)")
-    r.add_argument("--goal-lookahead-m", type=float, default=0.0,
-                   help="the goal input is the first goal point at least this far away (0: the next goal, as in "
-                        "the paper); the data must be generated with the same value")
-    r.add_argument("--init-from", default=None,
-                   help="start from this checkpoint's weights (a fresh optimizer and schedule); default: random init")
-    g = p.add_argument_group("ablations (paper tables 3 and 4)")
-    g.add_argument("--sensors", default=None, choices=sorted(SENSOR_SUBSETS), help="sensor subset")
-    g.add_argument("--no-sensor-embedding", action="store_true", help="drop the learned sensor embedding")
-    g.add_argument("--no-position-encoding", action="store_true", help="drop the 2D sine position encoding")
-    g.add_argument("--concat-views", action="store_true", help="the three RGB views stacked as one image")
-    g.add_argument("--view-mask", action="store_true", help="no attention between views (block-diagonal mask)")
+    groups = {None: p, RECIPE: p.add_argument_group(RECIPE), ABLATIONS: p.add_argument_group(ABLATIONS)}
+    hints = typing.get_type_hints(TrainConfig)
+    for f in fields(TrainConfig):
+        if not _flag(f):
+            continue
+        kw = {"dest": f.name, "help": f.metadata["help"], **f.metadata["argparse"]}
+        if hints[f.name] is bool:
+            kw["action"] = "store_false" if f.default else "store_true"
+        else:
+            kinds = [t for t in typing.get_args(hints[f.name]) if t is not type(None)] or [hints[f.name]]
+            kw.update(type=kinds[0], default=f.default)
+        groups[f.metadata["group"]].add_argument(_flag(f), **kw)
+    for group, flag, kw, _to_overrides in MODEL_FLAGS:
+        groups[group].add_argument(flag, **kw)
     p.set_defaults(func=_run_cli)
 
 
 def _run_cli(args: argparse.Namespace) -> int:
-    overrides = {}
-    if args.sensors:
-        overrides["sensors"] = SENSOR_SUBSETS[args.sensors]
-    if args.no_sensor_embedding:
-        overrides["use_sensor_embedding"] = False
-    if args.no_position_encoding:
-        overrides["use_position_encoding"] = False
-    if args.concat_views:
-        overrides["concat_views"] = True
-    if args.view_mask:
-        overrides["view_mask"] = True
-    if args.goal_lookahead_m:
-        overrides["goal_lookahead_m"] = args.goal_lookahead_m
-    max_steps = args.max_steps
-    if fast_mode() and max_steps is None:
-        max_steps = 5  # CI: a smoke run
-    cfg = TrainConfig(data=args.data, val=args.val, preset=args.preset, epochs=args.epochs, out=args.out,
-                      resume=args.resume, batch_size=args.batch_size, lr=args.lr, max_steps=max_steps,
-                      workers=args.workers, seed=args.seed, device=args.device, augment=not args.no_augment,
-                      log_every=args.log_every, val_every=args.val_every, threads=args.threads,
-                      time_budget_min=args.time_budget_min,
-                      model_overrides=overrides, balance_traffic=args.balance_traffic, turn_weight=args.turn_weight,
-                      init_from=args.init_from)
-    result = train(cfg)
+    values = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if _flag(f)}
+    overrides: dict = {}
+    for _group, flag, _kw, to_overrides in MODEL_FLAGS:
+        overrides.update(to_overrides(getattr(args, flag[2:].replace("-", "_"))))
+    if fast_mode() and values["max_steps"] is None:
+        values["max_steps"] = 5  # CI: a smoke run
+    result = train(TrainConfig(**values, model_overrides=overrides))
     if result["best"] is not None and int(os.environ.get("RANK", 0)) == 0:
         keys = ("waypoint_l1_m", "detection_f1", "light_accuracy", "stop_accuracy", "junction_accuracy")
         print(json.dumps({k: result["best"][k] for k in keys if k in result["best"]}))

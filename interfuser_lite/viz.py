@@ -149,6 +149,45 @@ def save_figure(fig: plt.Figure, path: str | Path, dpi: int = 110) -> Path:
 
 
 # ---------------------------------------------------------------------------------------------
+# Training curves (docs/DESIGN.md section 5; owner: train.py)
+# ---------------------------------------------------------------------------------------------
+def plot_training_curves(history: dict, path: str | Path) -> None:
+    """A run's curves.png: training loss per log interval, validation loss and metrics per epoch
+    (`history` as in the trainer's checkpoints: {"train": [rows], "val": [entries]})."""
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    steps = [r["step"] for r in history["train"]]
+    ax = axes[0]
+    for key, label in (("total", "total"), ("pt", "L_pt"), ("map", "L_map"), ("tf", "L_tf")):
+        ax.plot(steps, [r[key] for r in history["train"]], label=f"train {label}")
+    val = history["val"]
+    if val:
+        ax.plot([r["step"] for r in val], [r["total"] for r in val], "ko-", label="val total")
+    ax.set_yscale("log")
+    ax.set_xlabel("optimizer step")
+    ax.set_title("loss (paper weights: 0.4 L_pt + 0.4 L_map + L_tf)")
+    ax.legend(fontsize=8)
+    if val:
+        ep = [r["epoch"] for r in val]
+        axes[1].plot(ep, [r["waypoint_l1_m"] for r in val], "o-", label="waypoint L1 [m]")
+        axes[1].plot(ep, [r["waypoint_ade_m"] for r in val], "s-", label="waypoint L2 (ADE) [m]")
+        axes[1].axhline(0.5, color="grey", ls="--", lw=1)
+        axes[1].set_xlabel("epoch")
+        axes[1].set_title("validation waypoint error")
+        axes[1].legend(fontsize=8)
+        for key in ("detection_f1", "detection_f1_merged", "detection_precision", "detection_recall",
+                    "light_accuracy", "stop_accuracy", "junction_accuracy"):
+            axes[2].plot(ep, [r[key] for r in val], "o-", label=key)
+        axes[2].set_ylim(0, 1.02)
+        axes[2].set_xlabel("epoch")
+        axes[2].set_title("validation detection and traffic")
+        axes[2].legend(fontsize=8)
+    fig.subplots_adjust(left=0.05, right=0.98, bottom=0.13, top=0.9, wspace=0.25)  # (tight_layout is slow)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------
 # The safety mind map (docs/DESIGN.md section 8; owner: the safety controller, control.py / agent.py)
 # ---------------------------------------------------------------------------------------------
 MIND_BG_RGB = (0.05, 0.05, 0.08)

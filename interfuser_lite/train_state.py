@@ -1,0 +1,111 @@
+"""A training run's state (`TrainState`: what the loop changes, saved for --resume) and its
+fixed setup (`Run`: what the loop reads), for `interfuser_lite.train`.
+
+`TrainState.save` writes the full checkpoint (`last.pt`, `best.pt`: weights, optimizer,
+epoch, step within it, best entry, history, torch's RNG state) and `load` continues from
+it; `save_weights` writes `model.pt`, the weights, config and metrics that
+`model.load_pretrained` reads.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import torch
+import torch.nn as nn
+
+from interfuser_lite import atomic
+from interfuser_lite.model import InterFuserLite, ModelConfig
+from interfuser_lite.model.checkpoint import CHECKPOINT_FORMAT, read_checkpoint
+from interfuser_lite.train_sampling import EpochSampler
+
+if TYPE_CHECKING:
+    from interfuser_lite.train import TrainConfig
+
+
+@dataclass
+class TrainState:
+    """What a run changes as it goes: weights, optimizer, position in the data, best entry,
+    history (and torch's RNG, saved with it). `save` / `load` are the resume file (last.pt)."""
+
+    cfg: TrainConfig
+    model: InterFuserLite            # the raw model (not the DDP wrapper)
+    optimizer: torch.optim.Optimizer
+    epoch: int = 0
+    batches_done: int = 0            # optimizer steps taken in the current epoch
+    step: int = 0                    # optimizer steps taken in all
+    best: dict | None = None         # the validation entry with the lowest total loss so far
+    history: dict = field(default_factory=lambda: {"train": [], "val": []})
+
+    def save(self, path: Path, *copies: Path) -> None:
+        """The full checkpoint (weights, optimizer, loop position, history, RNG) to `path` and `copies`."""
+        ckpt = {"format": CHECKPOINT_FORMAT, "config": self.model.cfg.to_dict(), "model": self.model.state_dict(),
+                "optimizer": self.optimizer.state_dict(), "epoch": self.epoch, "batches_done": self.batches_done,
+                "step": self.step, "best": self.best, "history": self.history,
+                "train_config": json.loads(json.dumps(asdict(self.cfg))), "torch_rng": torch.get_rng_state()}
+        for p in (path, *copies):
+            atomic.save_torch(p, ckpt)
+
+    def save_weights(self, path: Path, metrics: dict) -> None:
+        """The weights, config and validation metrics only: what `load_pretrained` reads (model.pt)."""
+        atomic.save_torch(path, {"format": CHECKPOINT_FORMAT, "config": self.model.cfg.to_dict(),
+                                 "model": self.model.state_dict(), "metrics": metrics})
+
+    def load(self, path: Path, device: torch.device) -> None:
+        """Continue from a checkpoint `save` wrote (the model config must be this run's)."""
+        if not path.exists():
+            raise FileNotFoundError(f"--resume: no checkpoint at {path}; start without --resume")
+        ckpt = read_checkpoint(path, map_location=str(device))
+        if ModelConfig.from_dict(ckpt["config"]) != self.model.cfg:
+            raise ValueError(f"--resume: {path} was trained with another model config; "
+                             "use the same --preset and ablation flags, or a new --out")
+        self.model.load_state_dict(ckpt["model"])
+        self.optimizer.load_state_dict(ckpt["optimizer"])
+        self.epoch, self.batches_done, self.step = ckpt["epoch"], ckpt["batches_done"], ckpt["step"]
+        self.best, self.history = ckpt["best"], ckpt["history"]
+        torch.set_rng_state(ckpt["torch_rng"])
+
+
+@dataclass
+class Run:
+    """What a run fixes at its start: the loop reads it and never changes it."""
+
+    cfg: TrainConfig
+    out: Path
+    device: torch.device
+    rank: int
+    world: int
+    model: nn.Module                 # what is stepped: the model, or its DDP wrapper under torchrun
+    sampler: EpochSampler
+    loader: torch.utils.data.DataLoader
+    val_loader: torch.utils.data.DataLoader | None   # rank 0 only
+    total_steps: int
+    warmup_steps: int
+    pos_weight: torch.Tensor | None  # --balance-traffic
+    t_start: float = 0.0             # wall clock [s] of step 0 (earlier than now on a resume)
+
+    @property
+    def main_process(self) -> bool:
+        return self.rank == 0
+
+    @property
+    def steps_per_epoch(self) -> int:
+        return self.sampler.batches_per_epoch
+
+    @property
+    def budget_s(self) -> float | None:
+        return 60 * self.cfg.time_budget_min if self.cfg.time_budget_min else None
+
+    def out_of_time(self) -> bool:
+        """Rank 0's clock decides for every rank (a split decision would hang DDP)."""
+        if self.budget_s is None:
+            return False
+        stop = torch.tensor([float(time.time() - self.t_start >= self.budget_s)])
+        if self.world > 1:
+            import torch.distributed as dist
+
+            dist.broadcast(stop, src=0)
+        return bool(stop.item())
