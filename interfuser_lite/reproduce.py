@@ -17,7 +17,8 @@ The plan, in data-flow order:
 Jobs of stages 2 and 3 run on Dask (`dask.distributed`): an embedded local cluster of
 `--workers` processes by default (nothing to start), or a running scheduler given by
 `--scheduler`. Every job writes its result into the cache (`--cache`) under a key made from
-the code version (`code_version()`), the recipe and the job's own config; a killed run
+the code version of its stage (`code_version()`: the modules its jobs import), the recipe
+and the job's own config (an evaluation's includes the trained model's); a killed run
 started again reuses every finished job and never mixes results of different code.
 On a cluster the cache and data folders must be on a filesystem the workers share.
 """
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import hashlib
 import json
 import logging
@@ -172,20 +174,36 @@ def recipe_for(fast: bool) -> Recipe:
 
 
 # ----------------------------------------------------------------------------- versions and keys
-CODE_EXCLUDED = ("course", "checks", "reproduce.py", "viz.py", "__main__.py")   # cannot change a result
+# What each stage's jobs import (with what they import lazily, inside functions: the data set,
+# the sensors, preprocessing): a change to any of these modules is a new version of that stage.
+STAGE_IMPORTS = {"train": ("interfuser_lite.train", "interfuser_lite.data", "interfuser_lite.preprocess",
+                           "interfuser_lite.bev"),
+                 "eval": ("interfuser_lite.evaluate", "interfuser_lite.agent", "interfuser_lite.model",
+                          "interfuser_lite.sensors", "interfuser_lite.preprocess", "interfuser_lite.bev")}
 
 
-def code_version() -> str:
-    """sha256 (16 hex digits) of the package source that decides a result (not the course,
-    the checks, the drawing or this module's tables): a changed model, world or controller
-    is a new version, and no cached result of another version is ever used."""
+@functools.lru_cache(maxsize=None)
+def stage_modules(stage: str) -> tuple[str, ...]:
+    """The package's source files (relative paths) that a fresh process imports to run `stage`'s
+    jobs: found by importing them in a subprocess, so nothing this process imported counts."""
+    code = ("import sys, importlib, json\n"
+            f"for m in {STAGE_IMPORTS[stage]!r}: importlib.import_module(m)\n"
+            "print(json.dumps(sorted({getattr(m, '__file__', None) or '' for m in list(sys.modules.values())})))")
+    files = json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                                      cwd=REPO, env=dict(os.environ, PYTHONPATH=str(REPO))).stdout)
+    pkg = Path(__file__).resolve().parent
+    return tuple(sorted(Path(f).resolve().relative_to(pkg).as_posix() for f in files
+                        if f and Path(f).resolve().is_relative_to(pkg)))
+
+
+def code_version(stage: str = "eval") -> str:
+    """sha256 (16 hex digits) of the source of every module `stage`'s jobs import (stage_modules):
+    a changed model, world or controller is a new version, and no cached result of another
+    version is ever used; an edit to a lesson, a check or a drawing changes nothing."""
     pkg = Path(__file__).resolve().parent
     h = hashlib.sha256()
-    for path in sorted(pkg.rglob("*.py")):
-        rel = path.relative_to(pkg).as_posix()
-        if rel.split("/")[0] in CODE_EXCLUDED:
-            continue
-        h.update(rel.encode() + b"\0" + path.read_bytes() + b"\0")
+    for rel in stage_modules(stage):
+        h.update(rel.encode() + b"\0" + (pkg / rel).read_bytes() + b"\0")
     return h.hexdigest()[:16]
 
 
@@ -309,7 +327,8 @@ def _data_fingerprint(root: Path) -> dict:
 
 def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: bool = True) -> Plan:
     """Every job of the recipe, each with its cache path and any result already there."""
-    plan = Plan(recipe, code_version(), cache)
+    plan = Plan(recipe, code_version("eval"), cache)
+    train_code = code_version("train")
     data = {"train": _data_fingerprint(REPO / recipe.train_root), "val": _data_fingerprint(REPO / recipe.val_root)}
     goal_rule = float(data["train"].get("goal_lookahead_m", 0.0))
     routes = _route_names(recipe)
@@ -328,7 +347,7 @@ def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: 
     for row in rows:
         if row.variant not in plan.trains:
             overrides = dict(VARIANTS[row.variant], goal_lookahead_m=goal_rule)
-            spec = {"stage": "train", "code": plan.code, "variant": row.variant, "overrides": overrides,
+            spec = {"stage": "train", "code": train_code, "variant": row.variant, "overrides": overrides,
                     "train": recipe.train, "train_root": recipe.train_root, "val_root": recipe.val_root, "data": data}
             path = cache / "train" / f"{row.variant}-{job_key(spec)}" / "job.json"
             plan.trains[row.variant] = Job("train", spec, path, None, read_cached(path, spec))

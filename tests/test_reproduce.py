@@ -70,16 +70,20 @@ def test_a_second_run_reuses_every_job_and_a_lost_one_runs_again(fast_run):
 @needs_sample
 def test_another_code_version_never_uses_the_cache(fast_run, monkeypatch):
     root, _ = fast_run
-    monkeypatch.setattr(R, "code_version", lambda: "0" * 16)
+    monkeypatch.setattr(R, "code_version", lambda stage="eval": "0" * 16)
     plan = R.make_plan(R.FAST, root / "cache")
     assert not any(j.result is not None for j in plan.jobs())
 
 
-def test_code_version_ignores_the_course_and_follows_the_model():
-    files = {p.relative_to(R.REPO / "interfuser_lite").as_posix() for p in (R.REPO / "interfuser_lite").rglob("*.py")}
-    assert any(f.startswith("checks/") for f in files) and "model/config.py" in files
-    v = R.code_version()
-    assert len(v) == 16 and v == R.code_version()
+def test_each_stage_is_versioned_by_the_modules_its_jobs_import():
+    train, evaluate = R.stage_modules("train"), R.stage_modules("eval")
+    assert "train.py" in train and "losses.py" in train and any(f.startswith("model/") for f in train)
+    assert "safety_lp.py" not in train and "control.py" not in train       # a controller fix keeps the models
+    assert {"safety_lp.py", "control.py", "agent.py", "preprocess.py", "bev.py"} <= set(evaluate)
+    assert any(f.startswith("sensors/") for f in evaluate) and any(f.startswith("data") for f in train)
+    assert not any(f.startswith(("course/", "checks/")) or f == "reproduce.py" for f in train + evaluate)
+    v = R.code_version("train")
+    assert len(v) == 16 and v == R.code_version("train") != R.code_version("eval")
 
 
 def test_claims_compare_rows_by_their_spread():
