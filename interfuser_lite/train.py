@@ -200,7 +200,7 @@ def model_config_for(cfg: TrainConfig) -> ModelConfig:
 
 
 def open_dataset(root: str, augment: bool, seed: int = 0):
-    """MinitownDataset(root, augment=...) - imported here so the trainer imports without data.py."""
+    """MinitownDataset(root, augment=...) - imported here so the trainer imports without data/."""
     if not Path(root, "manifest.json").exists():
         raise FileNotFoundError(
             f"no data set at {root} (missing {root}/manifest.json); generate one with "

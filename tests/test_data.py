@@ -16,6 +16,7 @@ import pytest
 import torch
 
 from interfuser_lite import data, labels
+from interfuser_lite.data import generation
 
 torch.set_num_threads(1)
 
@@ -393,7 +394,7 @@ def test_resume_refuses_shards_of_other_code(tmp_path, monkeypatch):
     out = tmp_path / "ds"
     m = data.generate(cfg(), out, driver=synthetic_driver, progress=False)
     assert m["config"]["code"] == data.code_fingerprint() != ""
-    monkeypatch.setattr(data, "code_fingerprint", lambda: "0123456789abcdef")
+    monkeypatch.setattr(generation, "code_fingerprint", lambda: "0123456789abcdef")
     with pytest.raises(ValueError, match="another version of the code"):
         data.generate(cfg(), out, resume=True, driver=synthetic_driver, progress=False)
 

@@ -1,0 +1,430 @@
+"""Generating a minitown data set: the expert drives, chunks become shards (docs/DESIGN.md section 3).
+
+Generation. The expert drives training routes (random traffic and adversarial events
+come with each route); every 10th step of the 20 Hz simulation (2 Hz) is saved. Work is
+cut into *chunks*: chunk k is one route run = one shard `shard-{k:05d}.npz`, with its
+town/route/weather chosen by cycling and its seed derived from (seed, k) only, so the
+bytes of a data set do not depend on the number of worker processes. Chunks are taken in
+order until `frames` are saved (the last shard is cut to make the total exact).
+
+Processes: chunks run in forked workers; a lock file keeps two runs out of one folder; a
+killed run resumes from its verified shards (`recover_shards` rebuilds an unreadable manifest).
+"""
+from __future__ import annotations
+
+import hashlib
+import multiprocessing
+import os
+import zipfile
+from dataclasses import asdict, dataclass, field, replace
+from itertools import count
+from pathlib import Path
+
+import numpy as np
+
+from interfuser_lite import labels
+from interfuser_lite.bev import SPLIT_HEIGHT_M
+from interfuser_lite.data.format import (
+    ACTOR_DTYPE,
+    COMPRESS_LEVEL,
+    COUNT_SATURATION,
+    FORMAT,
+    FORMAT_VERSION,
+    MANIFEST,
+    MAX_CHUNK_FRAMES,
+    RAW_IMAGE_KEYS,
+    SAVE_EVERY_STEPS,
+    SHARD_PATTERN,
+    actor_records,
+    check_fields,
+    check_shard,
+    frame_fields,
+    load_manifest,
+    raw_fields,
+    read_shard,
+    sha256_file,
+    truncate_frames,
+    write_manifest,
+    write_shard,
+)
+from interfuser_lite.world.weather import WEATHER_SPLITS, WEATHERS
+
+
+@dataclass
+class GenerateConfig:
+    """Everything that decides the bytes of a data set (the worker count does not)."""
+
+    towns: list[str]                    # town names, e.g. ["town01", "town02"]
+    weathers: list[str]                 # weather preset names
+    frames: int                         # frames to save in total
+    seed: int = 0                       # base seed; chunk k uses SeedSequence([seed, k])
+    raw: bool = False                   # also keep raw 400x300 images and point clouds
+    raw_points_dtype: str = "float32"   # float16 halves raw point clouds (the sample)
+    raw_every: int = 1                  # keep raw sensors of every k-th frame of a route run
+    route_kinds: list[str] = field(default_factory=lambda: ["short", "long"])  # world.routes sets
+    preset: str = "lite"                # preprocess preset: crop sizes and BEV cells
+    save_every_steps: int = SAVE_EVERY_STEPS
+    max_chunk_frames: int = MAX_CHUNK_FRAMES
+    split_height_m: float = SPLIT_HEIGHT_M  # LiDAR BEV split height [m]
+    recovery_noise_hz: float = 0.0      # steering perturbations per second (world.expert.NoisyExpert); 0 = clean expert
+    goal_lookahead_m: float = 0.0       # the goal label skips goals nearer than this (labels.select_goal); 0 = paper
+    compress_level: int = COMPRESS_LEVEL
+    code: str = ""                      # fingerprint of the generating code (set by generate)
+    format: str = FORMAT
+    version: int = FORMAT_VERSION
+
+
+# The modules whose code decides a shard's bytes: a change to any of them makes a new data set.
+CODE_MODULES = ("world", "sensors", "bev.py", "preprocess.py", "labels.py", "data")
+
+
+def code_fingerprint() -> str:
+    """sha256 (first 16 hex digits) of the source of CODE_MODULES, so `--resume` never mixes
+    shards made by different versions of the simulator, sensors or labels."""
+    pkg = Path(__file__).resolve().parents[1]   # interfuser_lite/
+    h = hashlib.sha256()
+    for name in CODE_MODULES:
+        for f in sorted((pkg / name).rglob("*.py")) if (pkg / name).is_dir() else [pkg / name]:
+            h.update(f.relative_to(pkg).as_posix().encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """One route run of the expert = one shard."""
+
+    index: int
+    town: str
+    route: str
+    weather: str
+    seed: int
+
+
+def chunk_seed(seed: int, index: int) -> int:
+    """Seed of chunk `index`: a function of (seed, index) only (not of the worker count)."""
+    return int(np.random.SeedSequence([seed, index]).generate_state(1, dtype=np.uint32)[0])
+
+
+def chunk_plan(cfg: GenerateConfig, index: int, routes: list[tuple[str, str]]) -> Chunk:
+    """Chunk `index`: routes cycle fastest, the weather shifts by one every pass over them,
+    so consecutive passes drive each route in another weather."""
+    P, W = len(routes), len(cfg.weathers)
+    town, route = routes[index % P]
+    weather = cfg.weathers[(index + index // P) % W]
+    return Chunk(index, town, route, weather, chunk_seed(cfg.seed, index))
+
+
+def route_list(cfg: GenerateConfig) -> list[tuple[str, str]]:
+    """(town, route name) pairs, interleaved across towns and route kinds so early chunks see all."""
+    from interfuser_lite.world import routes
+
+    per_town = [_round_robin([[(t, r) for r in routes.route_names(t, kind)] for kind in cfg.route_kinds])
+                for t in cfg.towns]
+    for t, names in zip(cfg.towns, per_town):
+        if not names:
+            raise ValueError(f"town {t} has no {cfg.route_kinds} routes")
+    return _round_robin(per_town)
+
+
+def _round_robin(lists: list[list]) -> list:
+    """[a0, b0, c0, a1, b1, ...] of lists of any lengths."""
+    out = []
+    for i in range(max(len(x) for x in lists)):
+        out += [x[i] for x in lists if i < len(x)]
+    return out
+
+
+def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
+    """Run the expert over one route and collect a shard's arrays (see the module docstring)."""
+    from interfuser_lite.bev import bev_counts
+    from interfuser_lite.preprocess import crop_views, get_preset
+    from interfuser_lite.sensors import SensorRig
+    from interfuser_lite.world import runner
+    from interfuser_lite.world.expert import ExpertAgent, NoisyExpert
+
+    grid = get_preset(cfg.preset).bev_grid
+    rig = SensorRig(seed=chunk.seed)
+    frames: dict[str, list] = {k: [] for k in frame_fields(cfg.preset)}
+    images: dict[str, list] = {k: [] for k in RAW_IMAGE_KEYS}
+    actors, points, raw_frame = [], [], []
+
+    def on_step(world, obs, control) -> None:
+        if world.steps % cfg.save_every_steps:
+            return
+        scene = obs.scene
+        i = len(frames["t_s"])
+        raw = rig(scene)
+        for k, v in crop_views(raw, cfg.preset).items():
+            frames[k].append(v)
+        counts = bev_counts(raw["lidar"], grid, cfg.split_height_m)
+        frames["lidar_counts"].append(np.minimum(counts, COUNT_SATURATION).astype(np.uint8))
+        lab = labels.make_labels(scene, cfg.goal_lookahead_m)
+        for k in ("waypoints", "goal", "speed", "density_map", "traffic"):
+            frames[k].append(lab[k])
+        frames["ego_pose"].append(np.array([scene.ego.x, scene.ego.y, scene.ego.yaw_rad]))
+        frames["t_s"].append(scene.t_s)
+        actors.append(actor_records(scene, i))
+        if cfg.raw and i % cfg.raw_every == 0:
+            for key in RAW_IMAGE_KEYS:
+                images[key].append(raw[key])
+            points.append(raw["lidar"].astype(cfg.raw_points_dtype))
+            raw_frame.append(i)
+
+    # max_steps ends the run right after the last frame this chunk may hold (a data set of
+    # fewer frames than a chunk never needs more: the world is deterministic, so a shorter
+    # run is the start of the longer one).
+    limit = min(cfg.max_chunk_frames, cfg.frames)
+    # Recovery data: the perturbed expert drifts off the lane centre and steers back, while the
+    # labels stay the route seen from where the car is (world/expert.py, NoisyExpert).
+    expert = NoisyExpert(cfg.recovery_noise_hz, chunk.seed) if cfg.recovery_noise_hz > 0 else ExpertAgent()
+    runner.run_route(chunk.town, chunk.route, expert, seed=chunk.seed, weather=chunk.weather,
+                     on_step=on_step, max_steps=(limit - 1) * cfg.save_every_steps + 1)
+    specs = frame_fields(cfg.preset)
+    out = {k: np.asarray(v, dtype=specs[k][1]).reshape(len(v), *specs[k][0]) for k, v in frames.items()}
+    out["actors"] = np.concatenate(actors) if actors else np.zeros(0, ACTOR_DTYPE)
+    if cfg.raw:
+        for k, (shape, dtype) in raw_fields(cfg.preset).items():
+            out[k] = np.asarray(images[k], dtype=dtype).reshape(len(images[k]), *shape)
+        out["raw_frame"] = np.asarray(raw_frame, dtype=np.int32)
+        out["lidar_points"] = (np.concatenate(points) if points else np.zeros((0, 4))).astype(cfg.raw_points_dtype)
+        out["lidar_offsets"] = np.concatenate([[0], np.cumsum([len(p) for p in points])]).astype(np.int64)
+    out.update(town=np.array(chunk.town), route=np.array(chunk.route), weather=np.array(chunk.weather),
+               chunk=np.array(chunk.index, dtype=np.int64), seed=np.array(chunk.seed, dtype=np.int64))
+    return out
+
+
+def _run_chunk(cfg: GenerateConfig, chunk: Chunk, out_dir: str, driver=None) -> tuple[int, str, int]:
+    """Worker: drive one chunk, write it to a tmp file; (index, tmp path, frames)."""
+    arrays = (driver or drive_chunk)(cfg, chunk)
+    tmp = Path(out_dir) / (SHARD_PATTERN.format(chunk.index) + ".part")
+    write_shard(tmp, arrays, cfg.compress_level)
+    return chunk.index, str(tmp), int(len(arrays["t_s"]))
+
+
+def _new_manifest(cfg: GenerateConfig) -> dict:
+    fields = {k: {"shape": list(s), "dtype": d} for k, (s, d) in frame_fields(cfg.preset).items()}
+    raw = {k: {"shape": list(s), "dtype": d} for k, (s, d) in raw_fields(cfg.preset).items()} if cfg.raw else {}
+    return {"format": FORMAT, "version": FORMAT_VERSION, "config": asdict(cfg), "fields": fields, "raw_fields": raw,
+            "actor_dtype": [list(x) for x in ACTOR_DTYPE.descr], "shards": [], "total_frames": 0,
+            "complete": False}
+
+
+def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, resume: bool = False,
+             progress: bool = True, driver=None, stats: dict | None = None) -> dict:
+    """Generate (or, with resume, finish) the data set `out`; returns its manifest.
+
+    Chunks are consumed in index order whatever finishes first, so shard k and the
+    manifest are the same for any worker count. Each shard is written to a `.part` file
+    and renamed when accepted; the manifest is rewritten (atomically) after every shard,
+    so a killed run leaves whole shards only, and `resume` verifies their sha256 and
+    carries on (a shard that fails verification is generated again).
+    `driver(cfg, chunk) -> arrays` replaces `drive_chunk` (tests; a module-level function).
+    stats: if given, receives {"frames_generated": frames driven by this call} (a resumed run
+    counts only what it had to make again, repaired shards included).
+    """
+    from interfuser_lite.world.towns import TOWNS
+
+    for t in cfg.towns:
+        if t not in TOWNS:
+            raise ValueError(f"unknown town {t!r}; choose from {', '.join(TOWNS)}")
+    for w in cfg.weathers:
+        if w not in WEATHERS:
+            raise ValueError(f"unknown weather {w!r}; choose from {', '.join(WEATHERS)} or train/test/all")
+    if cfg.frames < 1:
+        raise ValueError(f"--frames must be >= 1, got {cfg.frames}")
+    if not cfg.code:
+        cfg = replace(cfg, code=code_fingerprint())
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    lock = _lock_folder(out)
+    try:
+        return _generate_locked(cfg, out, workers, resume, progress, driver, {} if stats is None else stats)
+    finally:
+        (out / LOCK_FILE).unlink(missing_ok=True)
+        lock.close()
+
+
+LOCK_FILE = ".generate.lock"
+
+
+def _lock_folder(out: Path):
+    """An exclusive lock on `out` for this process (released by the OS if it dies), so two
+    `generate` runs never write the same folder."""
+    import fcntl
+
+    f = open(out / LOCK_FILE, "a+")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.seek(0)
+        pid = f.read().strip() or "?"
+        f.close()
+        raise ValueError(f"another `generate` (pid {pid}) is writing to {out}; wait for it to finish "
+                         f"or stop it, then run again with --resume") from None
+    f.seek(0)
+    f.truncate()
+    f.write(str(os.getpid()))
+    f.flush()
+    return f
+
+
+def recover_shards(cfg: GenerateConfig, out: Path, routes: list[tuple[str, str]]) -> dict[int, dict]:
+    """Manifest entries {chunk: entry} of the shards in `out` that verify without a manifest.
+
+    A shard verifies when its zip members pass their CRC checks, it holds every per-frame
+    field with this config's shapes and dtypes, and its town, route, weather, chunk and seed
+    are those `chunk_plan(cfg, k)` gives for its file name: what this command would write
+    there. (A shard made by another version of the code with the same plan cannot be told
+    apart this way: the code fingerprint lived in the lost manifest.)
+    """
+    fields = {k: {"shape": list(sh), "dtype": d} for k, (sh, d) in frame_fields(cfg.preset).items()}
+    found: dict[int, dict] = {}
+    for path in sorted(out.glob("shard-*.npz")):
+        try:
+            k = int(path.stem.split("-")[1])
+            with zipfile.ZipFile(path) as z:
+                if z.testzip() is not None:
+                    continue
+            c = chunk_plan(cfg, k, routes)
+            with np.load(path, allow_pickle=False) as f:
+                arrays = {name: f[name] for name in f.files}
+            ident = (str(arrays["town"]), str(arrays["route"]), str(arrays["weather"]), int(arrays["chunk"]),
+                     int(arrays["seed"]))
+            if ident != (c.town, c.route, c.weather, c.index, c.seed):
+                continue
+            entry = {"file": path.name, "chunk": k, "sha256": sha256_file(path), "frames": int(len(arrays["t_s"])),
+                     "town": c.town, "route": c.route, "weather": c.weather, "seed": c.seed,
+                     "bytes": path.stat().st_size}
+            check_fields(out, entry, fields, arrays, None)
+        except (ValueError, KeyError, OSError, zipfile.BadZipFile, EOFError, IndexError):
+            continue
+        found[k] = entry
+    return found
+
+
+def _shards_to_keep(cfg: GenerateConfig, out: Path, resume: bool, manifest: dict) -> dict[int, dict]:
+    """{chunk: manifest entry} of the shards already in `out` that this run keeps (verified, same
+    config and code); refuses a folder of another data set, or of another config or code."""
+    done: dict[int, dict] = {}
+    if (out / MANIFEST).exists():
+        if not resume:
+            raise ValueError(f"{out} already holds a data set; pass --resume to continue it, or "
+                             f"choose another --out / delete the folder to start over")
+        try:
+            old = load_manifest(out)
+        except ValueError:   # truncated, not JSON, or another format: rebuild it from the shards
+            done = recover_shards(cfg, out, route_list(cfg))
+            damaged = out / (MANIFEST + ".damaged")
+            os.replace(out / MANIFEST, damaged)
+            print(f"{out / MANIFEST} was unreadable (kept as {damaged.name}): rebuilt from the {len(done)} "
+                  f"shard(s) that verify against this command's plan; the others are generated again",
+                  flush=True)
+            old = None
+    else:
+        old = None
+    if old is not None:
+        if old["config"].get("code") != cfg.code and {**old["config"], "code": cfg.code} == manifest["config"]:
+            raise ValueError(f"--resume: {out} was generated by another version of the code ({CODE_MODULES} "
+                             f"changed since); its shards would not match new ones. Delete {out} to "
+                             f"regenerate it, or use it as it is")
+        if old["config"] != manifest["config"]:
+            diff = {k: (old["config"].get(k), v) for k, v in manifest["config"].items() if old["config"].get(k) != v}
+            raise ValueError(f"--resume: {out} was generated with another config (old, new): {diff}; "
+                             f"use the same options or another --out")
+        for entry in old["shards"]:
+            try:
+                check_shard(out, entry, old)
+                done[entry["chunk"]] = entry
+            except (ValueError, FileNotFoundError):
+                pass   # missing or corrupt: generated again below
+    return done
+
+
+def _generate_locked(cfg: GenerateConfig, out: Path, workers: int, resume: bool, progress: bool,
+                     driver, stats: dict) -> dict:
+    from tqdm import tqdm
+
+    for stray in list(out.glob("*.part")) + list(out.glob("*.tmp")):
+        stray.unlink()   # leftovers of a killed run: never part of the data set
+
+    manifest = _new_manifest(cfg)
+    done = _shards_to_keep(cfg, out, resume, manifest)
+    routes = route_list(cfg)
+    entries: list[dict] = []
+    total = 0
+    stats["frames_generated"] = 0
+    bar = tqdm(total=cfg.frames, unit="frame", desc=f"generate {out.name}", disable=not progress)
+    # Workers are forked (they inherit the imported world); terminate() at the end stops
+    # speculative chunks past the target at once instead of waiting for their routes.
+    pool = multiprocessing.get_context("fork").Pool(workers) if workers > 1 else None
+    pending: dict[int, multiprocessing.pool.AsyncResult] = {}
+    empty_runs = 0
+    next_submit = 0
+
+    def submit_ahead(k: int) -> None:
+        nonlocal next_submit
+        next_submit = max(next_submit, k)
+        # Keep every worker busy with the next chunks not yet on disk.
+        while pool is not None and len(pending) < 2 * workers:
+            if next_submit not in done and next_submit not in pending:
+                pending[next_submit] = pool.apply_async(
+                    _run_chunk, (cfg, chunk_plan(cfg, next_submit, routes), str(out), driver))
+            next_submit += 1
+
+    try:
+        for k in count():
+            if total >= cfg.frames:
+                break
+            submit_ahead(k)
+            if k in done:
+                entry = done[k]
+            else:
+                if pool is not None:
+                    _, tmp, n = pending.pop(k).get()
+                else:
+                    _, tmp, n = _run_chunk(cfg, chunk_plan(cfg, k, routes), str(out), driver)
+                tmp = Path(tmp)
+                final = out / SHARD_PATTERN.format(k)
+                if total + n > cfg.frames:   # the last shard: cut to the exact total
+                    n = cfg.frames - total
+                    write_shard(tmp, truncate_frames(read_shard(tmp), n), cfg.compress_level)
+                os.replace(tmp, final)
+                c = chunk_plan(cfg, k, routes)
+                stats["frames_generated"] += n
+                entry = {"file": final.name, "chunk": k, "sha256": sha256_file(final), "frames": n,
+                         "town": c.town, "route": c.route, "weather": c.weather, "seed": c.seed,
+                         "bytes": final.stat().st_size}
+            entries.append(entry)
+            total += entry["frames"]
+            manifest["shards"] = entries
+            manifest["total_frames"] = total
+            write_manifest(out / MANIFEST, manifest)
+            bar.update(entry["frames"])
+            empty_runs = 0 if entry["frames"] else empty_runs + 1
+            if empty_runs > 50:
+                raise RuntimeError("generation is not producing frames: 50 route runs in a row came back empty")
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+        for stray in list(out.glob("*.part")) + list(out.glob("*.part.tmp")):
+            stray.unlink()
+    manifest["complete"] = True
+    write_manifest(out / MANIFEST, manifest)
+    return manifest
+
+
+SAMPLE_FRAMES = 100
+SAMPLE_CHUNK_FRAMES = 25        # 4 routes of 12.5 s: four towns, four weathers
+SAMPLE_RAW_EVERY = 4            # raw sensors of 25 frames (~190 KB each, mostly the point cloud): 7 MB in all
+
+
+def sample_config() -> GenerateConfig:
+    """The committed sample: 100 frames over the four train towns, raw sensors kept."""
+    from interfuser_lite.world.towns import TRAIN_TOWNS
+
+    return GenerateConfig(towns=list(TRAIN_TOWNS), weathers=list(WEATHER_SPLITS["train"]),
+                          frames=SAMPLE_FRAMES, seed=0, raw=True, raw_points_dtype="float16",
+                          raw_every=SAMPLE_RAW_EVERY,
+                          max_chunk_frames=SAMPLE_CHUNK_FRAMES, compress_level=9)
