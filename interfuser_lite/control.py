@@ -34,10 +34,12 @@ from typing import Literal
 
 import numpy as np
 
-from interfuser_lite.decode import Detections, decode_density
-from interfuser_lite.safety import EGO_LENGTH_M, EGO_WIDTH_M, apply_margin, free_distance, safe_distances
+from interfuser_lite.decode import THRESHOLD1, THRESHOLD2, Detections, decode_density
+from interfuser_lite.labels import STOP_SIGN_LABEL_RANGE_M
+from interfuser_lite.safety import apply_margin, free_distance, safe_distances
 from interfuser_lite.safety_lp import LPParams, LPResult, desired_speed
 from interfuser_lite.tracker import Forecast, Tracker
+from interfuser_lite.world.vehicle import EGO_LENGTH_M, EGO_WIDTH_M
 
 SpeedRule = Literal["lp", "reference", "none"]
 SPEED_RULES = ("lp", "reference", "none")
@@ -48,7 +50,7 @@ STOP_SPEED_MPS = 0.1         # [m/s] "stopped" at a stop sign
 STOP_HOLD_S = 1.0            # [s] stand still this long at a stop sign before going
 STOP_RELEASE_M = 15.0        # [m] after going, ignore the stop-sign output this far ...
 STOP_CLEAR_S = 1.0           # [s] ... or until it has been off this long (the sign is behind)
-STOP_SIGN_RANGE_M = 10.0     # [m] the stop-sign output rises with the line this far ahead (labels.py)
+STOP_SIGN_RANGE_M = STOP_SIGN_LABEL_RANGE_M  # [m] the stop-sign output rises with the line this far ahead
 STOP_FRONT_GAP_M = 4.0       # [m] stand with the front this far before the line (served within 6 m)
 STOP_DECEL_MPS2 = 3.0        # [m/s^2] braking to the line
 STOP_CAP_MARGIN_M = 0.5      # [m] the speed cap reaches 0 this much before the planned point
@@ -106,8 +108,8 @@ class ControllerConfig:
     stop_mode: str = "line"        # stop signs: "line" (brake to the expected line) | "emergency"
     lp_form: str = "paper"         # "paper" | "consistent" (safety_lp)
     lp_solver: str = "closed"      # "closed" | "cvxpy"
-    decode_threshold1: float = 0.9
-    decode_threshold2: float = 0.5
+    decode_threshold1: float = THRESHOLD1
+    decode_threshold2: float = THRESHOLD2
     decode_merge_m: float | None = 1.0  # drop duplicate detections of one object (decode.py)
 
 

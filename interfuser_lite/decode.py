@@ -28,10 +28,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-GRID_R = 20                 # cells per side
-CELL_M = 1.0                # [m] cell size
-ROW0_X_M = 17.5             # [m] x of row 0's centre (ego frame, forward)
-COL0_Y_M = 9.5              # [m] y of column 0's centre (ego frame, left)
+from interfuser_lite.labels import CELL_M, GRID_AHEAD_M, GRID_HALF_WIDTH_M, GRID_SIZE
+
+# The density grid is the labels' (labels.py owns it); named here as decoding reads it.
+GRID_R = GRID_SIZE                          # cells per side
+ROW0_X_M = GRID_AHEAD_M - 0.5 * CELL_M      # [m] x of row 0's centre (ego frame, forward): 17.5
+COL0_Y_M = GRID_HALF_WIDTH_M - 0.5 * CELL_M  # [m] y of column 0's centre (ego frame, left): 9.5
 THRESHOLD1 = 0.9            # criterion 1: a confident cell
 THRESHOLD2 = 0.5            # criterion 2: a local maximum above this
 

@@ -19,6 +19,7 @@ from typing import Callable
 from tqdm.auto import tqdm
 
 from interfuser_lite import atomic, fast_mode
+from interfuser_lite.control import SPEED_RULES
 from interfuser_lite.world.agent_api import BOTH, SENSORS, Agent
 from interfuser_lite.world.expert import ExpertAgent, NaiveAgent
 from interfuser_lite.world.metrics import aggregate
@@ -36,7 +37,7 @@ TABLE_COLUMNS = [("DS", "DS"), ("RC", "RC"), ("IS", "IS"),
                  ("collision_static_per_km", "Coll. static"), ("collision_pedestrian_per_km", "Coll. pedestrian"),
                  ("collision_vehicle_per_km", "Coll. vehicle"), ("red_light_per_km", "Red light"),
                  ("agent_blocked_per_km", "Agent blocked")]
-CONTROLLERS = ("lp", "reference", "none")   # speed rules of the safety controller (control.py)
+CONTROLLERS = SPEED_RULES   # --controller: the speed rules of the safety controller (control.py)
 
 
 def _interfuser_agent(checkpoint: str | None = None, controller: str = "lp", safety_factor: float = 1.0,

@@ -17,10 +17,11 @@ from __future__ import annotations
 
 import numpy as np
 
+# The default ego footprint, when the caller has no better number, is the simulated ego's.
+from interfuser_lite.world.vehicle import EGO_LENGTH_M, EGO_WIDTH_M  # noqa: F401 (re-exported)
+
 STEP_M = 0.25          # [m] arc-length spacing of the sweep
-EGO_LENGTH_M = 4.5     # [m] default ego footprint when the caller has no better number
-EGO_WIDTH_M = 1.9      # [m]
-S_BAR_M = 2.0          # [m] paper appendix: augmented distance for extra safety
+S_BAR_M = 2.0          # [m] paper appendix: augmented distance for extra safety (safety_lp reads it)
 
 
 def box_corners_batch(boxes: np.ndarray) -> np.ndarray:

@@ -54,10 +54,11 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
+from interfuser_lite.safety import S_BAR_M
+
 T_S = 0.5          # [s] step of the LP (two steps: 0.5 s and 1 s)
 A_MAX = 1.0        # paper: bounds |v1 - v0| T (so in metres in the paper form)
 V_MAX_MPS = 6.5    # [m/s]
-S_BAR_M = 2.0      # [m] margin subtracted from the free distances
 FEAS_TOL = 1e-9    # slack in lower <= upper, for round-off only
 
 Form = Literal["paper", "consistent"]

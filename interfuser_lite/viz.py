@@ -19,6 +19,14 @@ from interfuser_lite.atomic import atomic_path
 from interfuser_lite.world.geometry import box_corners
 from interfuser_lite.world.scene import BICYCLE, GREEN, PEDESTRIAN, RED, TRUCK, YELLOW, Scene, StaticMap
 
+
+def ego_to_plot(xy: np.ndarray) -> np.ndarray:
+    """Ego-frame points (..., 2) [m] (x forward, y left) -> plot coordinates (N, 2): horizontal =
+    metres to the right (-y), vertical = metres ahead (x), as every bird's-eye picture here."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    return np.stack([-xy[:, 1], xy[:, 0]], axis=-1)
+
+
 # ---------------------------------------------------------------------------------------------
 # Top-down view of the world
 # ---------------------------------------------------------------------------------------------
@@ -200,14 +208,13 @@ def contact_sheet(frame: dict[str, np.ndarray], path: str | Path | None = None, 
 
     for o in density_objects(dm):
         c = box_corners(o["x"], o["y"], o["heading"], 2 * o["half_length"], 2 * o["half_width"])
-        ax.add_patch(Polygon(np.stack([-c[:, 1], c[:, 0]], 1), closed=True, fill=False, ec="white", lw=1.2))
+        ax.add_patch(Polygon(ego_to_plot(c), closed=True, fill=False, ec="white", lw=1.2))
     ego = box_corners(0.0, 0.0, 0.0, EGO_LENGTH_M, EGO_WIDTH_M)   # the ego's own footprint (1.9 m wide)
-    ax.add_patch(Polygon(np.stack([-ego[:, 1], ego[:, 0]], 1), closed=True, fc="gold", ec="k", lw=0.5))
-    wp = frame["waypoints"]
-    ax.plot(-wp[:, 1], wp[:, 0], "o-", color="dodgerblue", ms=3, lw=1)
+    ax.add_patch(Polygon(ego_to_plot(ego), closed=True, fc="gold", ec="k", lw=0.5))
+    ax.plot(*ego_to_plot(frame["waypoints"]).T, "o-", color="dodgerblue", ms=3, lw=1)
     g = frame["goal"]
     if abs(g[1]) <= grid.half_width_m and -2 <= g[0] <= grid.ahead_m:
-        ax.plot(-g[1], g[0], "*", color="magenta", ms=10)
+        ax.plot(*ego_to_plot(g).T, "*", color="magenta", ms=10)
     ax.set_xlim(-grid.half_width_m, grid.half_width_m)
     ax.set_ylim(-2.5, grid.ahead_m)
     ax.set_facecolor("black")
@@ -288,14 +295,8 @@ MIND_SAFE_RGB = (0.2, 0.95, 0.3)
 MIND_RANGE_M = (-4.0, 22.0, 12.0)       # [m] ego frame: x from, x to, |y| up to
 
 
-def _ego_to_canvas(xy: np.ndarray) -> np.ndarray:
-    """Ego frame (x forward, y left) -> canvas (horizontal = right, vertical = forward)."""
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    return np.stack([-xy[:, 1], xy[:, 0]], axis=-1)
-
-
 def _box_polys(boxes: np.ndarray) -> list[np.ndarray]:
-    return [_ego_to_canvas(box_corners(*b)) for b in np.asarray(boxes, dtype=np.float64).reshape(-1, 5)]
+    return [ego_to_plot(box_corners(*b)) for b in np.asarray(boxes, dtype=np.float64).reshape(-1, 5)]
 
 
 def draw_mind_map(record, ax: plt.Axes | None = None, ego_length: float = 4.5, ego_width: float = 1.9) -> plt.Axes:
@@ -320,15 +321,15 @@ def draw_mind_map(record, ax: plt.Axes | None = None, ego_length: float = 4.5, e
                                          alpha=0.9, zorder=4))
     ax.add_collection(PolyCollection(_box_polys(np.array([0.0, 0.0, 0.0, ego_length, ego_width])),
                                      facecolors=[EGO_RGB], edgecolors="none", zorder=5))
-    wp = _ego_to_canvas(record.waypoints)
+    wp = ego_to_plot(record.waypoints)
     ax.scatter(wp[:, 0], wp[:, 1], s=14, c=[MIND_WAYPOINT_RGB], zorder=6)
     s1p, s2p = record.s_prime
     if np.isfinite(s1p) and np.isfinite(s2p):
         arc, xy, _yaw = sample_path(record.waypoints)
-        free = _ego_to_canvas(xy[arc <= s1p + 1e-9])
+        free = ego_to_plot(xy[arc <= s1p + 1e-9])
         if len(free) > 1:
             ax.plot(free[:, 0], free[:, 1], color=MIND_SAFE_RGB, lw=3, alpha=0.8, zorder=5.5)
-        tick = _ego_to_canvas(xy[min(int(np.searchsorted(arc, s2p)), len(arc) - 1)])
+        tick = ego_to_plot(xy[min(int(np.searchsorted(arc, s2p)), len(arc) - 1)])
         ax.scatter(tick[:, 0], tick[:, 1], marker="_", s=200, c=[MIND_SAFE_RGB], zorder=6)
         s_txt = f"s1'={s1p:.1f} s2'={s2p:.1f} m"
     else:

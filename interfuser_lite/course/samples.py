@@ -161,6 +161,7 @@ def draw_actor_boxes(ax, actors: np.ndarray, ahead_m: float = 28.0, half_width_m
     """
     from matplotlib.patches import Polygon
 
+    from interfuser_lite.viz import ego_to_plot
     from interfuser_lite.world.geometry import box_corners
     from interfuser_lite.world.scene import ACTOR_KINDS
 
@@ -172,7 +173,7 @@ def draw_actor_boxes(ax, actors: np.ndarray, ahead_m: float = 28.0, half_width_m
         kind = ACTOR_KINDS[int(a["kind"])]
         corners = box_corners(x, y, float(a["yaw_ego"]), float(a["length"]), float(a["width"]))
         colour = KIND_COLOURS.get(kind, "w")
-        ax.add_patch(Polygon(np.stack([-corners[:, 1], corners[:, 0]], 1), closed=True, fill=False,
+        ax.add_patch(Polygon(ego_to_plot(corners), closed=True, fill=False,
                              edgecolor=colour, lw=1.5, label=kind if label and kind not in seen else None))
         seen.add(kind)
         drawn += 1

@@ -46,6 +46,8 @@ from interfuser_lite.data.cli import (  # noqa: F401
 from interfuser_lite.data.dataset import (  # noqa: F401
     _ITEM_KEYS,
     BRIGHTNESS,
+    CONTRAST,
+    SATURATION,
     SCALE_RANGE,
     MinitownDataset,
     ShardShuffleSampler,
