@@ -39,7 +39,7 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from interfuser_lite import fast_mode
+from interfuser_lite import atomic, fast_mode
 
 REPO = Path(__file__).resolve().parent.parent
 FORMAT = "interfuser_lite.reproduce"
@@ -223,11 +223,9 @@ def job_key(spec: dict) -> str:
 
 
 def _write_json(path: Path, obj) -> None:
-    """Whole or not at all: a killed job leaves no half-written result."""
+    """Whole or not at all (atomic.py): a killed job leaves no half-written result."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=1))
-    os.replace(tmp, path)
+    atomic.write_text(path, json.dumps(obj, indent=1))
 
 
 def read_cached(path: Path, spec: dict) -> dict | None:
@@ -541,10 +539,9 @@ def plot_sweep(doc: dict, path: Path) -> None:
                  f"weather {doc['recipe']['weather']}, seeds {doc['recipe']['seeds']}", fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, dpi=90, format="png")
+    with atomic.atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def _commit() -> str:
@@ -568,10 +565,7 @@ def write_results(plan: Plan, out: Path, command: str) -> dict[str, Path]:
         trained = {v: j.result for v, j in plan.trains.items()}
         doc = {**meta, "rows": rows, "trained": trained}
         _write_json(out / "ablations.json", doc)
-        md = out / "ablations.md"
-        tmp = md.with_name(".ablations.md.tmp")
-        tmp.write_text(ablations_md(doc))
-        os.replace(tmp, md)
+        md = atomic.write_text(out / "ablations.md", ablations_md(doc))
         written.update(ablations_json=out / "ablations.json", ablations_md=md)
     if plan.sweep:
         sweeps: dict[str, dict] = {}
