@@ -31,15 +31,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from interfuser_lite.sensors.mesh import (
-    CROSSWALK_RGB,
-    GRASS_RGB,
-    MARKING_RGB,
-    ROAD_RGB,
-    SIDEWALK_RGB,
-    SceneMesh,
-    build_mesh,
-)
+from interfuser_lite.sensors.materials import CROSSWALK_RGB, GRASS_RGB, MARKING_RGB, ROAD_RGB, SIDEWALK_RGB
+from interfuser_lite.sensors.mesh import SceneMesh, build_mesh
 from interfuser_lite.world.scene import Scene
 from interfuser_lite.world.weather import Weather, get_weather
 

@@ -21,7 +21,8 @@ import math
 
 import numpy as np
 
-from interfuser_lite.sensors.mesh import REFLECT_BUILDING, REFLECT_GROUND, SceneMesh, build_mesh
+from interfuser_lite.sensors.materials import REFLECT_BUILDING, REFLECT_GROUND
+from interfuser_lite.sensors.mesh import SceneMesh, build_mesh
 from interfuser_lite.world.scene import Scene
 from interfuser_lite.world.weather import get_weather
 

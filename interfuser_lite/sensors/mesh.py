@@ -8,6 +8,8 @@ same arrays. It produces
   building walls, roofs and window bands; decals such as lamps, headlights, sign faces),
   each with an outward normal and a shaded base colour, sorted in draw order;
 - boxes and building footprints for the LiDAR's ray casting.
+The town's static geometry is prepared once per map in `static_mesh.py`; colours and
+reflectivities are in `materials.py`.
 
 Frames: everything here is in the ego frame of `world/geometry.py` (x forward, y left,
 z up, origin on the ground under the ego's centre), metres.
@@ -31,14 +33,33 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from interfuser_lite.world.scene import BICYCLE, GREEN, PEDESTRIAN, RED, TRUCK, YELLOW, Scene, StaticMap
+from interfuser_lite.sensors.materials import (
+    GLASS_RGB,
+    HEADLIGHT_RGB,
+    HOUSING_RGB,
+    LAMP_DARK_RGB,
+    LAMP_LIT_RGB,
+    LEGS_RGB,
+    POLE_RGB,
+    REFLECT_POLE,
+    REFLECT_SOFT,
+    REFLECT_VEHICLE,
+    SIGN_BACK_RGB,
+    SIGN_BAR_RGB,
+    SIGN_RED_RGB,
+    SKIN_RGBS,
+    TAILLIGHT_RGB,
+    shade,
+)
+from interfuser_lite.sensors.static_mesh import StaticCache, static_cache
+from interfuser_lite.world.geometry import world_to_ego
+from interfuser_lite.world.scene import BICYCLE, GREEN, PEDESTRIAN, RED, TRUCK, YELLOW, Scene
 from interfuser_lite.world.weather import Weather
 
 MAX_RANGE_M = 80.0            # [m] geometry farther than this from the ego is not drawn
 # Thin ground paint is sub-pixel beyond ~50 m (a 0.15 m line is 0.5 px there): skip it.
 LAYER_RANGE_M = {"crosswalk": 50.0, "marking": 50.0}
 EYE_X_M, EYE_Z_M = 1.3, 2.3   # [m] the cameras' shared optical centre, ego frame
-SUN_DIR_WORLD = np.array([0.45, 0.3, 0.84]) / np.linalg.norm([0.45, 0.3, 0.84])  # towards the sun
 
 # Traffic light geometry (oversized against real ones, so a light 40 m away still covers
 # a few pixels of the 400x300 camera: the focus view's job is to make it readable).
@@ -50,37 +71,6 @@ LAMP_SIDE_M = 0.50            # [m] lamp diameter (drawn as an octagon)
 LAMP_GAP_M = 0.08             # [m] between lamps
 SIGN_DIAMETER_M = 0.80        # [m] stop sign octagon
 SIGN_POLE_SIDE_M = 0.08       # [m]
-FLOOR_M = 3.2                 # [m] storey height: one band of windows per floor
-WINDOW_FIRST_M = 1.3          # [m] bottom of the ground floor's windows
-WINDOW_BAND_M = 1.4           # [m] height of a window band
-WINDOW_INSET_M = 1.0          # [m] from each end of a wall
-
-# Colours (RGB, 0-255, before light and fog).
-ROAD_RGB = (78, 78, 84)
-SIDEWALK_RGB = (165, 160, 152)
-CROSSWALK_RGB = (232, 232, 228)
-MARKING_RGB = (238, 238, 230)
-GRASS_RGB = (92, 122, 70)
-POLE_RGB = (70, 72, 76)
-HOUSING_RGB = (35, 35, 38)
-GLASS_RGB = (55, 68, 85)
-LEGS_RGB = (45, 52, 80)
-SKIN_RGBS = ((236, 198, 164), (200, 150, 110), (141, 98, 66), (95, 65, 45))
-SIGN_RED_RGB = (200, 20, 24)
-SIGN_BACK_RGB = (150, 150, 150)
-SIGN_BAR_RGB = (245, 245, 245)
-LAMP_LIT_RGB = {RED: (255, 45, 30), YELLOW: (255, 205, 0), GREEN: (40, 255, 110)}
-LAMP_DARK_RGB = {RED: (70, 22, 18), YELLOW: (70, 58, 12), GREEN: (15, 62, 30)}
-WINDOW_NIGHT_RGB = (110, 92, 52)   # lit windows at night (drawn unlit by the ambient light)
-HEADLIGHT_RGB = (255, 250, 215)
-TAILLIGHT_RGB = (230, 25, 20)
-
-# LiDAR reflectivities (the intensity channel), by material.
-REFLECT_GROUND = 0.25
-REFLECT_BUILDING = 0.45
-REFLECT_VEHICLE = 0.85
-REFLECT_SOFT = 0.45           # pedestrians, cyclists
-REFLECT_POLE = 0.65
 
 # Box face table: corner indices (local corners ordered as in _box_corners) and local normals.
 _BOX_FACES = np.array([
@@ -126,11 +116,6 @@ class SceneMesh:
     buildings: list[tuple[np.ndarray, float]]  # (footprint (K, 2) ego, CCW; height [m])
     ego_yaw_world: float
     memo: dict = field(default_factory=dict)   # per-frame results shared by the cameras
-
-
-def _shade(normals_world: np.ndarray) -> np.ndarray:
-    """Lambert-ish shading from a fixed sun, so the faces of a box read as 3D."""
-    return np.clip(0.62 + 0.38 * (normals_world @ SUN_DIR_WORLD), 0.45, 1.0)
 
 
 def _box_corners(b: np.ndarray) -> np.ndarray:
@@ -182,108 +167,6 @@ def _sign_quads(x: float, y: float, yaw: float, pole_height: float) -> tuple[np.
     return (_octagon(front, right, up, SIGN_DIAMETER_M),
             _rect(front + 0.005 * face, right, up, 0.55 * SIGN_DIAMETER_M, 0.16 * SIGN_DIAMETER_M),
             _octagon(back, -right, up, SIGN_DIAMETER_M))
-
-
-def _window_bands(fp: np.ndarray, nxt: np.ndarray, n2: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Ribbon windows: one band per floor on each wall long enough, 2 cm proud of it.
-
-    Returns quads (M, 4, 3) and normals (M, 3), world frame."""
-    quads, normals = [], []
-    for a, b, n in zip(fp, nxt, n2):
-        length = float(np.linalg.norm(b - a))
-        if length < 2 * WINDOW_INSET_M + 1.0:
-            continue
-        u = (b - a) / length
-        a2, b2 = a + u * WINDOW_INSET_M + 0.02 * n, b - u * WINDOW_INSET_M + 0.02 * n
-        z = WINDOW_FIRST_M
-        while z + WINDOW_BAND_M < h - 0.5:
-            quads.append([[*a2, z], [*b2, z], [*b2, z + WINDOW_BAND_M], [*a2, z + WINDOW_BAND_M]])
-            normals.append([n[0], n[1], 0.0])
-            z += FLOOR_M
-    return np.array(quads, float).reshape(-1, 4, 3), np.array(normals, float).reshape(-1, 3)
-
-
-class _StaticCache:
-    """Static map geometry in the world frame, prepared once per StaticMap."""
-
-    def __init__(self, static: StaticMap) -> None:
-        self.static = static
-        self.layers = []
-        for name, polys, rgb in (("road", static.road, ROAD_RGB), ("sidewalk", static.sidewalks, SIDEWALK_RGB),
-                                 ("crosswalk", static.crosswalks, CROSSWALK_RGB),
-                                 ("marking", static.lane_markings, MARKING_RGB)):
-            polys = [np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in polys]
-            polys = [p for p in polys if len(p) >= 3]
-            if not polys:
-                continue
-            verts = np.concatenate(polys)
-            starts = np.cumsum([0] + [len(p) for p in polys])
-            centre = np.stack([p.mean(0) for p in polys])
-            radius = np.array([np.linalg.norm(p - c, axis=1).max() for p, c in zip(polys, centre)])
-            vert_poly = np.repeat(np.arange(len(polys)), np.diff(starts))   # polygon of each vertex
-            self.layers.append((name, verts, starts, centre, radius, rgb, vert_poly))
-        # Buildings: walls (one quad per footprint edge) and roof (a fan of quads), world frame.
-        fps, heights, quads, normals, rgb, quad_b, window, starts = [], [], [], [], [], [], [], [0]
-        for b in static.buildings:
-            fp = np.asarray(b.footprint, dtype=np.float64).reshape(-1, 2)
-            if len(fp) < 3:
-                continue
-            # Counter-clockwise, so that the outward normal of edge (p, q) is (q - p) turned right.
-            area2 = np.sum(fp[:, 0] * np.roll(fp[:, 1], -1) - np.roll(fp[:, 0], -1) * fp[:, 1])
-            if area2 < 0:
-                fp = fp[::-1].copy()
-            h, k = float(b.height), len(fp)
-            nxt = np.roll(fp, -1, axis=0)
-            edge = nxt - fp
-            n2 = np.stack([edge[:, 1], -edge[:, 0]], 1) / np.linalg.norm(edge, axis=1, keepdims=True)
-            z0, z1 = np.zeros((k, 1)), np.full((k, 1), h)
-            walls = np.stack([np.hstack([fp, z0]), np.hstack([nxt, z0]), np.hstack([nxt, z1]), np.hstack([fp, z1])], 1)
-            fan = [[0, i, min(i + 1, k - 1), min(i + 2, k - 1)] for i in range(1, k - 1, 2)]
-            roof = np.concatenate([fp[np.array(fan)], np.full((len(fan), 4, 1), h)], -1)
-            q = np.concatenate([walls, roof])
-            n = np.concatenate([np.hstack([n2, np.zeros((k, 1))]), np.tile([[0.0, 0.0, 1.0]], (len(fan), 1))])
-            index = len(fps)
-            bands, band_n = _window_bands(fp, nxt, n2, h)
-            fps.append(fp)
-            heights.append(h)
-            quads += [q, bands]
-            normals += [n, band_n]
-            rgb += [np.array(b.color, float)[None] * _shade(n)[:, None],
-                    np.array(GLASS_RGB, float)[None] * _shade(band_n)[:, None]]
-            quad_b.append(np.full(len(q) + len(bands), index))
-            window.append(np.r_[np.zeros(len(q), bool), np.ones(len(bands), bool)])
-            starts.append(starts[-1] + k)
-        self.footprints, self.heights = fps, np.array(heights)
-        self.n_buildings = len(fps)
-        if fps:
-            self.b_quads, self.b_normals = np.concatenate(quads), np.concatenate(normals)
-            self.b_rgb, self.b_quad_building = np.concatenate(rgb), np.concatenate(quad_b)
-            self.b_window = np.concatenate(window)     # (Qb,) the quad is a band of windows
-            # At night, windows glow (lit rooms) instead of reflecting the sky.
-            # Some floors are lit (a fixed pseudo-random ~40%), the others stay dark glass.
-            lit = self.b_window & (((np.arange(len(self.b_window)) * 2654435761) % 97) < 40)
-            self.b_window_lit = lit
-            self.b_rgb_night = np.where(lit[:, None], np.array(WINDOW_NIGHT_RGB, float)[None], self.b_rgb)
-            self.edge_a = np.concatenate(fps)
-            self.edge_b = np.concatenate([np.roll(fp, -1, axis=0) for fp in fps])
-            e = self.edge_b - self.edge_a
-            self.edge_n = np.stack([e[:, 1], -e[:, 0]], 1)
-            self.edge_starts = np.array(starts)
-            self.b_centre = np.stack([fp.mean(0) for fp in fps])
-            self.b_radius = np.array([np.linalg.norm(fp - c, axis=1).max() for fp, c in zip(fps, self.b_centre)])
-
-
-_CACHE: dict[int, _StaticCache] = {}
-
-
-def _static_cache(static: StaticMap) -> _StaticCache:
-    key = id(static)
-    cached = _CACHE.get(key)
-    if cached is None or cached.static is not static:
-        if len(_CACHE) > 16:  # a handful of towns at most; keep memory bounded
-            _CACHE.clear()
-        cached = _CACHE[key] = _StaticCache(static)
-    return cached
 
 
 def _actor_parts(item: int, a, night: bool) -> tuple[list[Box], list[tuple[np.ndarray, np.ndarray, tuple, bool, int]]]:
@@ -340,18 +223,118 @@ def _actor_parts(item: int, a, night: bool) -> tuple[list[Box], list[tuple[np.nd
     return parts, decals
 
 
+@dataclass
+class _Items:
+    """Actors, traffic lights and stop signs near the ego, as world-frame parts (the second stage of
+    `build_mesh`): item k is the k-th object kept; its boxes and decals carry k."""
+
+    parts: list[Box] = field(default_factory=list)
+    decals: list[tuple] = field(default_factory=list)   # (quads, normal, rgb, emissive, item)
+    decal_parent: list[int] = field(default_factory=list)   # index into `parts` the decal is painted on
+    lidar_boxes: list[tuple] = field(default_factory=list)  # (x, y, yaw, length, width, z0, z1, reflect) world
+    item_xy: list[np.ndarray] = field(default_factory=list)
+
+    def add_actor(self, item: int, a, night: bool) -> None:
+        p, d = _actor_parts(item, a, night)
+        first = len(self.parts)
+        self.parts += p
+        for quads, normal, rgb, emissive, parent in d:
+            self.decals.append((quads, normal, rgb, emissive, item))
+            self.decal_parent.append(first + parent)
+        reflect = REFLECT_SOFT if a.kind in (PEDESTRIAN, BICYCLE) else REFLECT_VEHICLE
+        self.lidar_boxes.append((a.x, a.y, a.yaw_rad, a.length, a.width, 0.0, a.height, reflect))
+
+    def add_light(self, item: int, light, night: bool) -> None:
+        yaw = light.facing_yaw_rad
+        face = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        ph = light.pole_height
+        self.parts.append(Box(item, light.x, light.y, yaw, POLE_SIDE_M, POLE_SIDE_M, 0.0, ph, POLE_RGB, REFLECT_POLE))
+        self.parts.append(Box(item, light.x, light.y, yaw, HOUSING_D_M, HOUSING_W_M, ph, ph + HOUSING_H_M,
+                              HOUSING_RGB, REFLECT_POLE))
+        housing = len(self.parts) - 1
+        lamps = _lamp_quads(light.x, light.y, yaw, ph)
+        for k, colour in enumerate((RED, YELLOW, GREEN)):
+            lit = light.state == colour
+            rgb = LAMP_LIT_RGB[colour] if lit else LAMP_DARK_RGB[colour]
+            self.decals.append((lamps[k], face, rgb, lit, item))
+            self.decal_parent.append(housing)
+
+    def add_sign(self, item: int, sign, night: bool) -> None:
+        yaw = sign.facing_yaw_rad
+        face = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        self.parts.append(Box(item, sign.x, sign.y, yaw, SIGN_POLE_SIDE_M, SIGN_POLE_SIDE_M, 0.0, sign.pole_height,
+                              POLE_RGB, REFLECT_POLE))
+        pole = len(self.parts) - 1
+        front, bar, back = _sign_quads(sign.x, sign.y, yaw, sign.pole_height)
+        self.decals.append((front, face, SIGN_RED_RGB, False, item))
+        self.decals.append((bar, face, SIGN_BAR_RGB, False, item))
+        self.decals.append((back, -face, SIGN_BACK_RGB, False, item))
+        self.decal_parent += [pole, pole, pole]
+        self.lidar_boxes.append((sign.x, sign.y, yaw, 0.03, SIGN_DIAMETER_M, sign.pole_height,
+                                 sign.pole_height + SIGN_DIAMETER_M, REFLECT_POLE))
+
+
 def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M) -> SceneMesh:
-    """Everything the sensors can see of `scene`, in the ego frame (see the module docstring)."""
+    """Everything the sensors can see of `scene`, in the ego frame (see the module docstring).
+
+    Stages: ground layers; items (actors, lights, signs) as parts; their quads; the buildings'
+    quads and draw slots; the painter's order; everything to the ego frame."""
     ego = scene.ego
     ego_xy = np.array([ego.x, ego.y])
-    cy_, sy_ = math.cos(ego.yaw_rad), math.sin(ego.yaw_rad)
-    eye_world = ego_xy + np.array([cy_ * EYE_X_M, sy_ * EYE_X_M])
+    eye_world = ego_xy + np.array([math.cos(ego.yaw_rad) * EYE_X_M, math.sin(ego.yaw_rad) * EYE_X_M])
 
-    def to_ego2(p: np.ndarray) -> np.ndarray:
-        d = p - ego_xy
-        return np.stack([cy_ * d[..., 0] + sy_ * d[..., 1], -sy_ * d[..., 0] + cy_ * d[..., 1]], -1)
+    def to_ego(p: np.ndarray) -> np.ndarray:
+        return world_to_ego(p, ego_xy, ego.yaw_rad)
 
-    cache = _static_cache(scene.static)
+    cache = static_cache(scene.static)
+    ground = _ground_layers(cache, ego_xy, max_range_m, to_ego)
+    night = bool(weather.headlights)
+    items = _Items()
+    for objects, add in ((scene.actors, items.add_actor), (scene.lights, items.add_light),
+                         (scene.stop_signs, items.add_sign)):
+        for obj in objects:
+            if abs(obj.x - ego.x) > max_range_m or abs(obj.y - ego.y) > max_range_m:
+                continue
+            add(len(items.item_xy), obj, night)
+            items.item_xy.append(np.array([obj.x, obj.y]))
+    quad_list, normal_list, rgb_list, emis_list, item_list, sub_list = _item_quads(items, eye_world)
+    item_xy_arr = np.array(items.item_xy).reshape(-1, 2)
+    item_dist = np.linalg.norm(item_xy_arr - eye_world, axis=1)
+    slot, b_quads, b_normals, b_rgb, bidx, b_window, b_lit, buildings_ego = _building_quads(
+        cache, ego_xy, eye_world, item_xy_arr, night, max_range_m, to_ego)
+
+    quads = np.concatenate(quad_list + b_quads) if quad_list or b_quads else np.zeros((0, 4, 3))
+    normals = np.concatenate(normal_list + b_normals) if normal_list or b_normals else np.zeros((0, 3))
+    rgb = np.concatenate(rgb_list + b_rgb) if rgb_list or b_rgb else np.zeros((0, 3))
+    # Lit windows at night keep their colour whatever the ambient light (like lamps).
+    emissive = np.concatenate(emis_list + [b_lit & night]) if quads.size else np.zeros(0, bool)
+    item_of = np.concatenate(item_list).astype(int) if item_list else np.zeros(0, int)
+    subs = np.concatenate(sub_list) if sub_list else np.zeros(0)
+    # Keys: (slot, kind: item 0 before building 1, -distance of the item, sub-order).
+    k_slot = np.concatenate([slot[item_of], bidx])
+    k_kind = np.concatenate([np.zeros(len(item_of)), np.ones(len(bidx))])
+    k_dist = np.concatenate([-item_dist[item_of], np.zeros(len(bidx))])
+    k_sub = np.concatenate([subs, b_window.astype(float)])     # windows after their building's walls
+    order = np.lexsort((k_sub, k_dist, k_kind, k_slot))
+
+    # ---- to the ego frame --------------------------------------------------------------------
+    if len(quads):
+        quads = np.concatenate([to_ego(quads[..., :2]), quads[..., 2:]], -1)
+        normals = np.concatenate([to_ego(normals[:, :2] + ego_xy), normals[:, 2:]], -1)
+    lb = np.array(items.lidar_boxes, float).reshape(-1, 8)
+    boxes = np.zeros((len(lb), 7))
+    if len(lb):
+        boxes[:, :2] = to_ego(lb[:, :2])
+        boxes[:, 2] = lb[:, 2] - ego.yaw_rad
+        boxes[:, 3], boxes[:, 4] = 0.5 * lb[:, 3], 0.5 * lb[:, 4]
+        boxes[:, 5], boxes[:, 6] = lb[:, 5], lb[:, 6]
+    return SceneMesh(ground=ground, quads=quads[order], normals=normals[order], rgb=rgb[order],
+                     emissive=emissive[order], boxes=boxes,
+                     box_reflect=lb[:, 7].copy(), buildings=buildings_ego, ego_yaw_world=ego.yaw_rad)
+
+
+def _ground_layers(cache: StaticCache, ego_xy: np.ndarray, max_range_m: float, to_ego) -> list[tuple]:
+    """[(name, vertices (V, 2) ego [m], polygon starts (P + 1,), rgb)] of the ground layers in range."""
     ground = []
     for name, verts, starts, centre, radius, rgb, vert_poly in cache.layers:
         near = np.linalg.norm(centre - ego_xy, axis=1) - radius < min(max_range_m, LAYER_RANGE_M.get(name, max_range_m))
@@ -360,66 +343,15 @@ def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M)
         idx = np.flatnonzero(near)
         lens = starts[idx + 1] - starts[idx]
         sel = near[vert_poly] if len(idx) < len(near) else slice(None)
-        ground.append((name, to_ego2(verts[sel]), np.concatenate([[0], np.cumsum(lens)]), rgb))
+        ground.append((name, to_ego(verts[sel]), np.concatenate([[0], np.cumsum(lens)]), rgb))
+    return ground
 
-    night = bool(weather.headlights)
-    # ---- items: actors, traffic lights, stop signs (world frame parts) -------------------
-    parts: list[Box] = []
-    decals: list[tuple[np.ndarray, np.ndarray, tuple, bool, int]] = []  # quads, normal, rgb, emissive, item
-    decal_parent: list[int] = []       # index into `parts` the decal is painted on (-1: none)
-    lidar_boxes: list[tuple] = []
-    item_xy: list[np.ndarray] = []
-    for a in scene.actors:
-        if abs(a.x - ego.x) > max_range_m or abs(a.y - ego.y) > max_range_m:
-            continue
-        item = len(item_xy)
-        item_xy.append(np.array([a.x, a.y]))
-        p, d = _actor_parts(item, a, night)
-        first = len(parts)
-        parts += p
-        for quads, normal, rgb, emissive, parent in d:
-            decals.append((quads, normal, rgb, emissive, item))
-            decal_parent.append(first + parent)
-        reflect = REFLECT_SOFT if a.kind in (PEDESTRIAN, BICYCLE) else REFLECT_VEHICLE
-        lidar_boxes.append((a.x, a.y, a.yaw_rad, a.length, a.width, 0.0, a.height, reflect))
-    for light in scene.lights:
-        if abs(light.x - ego.x) > max_range_m or abs(light.y - ego.y) > max_range_m:
-            continue
-        item = len(item_xy)
-        item_xy.append(np.array([light.x, light.y]))
-        yaw = light.facing_yaw_rad
-        face = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-        ph = light.pole_height
-        parts.append(Box(item, light.x, light.y, yaw, POLE_SIDE_M, POLE_SIDE_M, 0.0, ph, POLE_RGB, REFLECT_POLE))
-        parts.append(Box(item, light.x, light.y, yaw, HOUSING_D_M, HOUSING_W_M, ph, ph + HOUSING_H_M,
-                         HOUSING_RGB, REFLECT_POLE))
-        housing = len(parts) - 1
-        lamps = _lamp_quads(light.x, light.y, yaw, ph)
-        for k, colour in enumerate((RED, YELLOW, GREEN)):
-            lit = light.state == colour
-            rgb = LAMP_LIT_RGB[colour] if lit else LAMP_DARK_RGB[colour]
-            decals.append((lamps[k], face, rgb, lit, item))
-            decal_parent.append(housing)
-    for sign in scene.stop_signs:
-        if abs(sign.x - ego.x) > max_range_m or abs(sign.y - ego.y) > max_range_m:
-            continue
-        item = len(item_xy)
-        item_xy.append(np.array([sign.x, sign.y]))
-        yaw = sign.facing_yaw_rad
-        face = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-        parts.append(Box(item, sign.x, sign.y, yaw, SIGN_POLE_SIDE_M, SIGN_POLE_SIDE_M, 0.0, sign.pole_height,
-                         POLE_RGB, REFLECT_POLE))
-        pole = len(parts) - 1
-        front, bar, back = _sign_quads(sign.x, sign.y, yaw, sign.pole_height)
-        decals.append((front, face, SIGN_RED_RGB, False, item))
-        decals.append((bar, face, SIGN_BAR_RGB, False, item))
-        decals.append((back, -face, SIGN_BACK_RGB, False, item))
-        decal_parent += [pole, pole, pole]
-        lidar_boxes.append((sign.x, sign.y, yaw, 0.03, SIGN_DIAMETER_M, sign.pole_height,
-                            sign.pole_height + SIGN_DIAMETER_M, REFLECT_POLE))
 
-    # ---- quads of the item parts (vectorised over boxes) -------------------------------------
+def _item_quads(items: _Items, eye_world: np.ndarray) -> tuple[list, ...]:
+    """World-frame quads of the items' parts (6 faces a box, vectorised) and decals: lists of
+    (quads, normals, rgb, emissive, item, sub-order) arrays; appends the parts' LiDAR boxes."""
     quad_list, normal_list, rgb_list, emis_list, item_list, sub_list = [], [], [], [], [], []
+    parts, decals = items.parts, items.decals
     if parts:
         arr = np.array([[p.x, p.y, p.yaw, p.length, p.width, p.z0, p.z1] for p in parts])
         corners = _box_corners(arr)                              # (P, 8, 3)
@@ -435,88 +367,64 @@ def build_mesh(scene: Scene, weather: Weather, max_range_m: float = MAX_RANGE_M)
         part_dist = np.linalg.norm(centre3 - np.array([*eye_world, EYE_Z_M]), axis=1)
         quad_list.append(q.reshape(-1, 4, 3))
         normal_list.append(n.reshape(-1, 3))
-        rgb_list.append(np.repeat(part_rgb, 6, 0) * _shade(n.reshape(-1, 3))[:, None])
+        rgb_list.append(np.repeat(part_rgb, 6, 0) * shade(n.reshape(-1, 3))[:, None])
         emis_list.append(np.zeros(6 * len(parts), bool))
         item_list.append(np.repeat([p.item for p in parts], 6))
         sub_list.append(np.repeat(-part_dist, 6))
         for b in parts:
             if b.lidar:
-                lidar_boxes.append((b.x, b.y, b.yaw, b.length, b.width, b.z0, b.z1, b.reflect))
+                items.lidar_boxes.append((b.x, b.y, b.yaw, b.length, b.width, b.z0, b.z1, b.reflect))
     if decals:  # one vectorised pass; a decal is 1 quad (rectangle) or 3 (octagon)
         counts = [len(d[0]) for d in decals]
         d_normal = np.array([d[1] for d in decals])
         d_emissive = np.repeat(np.array([d[3] for d in decals]), counts)
         base = np.repeat(np.array([d[2] for d in decals], float), counts, 0)
-        shaded = base * np.repeat(_shade(d_normal), counts)[:, None]
+        shaded = base * np.repeat(shade(d_normal), counts)[:, None]
         quad_list.append(np.concatenate([d[0] for d in decals]))
         normal_list.append(np.repeat(d_normal, counts, 0))
         rgb_list.append(np.where(d_emissive[:, None], base, shaded))
         emis_list.append(d_emissive)
         item_list.append(np.repeat([d[4] for d in decals], counts))
         # Painted right after its parent part (the face it sits on).
-        sub_list.append(np.repeat(-part_dist[np.array(decal_parent)] + 1e-3, counts))
+        sub_list.append(np.repeat(-part_dist[np.array(items.decal_parent)] + 1e-3, counts))
+    return quad_list, normal_list, rgb_list, emis_list, item_list, sub_list
 
-    # ---- buildings (walls and roofs prepared once per map) and the draw order ---------------
+
+def _building_quads(cache: StaticCache, ego_xy: np.ndarray, eye_world: np.ndarray, item_xy: np.ndarray,
+                    night: bool, max_range_m: float, to_ego) -> tuple:
+    """The buildings in range (walls and roofs prepared once per map) and each item's draw slot:
+    (slot (items,), quads, normals, rgb, building rank per quad, window?, lit?, footprints ego)."""
     n_items = len(item_xy)
-    item_xy_arr = np.array(item_xy).reshape(-1, 2)
-    item_dist = np.linalg.norm(item_xy_arr - eye_world, axis=1)
     slot = np.zeros(n_items, int)
     b_quads, b_normals, b_rgb, bidx, buildings_ego = [], [], [], np.zeros(0, int), []
     b_window = b_lit = np.zeros(0, bool)
-    if cache.n_buildings:
-        in_range = np.linalg.norm(cache.b_centre - ego_xy, axis=1) - cache.b_radius < max_range_m
-        first = cache.edge_starts[:-1]
-        # Distance from the eye to each footprint's nearest boundary point.
-        ab = cache.edge_b - cache.edge_a
-        t = np.clip(np.einsum("ed,ed->e", eye_world - cache.edge_a, ab) / np.einsum("ed,ed->e", ab, ab), 0.0, 1.0)
-        near_d = np.minimum.reduceat(np.linalg.norm(cache.edge_a + t[:, None] * ab - eye_world, axis=1), first)
-        kept = np.flatnonzero(in_range)
-        # Draw rank of the kept buildings: far to near.
-        b_rank = np.full(cache.n_buildings, -1)
-        b_rank[kept[np.argsort(-near_d[kept], kind="stable")]] = np.arange(len(kept))
-        slot[:] = len(kept)
-        facing = np.einsum("ed,ed->e", eye_world - cache.edge_a, cache.edge_n) > 0   # walls the eye sees
-        if n_items and len(kept):
-            # (items, edges): is the item behind that edge's line, or is the edge unseen?
-            side = item_xy_arr @ cache.edge_n.T - np.einsum("ed,ed->e", cache.edge_a, cache.edge_n)[None]
-            ok = (side < 0) | ~facing[None]
-            behind = np.logical_and.reduceat(ok, first, axis=1)               # (items, buildings)
-            behind &= (np.logical_or.reduceat(facing, first) & in_range)[None]
-            slot = np.where(behind, b_rank[None], len(kept)).min(axis=1)
-        sel = in_range[cache.b_quad_building]
-        b_quads, b_normals = [cache.b_quads[sel]], [cache.b_normals[sel]]
-        b_rgb = [(cache.b_rgb_night if night else cache.b_rgb)[sel]]
-        b_window, b_lit = cache.b_window[sel], cache.b_window_lit[sel]
-        bidx = b_rank[cache.b_quad_building[sel]]
-        verts_ego = to_ego2(cache.edge_a)                 # every footprint vertex, one transform
-        es = cache.edge_starts
-        buildings_ego = [(verts_ego[es[k]:es[k + 1]], float(cache.heights[k])) for k in kept]
-
-    quads = np.concatenate(quad_list + b_quads) if quad_list or b_quads else np.zeros((0, 4, 3))
-    normals = np.concatenate(normal_list + b_normals) if normal_list or b_normals else np.zeros((0, 3))
-    rgb = np.concatenate(rgb_list + b_rgb) if rgb_list or b_rgb else np.zeros((0, 3))
-    # Lit windows at night keep their colour whatever the ambient light (like lamps).
-    emissive = np.concatenate(emis_list + [b_lit & night]) if quads.size else np.zeros(0, bool)
-    items = np.concatenate(item_list).astype(int) if item_list else np.zeros(0, int)
-    subs = np.concatenate(sub_list) if sub_list else np.zeros(0)
-    # Keys: (slot, kind: item 0 before building 1, -distance of the item, sub-order).
-    k_slot = np.concatenate([slot[items], bidx])
-    k_kind = np.concatenate([np.zeros(len(items)), np.ones(len(bidx))])
-    k_dist = np.concatenate([-item_dist[items], np.zeros(len(bidx))])
-    k_sub = np.concatenate([subs, b_window.astype(float)])     # windows after their building's walls
-    order = np.lexsort((k_sub, k_dist, k_kind, k_slot))
-
-    # ---- to the ego frame --------------------------------------------------------------------
-    if len(quads):
-        quads = np.concatenate([to_ego2(quads[..., :2]), quads[..., 2:]], -1)
-        normals = np.concatenate([to_ego2(normals[:, :2] + ego_xy), normals[:, 2:]], -1)
-    lb = np.array(lidar_boxes, float).reshape(-1, 8)
-    boxes = np.zeros((len(lb), 7))
-    if len(lb):
-        boxes[:, :2] = to_ego2(lb[:, :2])
-        boxes[:, 2] = lb[:, 2] - ego.yaw_rad
-        boxes[:, 3], boxes[:, 4] = 0.5 * lb[:, 3], 0.5 * lb[:, 4]
-        boxes[:, 5], boxes[:, 6] = lb[:, 5], lb[:, 6]
-    return SceneMesh(ground=ground, quads=quads[order], normals=normals[order], rgb=rgb[order],
-                     emissive=emissive[order], boxes=boxes,
-                     box_reflect=lb[:, 7].copy(), buildings=buildings_ego, ego_yaw_world=ego.yaw_rad)
+    if not cache.n_buildings:
+        return slot, b_quads, b_normals, b_rgb, bidx, b_window, b_lit, buildings_ego
+    in_range = np.linalg.norm(cache.b_centre - ego_xy, axis=1) - cache.b_radius < max_range_m
+    first = cache.edge_starts[:-1]
+    # Distance from the eye to each footprint's nearest boundary point.
+    ab = cache.edge_b - cache.edge_a
+    t = np.clip(np.einsum("ed,ed->e", eye_world - cache.edge_a, ab) / np.einsum("ed,ed->e", ab, ab), 0.0, 1.0)
+    near_d = np.minimum.reduceat(np.linalg.norm(cache.edge_a + t[:, None] * ab - eye_world, axis=1), first)
+    kept = np.flatnonzero(in_range)
+    # Draw rank of the kept buildings: far to near.
+    b_rank = np.full(cache.n_buildings, -1)
+    b_rank[kept[np.argsort(-near_d[kept], kind="stable")]] = np.arange(len(kept))
+    slot[:] = len(kept)
+    facing = np.einsum("ed,ed->e", eye_world - cache.edge_a, cache.edge_n) > 0   # walls the eye sees
+    if n_items and len(kept):
+        # (items, edges): is the item behind that edge's line, or is the edge unseen?
+        side = item_xy @ cache.edge_n.T - np.einsum("ed,ed->e", cache.edge_a, cache.edge_n)[None]
+        ok = (side < 0) | ~facing[None]
+        behind = np.logical_and.reduceat(ok, first, axis=1)               # (items, buildings)
+        behind &= (np.logical_or.reduceat(facing, first) & in_range)[None]
+        slot = np.where(behind, b_rank[None], len(kept)).min(axis=1)
+    sel = in_range[cache.b_quad_building]
+    b_quads, b_normals = [cache.b_quads[sel]], [cache.b_normals[sel]]
+    b_rgb = [(cache.b_rgb_night if night else cache.b_rgb)[sel]]
+    b_window, b_lit = cache.b_window[sel], cache.b_window_lit[sel]
+    bidx = b_rank[cache.b_quad_building[sel]]
+    verts_ego = to_ego(cache.edge_a)                 # every footprint vertex, one transform
+    es = cache.edge_starts
+    buildings_ego = [(verts_ego[es[k]:es[k + 1]], float(cache.heights[k])) for k in kept]
+    return slot, b_quads, b_normals, b_rgb, bidx, b_window, b_lit, buildings_ego

@@ -145,31 +145,72 @@ def _quad_along(p: np.ndarray, q: np.ndarray, width: float) -> np.ndarray:
     return np.array([p - n, q - n, q + n, p + n])
 
 
+@dataclass
+class _Grid:
+    """A town's grid of junction nodes and its road widths: the first stage of `_build`."""
+
+    block_m: float
+    hw_ew: float                     # [m] half width of the east-west roads (lanes + shoulder)
+    hw_ns: float                     # [m] ... of the north-south roads
+    jx: float                        # [m] stop-line distance from a junction centre along x
+    jy: float                        # [m] ... along y
+    node_xy: dict[tuple[int, int], np.ndarray]   # grid index -> (2,) [m]
+    node_id: dict[tuple[int, int], int]          # grid index -> junction id (row-major from the south)
+
+
+@dataclass
+class _Roads:
+    """The straight roads between junctions: their lanes (the connectors follow), surfaces, paint."""
+
+    lanes: list[Lane]
+    incoming: dict[tuple, list[int]]   # (node, arm) -> ids of the lanes ending there, by index
+    outgoing: dict[tuple, list[int]]   # (node, arm) -> ids of the lanes starting there
+    road_polys: list[np.ndarray]
+    markings: list[np.ndarray]
+    segments: list[tuple]              # (p0, p1, u, right, n_lanes) per road: the kerbs of parked cars
+
+
 def _build(cfg: TownConfig) -> Town:
+    """The town of `cfg`, in stages; one seeded generator, drawn from in this order (junction
+    control and light offsets, building lots, parked cars), so a town is the same everywhere."""
     rng = _rng("town", cfg.name, cfg.seed)
+    grid = _grid(cfg)
+    roads = _roads(cfg, grid)
+    junctions, lane_approach, crosswalks = _junctions(cfg, grid, roads, rng)
+    network = _lane_graph(roads.lanes)
+    _mark_conflicts(junctions, network)
+    _mark_crosswalk_hits(crosswalks, junctions, network)
+    sidewalks, buildings, walk_rings, bounds = _blocks(cfg, grid, rng)
+    stripes = _zebra_stripes(crosswalks)
+    parked = _parked_cars(cfg, roads.segments, rng)
+    static = StaticMap(roads.road_polys, sidewalks, stripes, roads.markings, buildings, bounds)
+    road_lanes = [lane.lane_id for lane in roads.lanes if lane.kind == ROAD]
+    return Town(cfg, network, junctions, static, parked, crosswalks, walk_rings, lane_approach, road_lanes,
+                {"ew": grid.hw_ew, "ns": grid.hw_ns})
+
+
+def _grid(cfg: TownConfig) -> _Grid:
     L = cfg.block_m
     hw_ew = cfg.lanes_ew * LANE_WIDTH_M + SHOULDER_M   # half width of east-west roads
     hw_ns = cfg.lanes_ns * LANE_WIDTH_M + SHOULDER_M
-    jx, jy = hw_ns + JUNCTION_MARGIN_M, hw_ew + JUNCTION_MARGIN_M   # stop-line distances
     node_xy = {(i, j): np.array([i * L, j * L]) for i in range(cfg.nx) for j in range(cfg.ny)}
     node_id = {k: n for n, k in enumerate(sorted(node_xy, key=lambda k: (k[1], k[0])))}
+    return _Grid(L, hw_ew, hw_ns, hw_ns + JUNCTION_MARGIN_M, hw_ew + JUNCTION_MARGIN_M, node_xy, node_id)
 
-    lanes: list[Lane] = []
-    # lane ids ending / starting at each (node, arm): incoming[(node, arm)] = [lane ids by index]
-    incoming: dict[tuple, list[int]] = {}
-    outgoing: dict[tuple, list[int]] = {}
-    road_id = 0
-    markings: list[np.ndarray] = []
-    road_polys: list[np.ndarray] = []
-    segments = []   # (a, b, axis) for parked cars
-    for (i, j), a in node_xy.items():
+
+def _roads(cfg: TownConfig, grid: _Grid) -> _Roads:
+    """Lanes of every road between two neighbouring nodes (both directions), road surfaces,
+    centre / divider / edge markings."""
+    roads = _Roads([], {}, {}, [], [], [])
+    lanes, road_id = roads.lanes, 0
+    for (i, j), a in grid.node_xy.items():
         for axis, nb in (("ew", (i + 1, j)), ("ns", (i, j + 1))):
-            if nb not in node_xy:
+            if nb not in grid.node_xy:
                 continue
-            b = node_xy[nb]
+            b = grid.node_xy[nb]
             n_lanes = cfg.lanes_ew if axis == "ew" else cfg.lanes_ns
-            hw = hw_ew if axis == "ew" else hw_ns
-            along = jx if axis == "ew" else jy
+            hw = grid.hw_ew if axis == "ew" else grid.hw_ns
+            along = grid.jx if axis == "ew" else grid.jy
             fwd_dir, back_dir = ("E", "W") if axis == "ew" else ("N", "S")
             u = (b - a) / np.linalg.norm(b - a)
             right = np.array([u[1], -u[0]])
@@ -184,97 +225,127 @@ def _build(cfg: TownConfig) -> Town:
                     ids.append(lane.lane_id)
                 start_node, end_node = ((i, j), nb) if side > 0 else (nb, (i, j))
                 # arm names: traffic leaving node (i,j) eastwards uses arm "E" of it.
-                outgoing[(start_node, direction)] = ids
-                incoming[(end_node, OPPOSITE[direction])] = ids
-            road_polys.append(np.array([p0 - right * hw, p1 - right * hw, p1 + right * hw, p0 + right * hw]))
-            # markings: centre line, lane dividers (dashed), edge lines
-            markings.append(_quad_along(p0, p1, 0.15))
-            for side in (1.0, -1.0):
-                edge = right * side * n_lanes * LANE_WIDTH_M
-                markings.append(_quad_along(p0 + edge, p1 + edge, 0.12))
-                for k in range(1, n_lanes):
-                    off = right * side * k * LANE_WIDTH_M
-                    length = np.linalg.norm(p1 - p0)
-                    for t0 in np.arange(1.0, length - 3.0, 6.0):
-                        markings.append(_quad_along(p0 + off + u * t0, p0 + off + u * (t0 + 3.0), 0.12))
-            segments.append((p0, p1, u, right, n_lanes))
+                roads.outgoing[(start_node, direction)] = ids
+                roads.incoming[(end_node, OPPOSITE[direction])] = ids
+            roads.road_polys.append(np.array([p0 - right * hw, p1 - right * hw, p1 + right * hw, p0 + right * hw]))
+            roads.markings += _road_markings(p0, p1, u, right, n_lanes)
+            roads.segments.append((p0, p1, u, right, n_lanes))
             road_id += 1
+    return roads
 
-    # Junctions: arms, connectors, control, approaches.
+
+def _road_markings(p0: np.ndarray, p1: np.ndarray, u: np.ndarray, right: np.ndarray, n_lanes: int) -> list:
+    """Centre line, dashed lane dividers and edge lines of one road p0 -> p1, as quads."""
+    out = [_quad_along(p0, p1, 0.15)]
+    for side in (1.0, -1.0):
+        edge = right * side * n_lanes * LANE_WIDTH_M
+        out.append(_quad_along(p0 + edge, p1 + edge, 0.12))
+        for k in range(1, n_lanes):
+            off = right * side * k * LANE_WIDTH_M
+            length = np.linalg.norm(p1 - p0)
+            for t0 in np.arange(1.0, length - 3.0, 6.0):
+                out.append(_quad_along(p0 + off + u * t0, p0 + off + u * (t0 + 3.0), 0.12))
+    return out
+
+
+def _junctions(cfg: TownConfig, grid: _Grid, roads: _Roads, rng: np.random.Generator):
+    """(junctions, lane -> (junction, approach), crosswalks): per node, its arms, control,
+    connectors and approaches; adds the connectors to roads.lanes, stop lines to roads.markings
+    and the junction surfaces to roads.road_polys."""
     junctions: list[Junction] = []
     mix = np.asarray(cfg.control_mix, float) / np.sum(cfg.control_mix)
     lane_approach: dict[int, tuple[int, int]] = {}
     crosswalks: list[Crosswalk] = []
-    for key, c in sorted(node_xy.items(), key=lambda kv: node_id[kv[0]]):
-        arms = [arm for arm in ("E", "N", "W", "S") if (key, arm) in incoming]
+    for key, c in sorted(grid.node_xy.items(), key=lambda kv: grid.node_id[kv[0]]):
+        arms = [arm for arm in ("E", "N", "W", "S") if (key, arm) in roads.incoming]
         control = NONE if len(arms) < 3 else (LIGHTS, STOP, NONE)[int(rng.choice(3, p=mix))]
-        jn = Junction(node_id[key], c.astype(float), jx, jy, (hw_ns, hw_ew), arms, control,
+        jn = Junction(grid.node_id[key], c.astype(float), grid.jx, grid.jy, (grid.hw_ns, grid.hw_ew), arms, control,
                       light_offset_s=float(rng.uniform(0.0, 60.0)))
         for arm in arms:
-            h_in = DIRS[OPPOSITE[arm]]
-            for arm_out in arms:
-                if arm_out == arm:
-                    continue
-                h_out = DIRS[arm_out]
-                delta = float(wrap_angle(h_out - h_in))
-                turn = STRAIGHT if abs(delta) < 0.1 else (LEFT if delta > 0 else RIGHT)
-                ins, outs = incoming[(key, arm)], outgoing[(key, arm_out)]
-                for k, lin in enumerate(ins):
-                    # lane k keeps its index; onto a wider road it may also take the extra outer lanes
-                    targets = {min(k, len(outs) - 1)}
-                    if len(outs) > len(ins):
-                        targets.add(k + len(outs) - len(ins))
-                    # turns may also end in the neighbouring lane, so every lane stays reachable
-                    if turn == LEFT:
-                        targets.add(min(k + 1, len(outs) - 1))
-                    elif turn == RIGHT:
-                        targets.add(max(min(k, len(outs) - 1) - 1, 0))
-                    for t_idx in sorted(targets):
-                        lout = outs[t_idx]
-                        p0, p3 = lanes[lin].points[-1], lanes[lout].points[0]
-                        pts = np.array([p0, p3]) if turn == STRAIGHT else bezier(p0, h_in, p3, h_out)
-                        con = Lane(len(lanes), pts, CONNECTOR, junction_id=jn.junction_id, turn=turn)
-                        lanes.append(con)
-                        jn.connectors.append(con.lane_id)
-            # approach: stop line across the incoming lanes at their end
-            ins = incoming[(key, arm)]
-            right = np.array([np.cos(h_in - np.pi / 2), np.sin(h_in - np.pi / 2)])
-            end = lanes[ins[0]].points[-1]
-            inner = end - right * 0.5 * LANE_WIDTH_M
-            outer = end + right * (len(ins) - 0.5) * LANE_WIDTH_M
-            head = outer + right * (0.5 * LANE_WIDTH_M + SHOULDER_M + 0.8)
-            jn.approaches.append(Approach(arm, list(ins), np.array([inner, outer]), h_in, head))
-            for lin in ins:
-                lane_approach[lin] = (jn.junction_id, len(jn.approaches) - 1)
-            if len(arms) >= 3:
-                markings.append(_quad_along(inner, outer, STOP_LINE_M))
+            _connect_arm(jn, key, arm, arms, roads)
+            _add_approach(jn, key, arm, roads, lane_approach, stop_line=len(arms) >= 3)
         junctions.append(jn)
-        # road surface of the junction: core plus one rectangle per arm
-        hx, hy = hw_ns, hw_ew
-        road_polys.append(_rect(c[0] - hx, c[1] - hy, c[0] + hx, c[1] + hy))
-        for arm in arms:
-            if arm == "E":
-                road_polys.append(_rect(c[0] + hx, c[1] - hy, c[0] + jx, c[1] + hy))
-            elif arm == "W":
-                road_polys.append(_rect(c[0] - jx, c[1] - hy, c[0] - hx, c[1] + hy))
-            elif arm == "N":
-                road_polys.append(_rect(c[0] - hx, c[1] + hy, c[0] + hx, c[1] + jy))
-            else:
-                road_polys.append(_rect(c[0] - hx, c[1] - jy, c[0] + hx, c[1] - hy))
+        roads.road_polys += _junction_surface(c, arms, grid)
         if len(arms) >= 3:
-            for arm in arms:
-                d = np.array([np.cos(DIRS[arm]), np.sin(DIRS[arm])])
-                side = np.array([-d[1], d[0]])
-                core = hx if arm in ("E", "W") else hy
-                half_road = hy if arm in ("E", "W") else hx
-                mid = c + d * (core + 0.5 + CROSSWALK_M / 2)
-                a_pt, b_pt = mid - side * (half_road + 1.0), mid + side * (half_road + 1.0)
-                across, along = side * half_road, d * CROSSWALK_M / 2
-                poly = np.array([mid - across - along, mid - across + along,
-                                 mid + across + along, mid + across - along])
-                crosswalks.append(Crosswalk(jn.junction_id, a_pt, b_pt, poly))
+            crosswalks += _junction_crosswalks(jn, c, arms, grid)
+    return junctions, lane_approach, crosswalks
 
-    # The lane graph: a connector starts at an incoming lane's end, ends at an outgoing lane's start.
+
+def _connect_arm(jn: Junction, key: tuple, arm: str, arms: list[str], roads: _Roads) -> None:
+    """Connector lanes from the lanes entering by `arm` to those leaving by every other arm."""
+    lanes = roads.lanes
+    h_in = DIRS[OPPOSITE[arm]]
+    for arm_out in arms:
+        if arm_out == arm:
+            continue
+        h_out = DIRS[arm_out]
+        delta = float(wrap_angle(h_out - h_in))
+        turn = STRAIGHT if abs(delta) < 0.1 else (LEFT if delta > 0 else RIGHT)
+        ins, outs = roads.incoming[(key, arm)], roads.outgoing[(key, arm_out)]
+        for k, lin in enumerate(ins):
+            # lane k keeps its index; onto a wider road it may also take the extra outer lanes
+            targets = {min(k, len(outs) - 1)}
+            if len(outs) > len(ins):
+                targets.add(k + len(outs) - len(ins))
+            # turns may also end in the neighbouring lane, so every lane stays reachable
+            if turn == LEFT:
+                targets.add(min(k + 1, len(outs) - 1))
+            elif turn == RIGHT:
+                targets.add(max(min(k, len(outs) - 1) - 1, 0))
+            for t_idx in sorted(targets):
+                lout = outs[t_idx]
+                p0, p3 = lanes[lin].points[-1], lanes[lout].points[0]
+                pts = np.array([p0, p3]) if turn == STRAIGHT else bezier(p0, h_in, p3, h_out)
+                con = Lane(len(lanes), pts, CONNECTOR, junction_id=jn.junction_id, turn=turn)
+                lanes.append(con)
+                jn.connectors.append(con.lane_id)
+
+
+def _add_approach(jn: Junction, key: tuple, arm: str, roads: _Roads, lane_approach: dict,
+                  stop_line: bool) -> None:
+    """The approach of `arm`: the stop line across its incoming lanes' ends, the light head beside it."""
+    h_in = DIRS[OPPOSITE[arm]]
+    ins = roads.incoming[(key, arm)]
+    right = np.array([np.cos(h_in - np.pi / 2), np.sin(h_in - np.pi / 2)])
+    end = roads.lanes[ins[0]].points[-1]
+    inner = end - right * 0.5 * LANE_WIDTH_M
+    outer = end + right * (len(ins) - 0.5) * LANE_WIDTH_M
+    head = outer + right * (0.5 * LANE_WIDTH_M + SHOULDER_M + 0.8)
+    jn.approaches.append(Approach(arm, list(ins), np.array([inner, outer]), h_in, head))
+    for lin in ins:
+        lane_approach[lin] = (jn.junction_id, len(jn.approaches) - 1)
+    if stop_line:
+        roads.markings.append(_quad_along(inner, outer, STOP_LINE_M))
+
+
+def _junction_surface(c: np.ndarray, arms: list[str], grid: _Grid) -> list[np.ndarray]:
+    """Road surface of a junction: its core plus one rectangle per arm up to the stop lines."""
+    hx, hy, jx, jy = grid.hw_ns, grid.hw_ew, grid.jx, grid.jy
+    arm_box = {"E": (hx, -hy, jx, hy), "W": (-jx, -hy, -hx, hy), "N": (-hx, hy, hx, jy), "S": (-hx, -jy, hx, -hy)}
+    return [_rect(c[0] - hx, c[1] - hy, c[0] + hx, c[1] + hy)] + [
+        _rect(c[0] + x0, c[1] + y0, c[0] + x1, c[1] + y1) for x0, y0, x1, y1 in (arm_box[arm] for arm in arms)]
+
+
+def _junction_crosswalks(jn: Junction, c: np.ndarray, arms: list[str], grid: _Grid) -> list[Crosswalk]:
+    """One crosswalk across every arm of a junction, just outside its core."""
+    hx, hy = grid.hw_ns, grid.hw_ew
+    out = []
+    for arm in arms:
+        d = np.array([np.cos(DIRS[arm]), np.sin(DIRS[arm])])
+        side = np.array([-d[1], d[0]])
+        core = hx if arm in ("E", "W") else hy
+        half_road = hy if arm in ("E", "W") else hx
+        mid = c + d * (core + 0.5 + CROSSWALK_M / 2)
+        a_pt, b_pt = mid - side * (half_road + 1.0), mid + side * (half_road + 1.0)
+        across, along = side * half_road, d * CROSSWALK_M / 2
+        poly = np.array([mid - across - along, mid - across + along,
+                         mid + across + along, mid + across - along])
+        out.append(Crosswalk(jn.junction_id, a_pt, b_pt, poly))
+    return out
+
+
+def _lane_graph(lanes: list[Lane]) -> RoadNetwork:
+    """The lane graph: a connector starts at an incoming lane's end, ends at an outgoing lane's start."""
     network = RoadNetwork(lanes)
     start_of: dict[tuple, list[int]] = {}
     end_of: dict[tuple, list[int]] = {}
@@ -289,8 +360,11 @@ def _build(cfg: TownConfig) -> Town:
             network.connect(lin, lane.lane_id)
         for lout in start_of.get(tuple(np.round(lane.points[-1], 3)), []):
             network.connect(lane.lane_id, lout)
+    return network
 
-    # Connector conflicts: paths that cross or merge, from different incoming lanes.
+
+def _mark_conflicts(junctions: list[Junction], network: RoadNetwork) -> None:
+    """Connector conflicts: paths that cross or merge, from different incoming lanes."""
     for jn in junctions:
         cons = jn.connectors
         jn.conflicts = {c: set() for c in cons}
@@ -303,7 +377,10 @@ def _build(cfg: TownConfig) -> Town:
                 if d.min() < 2.6:
                     jn.conflicts[ca].add(cb)
                     jn.conflicts[cb].add(ca)
-    # Crosswalk hits: where each connector crosses the crosswalks of its junction.
+
+
+def _mark_crosswalk_hits(crosswalks: list[Crosswalk], junctions: list[Junction], network: RoadNetwork) -> None:
+    """Crosswalk hits: where each connector crosses the crosswalks of its junction."""
     for cw in crosswalks:
         jn = junctions[cw.junction_id]
         axis = (cw.b - cw.a) / np.linalg.norm(cw.b - cw.a)
@@ -316,10 +393,17 @@ def _build(cfg: TownConfig) -> Town:
             if inside.any():
                 cw.lane_hits.append((cid, float(lane.s[inside].mean()), float(u[inside].mean())))
 
-    # Blocks: sidewalk rings, buildings on lots, walk rings.
+
+OUTER_LOT_DEPTH_M = 14.0   # [m] the row of buildings beyond the border roads
+
+
+def _blocks(cfg: TownConfig, grid: _Grid, rng: np.random.Generator):
+    """(sidewalks, buildings, walk rings, map bounds): the blocks between roads (a sidewalk ring,
+    buildings on lots, the ring pedestrians walk) and the town's outer sidewalk and buildings."""
     sidewalks: list[np.ndarray] = []
     buildings: list[Building] = []
     walk_rings: list[np.ndarray] = []
+    L, hw_ns, hw_ew = grid.block_m, grid.hw_ns, grid.hw_ew
     xs, ys = [i * L for i in range(cfg.nx)], [j * L for j in range(cfg.ny)]
     blocks = [(xs[i] + hw_ns, ys[j] + hw_ew, xs[i + 1] - hw_ns, ys[j + 1] - hw_ew)
               for j in range(cfg.ny - 1) for i in range(cfg.nx - 1)]
@@ -335,15 +419,20 @@ def _build(cfg: TownConfig) -> Town:
     X0, Y0, X1, Y1 = xs[0] - hw_ns, ys[0] - hw_ew, xs[-1] + hw_ns, ys[-1] + hw_ew
     sidewalks += [_rect(X0 - sw, Y0 - sw, X1 + sw, Y0), _rect(X0 - sw, Y1, X1 + sw, Y1 + sw),
                   _rect(X0 - sw, Y0, X0, Y1), _rect(X1, Y0, X1 + sw, Y1)]
-    depth = 14.0
+    depth = OUTER_LOT_DEPTH_M
     for (bx0, by0, bx1, by1) in ((X0 - sw, Y0 - sw - 1 - depth, X1 + sw, Y0 - sw - 1),
                                  (X0 - sw, Y1 + sw + 1, X1 + sw, Y1 + sw + 1 + depth),
                                  (X0 - sw - 1 - depth, Y0 - sw, X0 - sw - 1, Y1 + sw),
                                  (X1 + sw + 1, Y0 - sw, X1 + sw + 1 + depth, Y1 + sw)):
         buildings += _lots(rng, bx0, by0, bx1, by1, cfg.building_density, ring_only=False)
+    margin = sw + depth + 3.0
+    return sidewalks, buildings, walk_rings, (X0 - margin, Y0 - margin, X1 + margin, Y1 + margin)
+
+
+def _zebra_stripes(crosswalks: list[Crosswalk]) -> list[np.ndarray]:
+    """Zebra stripes: 0.5 m bars every 1 m across the road, for every crosswalk."""
     stripes: list[np.ndarray] = []
     for cw in crosswalks:
-        # zebra stripes: 0.5 m bars every 1 m across the road
         axis = (cw.b - cw.a) / np.linalg.norm(cw.b - cw.a)
         normal = np.array([-axis[1], axis[0]])
         length = np.linalg.norm(cw.b - cw.a)
@@ -351,8 +440,11 @@ def _build(cfg: TownConfig) -> Town:
             p = cw.a + axis * t
             stripes.append(np.array([p - normal * CROSSWALK_M / 2, p + axis * 0.5 - normal * CROSSWALK_M / 2,
                                      p + axis * 0.5 + normal * CROSSWALK_M / 2, p + normal * CROSSWALK_M / 2]))
+    return stripes
 
-    # Parked cars on the shoulders, away from junctions.
+
+def _parked_cars(cfg: TownConfig, segments: list[tuple], rng: np.random.Generator) -> list[ActorState]:
+    """Parked cars and trucks on the shoulders, away from junctions (Poisson per 100 m, 7.5 m apart)."""
     parked: list[ActorState] = []
     pid = 100_000
     for (p0, p1, u, right, n_lanes) in segments:
@@ -373,13 +465,7 @@ def _build(cfg: TownConfig) -> Town:
                 parked.append(ActorState(pid, TRUCK if truck else CAR, float(xy[0]), float(xy[1]), float(heading),
                                          0.0, *dims, color=col, parked=True))
                 pid += 1
-
-    margin = sw + depth + 3.0
-    bounds = (X0 - margin, Y0 - margin, X1 + margin, Y1 + margin)
-    static = StaticMap(road_polys, sidewalks, stripes, markings, buildings, bounds)
-    road_lanes = [lane.lane_id for lane in lanes if lane.kind == ROAD]
-    return Town(cfg, network, junctions, static, parked, crosswalks, walk_rings, lane_approach, road_lanes,
-                {"ew": hw_ew, "ns": hw_ns})
+    return parked
 
 
 def _lots(rng: np.random.Generator, x0: float, y0: float, x1: float, y1: float, density: float,
