@@ -1,0 +1,68 @@
+"""docs/ARCHITECTURE.md's import flow holds in the code: a module imports only modules to its left.
+
+Every `import` in interfuser_lite/ is read with ast (lazy ones inside functions included). viz
+stands beside the chain: anyone may import it, but only inside a function (nothing needs
+matplotlib until it draws); atomic may be imported by anyone; checks/, course/ import anything.
+"""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+PKG = Path(__file__).resolve().parents[1] / "interfuser_lite"
+# docs/ARCHITECTURE.md, left to right; a name is a top-level module or package of interfuser_lite.
+FLOW = ("world", "sensors", "bev", "preprocess", "labels", "data", "model", "losses", "decode", "val_metrics",
+        "train", "tracker", "safety", "safety_lp", "control", "agent", "evaluate", "reproduce")
+PART_OF = {"train_state": "train", "train_sampling": "train", "distributed": "train"}   # the trainer's modules
+FREE = ("viz", "checks", "course", "__main__", "__init__", "atomic")   # outside the chain
+
+
+def _component(name: str) -> str:
+    return PART_OF.get(name, name)
+
+
+def _imports(path: Path):
+    """(component imported, at module level?) for every interfuser_lite import in `path`."""
+    rel = path.relative_to(PKG).with_suffix("")
+    tree = ast.parse(path.read_text())
+    top = {id(n) for n in tree.body}
+    for node in ast.walk(tree):
+        names = []
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = ["interfuser_lite", *rel.parts[:-1]][: len(rel.parts) + 1 - node.level]
+                module = ".".join(base + ([node.module] if node.module else []))
+            else:
+                module = node.module or ""
+            names = [module] + ([f"{module}.{a.name}" for a in node.names] if module == "interfuser_lite" else [])
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        for name in names:
+            parts = name.split(".")
+            if parts[0] == "interfuser_lite" and len(parts) > 1 and parts[1] != "fast_mode":
+                yield _component(parts[1]), id(node) in top
+
+
+def test_every_import_follows_the_documented_flow():
+    wrong = []
+    for path in sorted(PKG.rglob("*.py")):
+        me = _component(path.relative_to(PKG).parts[0].removesuffix(".py"))
+        for other, at_top in _imports(path):
+            if other == me or other in ("atomic", "__init__", "__main__"):   # __main__: a module run as a script
+                continue
+            if other == "viz":
+                if at_top and me not in FREE:
+                    wrong.append(f"{path.relative_to(PKG)}: imports viz at module level (import it where it draws)")
+                continue
+            if me in FREE:
+                continue
+            assert me in FLOW, f"{me} is not in docs/ARCHITECTURE.md's flow (add it there and to FLOW)"
+            assert other in FLOW + FREE, f"{path.relative_to(PKG)} imports {other}, which is not in the flow"
+            if other in FREE or FLOW.index(other) > FLOW.index(me):
+                wrong.append(f"{path.relative_to(PKG)}: {me} -> {other} goes against the flow")
+    assert not wrong, "\n".join(sorted(set(wrong)))
+
+
+def test_viz_needs_only_the_world_at_import():
+    tops = {other for other, at_top in _imports(PKG / "viz.py") if at_top}
+    assert tops <= {"world", "atomic"}, tops
