@@ -416,7 +416,7 @@ def test_torchrun_two_cpu_processes(tmp_path):
     """DDP with gloo: two processes train a few steps and rank 0 writes the run directory."""
     script = tmp_path / "ddp_run.py"
     script.write_text(SYNTHETIC_SOURCE + textwrap.dedent(f"""
-        import json, sys
+        import json, os, sys
         import torch
         import torch.distributed as dist
         from interfuser_lite import train as T
@@ -429,7 +429,8 @@ def test_torchrun_two_cpu_processes(tmp_path):
             return orig(model, batch, opt, clip, *rest)
         T.train_step = spy
         result = T.train(cfg, SyntheticDataset(16), SyntheticDataset(2, seed=1))
-        print("RESULT", json.dumps({{"steps": result["steps"], "model": seen[0]}}))
+        # one write per rank: torchrun's workers write unbuffered, so print's pieces could interleave
+        os.write(1, ("RESULT " + json.dumps({{"steps": result["steps"], "model": seen[0]}}) + "\\n").encode())
     """))
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(REPO))
     env.pop("RANK", None)
