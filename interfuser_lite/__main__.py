@@ -11,7 +11,7 @@ _COMMAND_MODULES = (
     "interfuser_lite.data",         # generate, sample
     "interfuser_lite.train",        # train
     "interfuser_lite.evaluate",     # drive, evaluate
-    "interfuser_lite.reproduce",    # reproduce
+    "interfuser_lite.reproduce",    # reproduce (a package)
     "interfuser_lite.course.build", # course build
 )
 

@@ -9,6 +9,7 @@ import pytest
 pytest.importorskip("dask.distributed")
 
 from interfuser_lite import reproduce as R  # noqa: E402
+from interfuser_lite.reproduce import plan as P  # noqa: E402
 
 SAMPLE = R.REPO / "datasets" / "sample" / "manifest.json"
 needs_sample = pytest.mark.skipif(not SAMPLE.exists(), reason="the committed sample data set is not there")
@@ -70,7 +71,7 @@ def test_a_second_run_reuses_every_job_and_a_lost_one_runs_again(fast_run):
 @needs_sample
 def test_another_code_version_never_uses_the_cache(fast_run, monkeypatch):
     root, _ = fast_run
-    monkeypatch.setattr(R, "code_version", lambda stage="eval": "0" * 16)
+    monkeypatch.setattr(P, "code_version", lambda stage="eval": "0" * 16)
     plan = R.make_plan(R.FAST, root / "cache")
     assert not any(j.result is not None for j in plan.jobs())
 
@@ -108,9 +109,9 @@ def test_unknown_rows_and_missing_data_are_named():
 
 def test_the_plan_of_the_full_recipe_counts_and_costs_without_running(tmp_path, monkeypatch):
     # The full recipe's data sets may not exist here: the plan reads only their manifests' configs.
-    monkeypatch.setattr(R, "_data_fingerprint", lambda root: {"goal_lookahead_m": R.GOAL_LOOKAHEAD_M})
+    monkeypatch.setattr(P, "_data_fingerprint", lambda root: {"goal_lookahead_m": R.GOAL_LOOKAHEAD_M})
     plan = R.make_plan(R.FULL, tmp_path)
-    routes = len(R._route_names(R.FULL))
+    routes = len(P._route_names(R.FULL))
     evals = (len(R.ROWS) - 1) * 3 * routes + len(R.SWEEP_PERCEPTIONS) * len(R.FULL.factors) * 3 * routes
     assert len(plan.trains) == len(R.VARIANTS) and len(plan.jobs()) == len(R.VARIANTS) + evals
     assert all(j.spec["train"]["max_steps"] == R.FULL.train["max_steps"] for j in plan.trains.values())

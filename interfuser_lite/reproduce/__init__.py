@@ -1,0 +1,127 @@
+"""The paper's ablations (tables 3 and 4) and its safety-factor figure, reproduced in minitown.
+
+    python -m interfuser_lite reproduce                      # the full plan, local engine, 2 workers
+    python -m interfuser_lite reproduce --plan               # what would run, what is cached, the cost
+    python -m interfuser_lite reproduce --fast --out /tmp/r  # every stage tiny (the test in `make test`)
+    python -m interfuser_lite reproduce --scheduler tcp://host:8786   # the same plan on a Dask cluster
+
+The plan, in data-flow order:
+1. data: the training and validation sets of the recipe (`generate --resume`, deterministic);
+2. train: one model per ablation variant (paper tables 3 and 4), the same recipe and the
+   same number of steps for every row, the full model's row included;
+3. evaluate: every (row, seed, route) in closed loop on the held-out town and weather, and
+   every (perception, safety factor, seed, route) of the safety-factor sweep;
+4. tables: `results/ablations.json|md` (the paper's layout, ours beside the paper's figure,
+   which of its claims hold here) and `results/safety_factor.json|png`.
+
+Jobs of stages 2 and 3 run on Dask (`dask.distributed`): an embedded local cluster of
+`--workers` processes by default (nothing to start), or a running scheduler given by
+`--scheduler`. Every job writes its result into the cache (`--cache`) under a key made from
+the code version of its stage (`code_version()`: the modules its jobs import), the recipe
+and the job's own config (an evaluation's includes the trained model's); a killed run
+started again reuses every finished job and never mixes results of different code.
+On a cluster the cache and data folders must be on a filesystem the workers share.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from interfuser_lite import fast_mode
+from interfuser_lite.reproduce.engine import open_client, run_eval_job, run_plan, run_train_job
+from interfuser_lite.reproduce.paper import CLAIMS, PAPER, ROWS, SWEEP_PERCEPTIONS, VARIANTS, Row
+from interfuser_lite.reproduce.plan import (
+    FAST,
+    FULL,
+    GOAL_LOOKAHEAD_M,
+    REPO,
+    CostModel,
+    Plan,
+    Recipe,
+    _hours,
+    code_version,
+    ensure_data,
+    make_plan,
+    recipe_for,
+    stage_modules,
+)
+from interfuser_lite.reproduce.tables import FORMAT, ablations_md, claims_table, write_results
+
+
+# ----------------------------------------------------------------------------- CLI
+def reproduce(out: str | Path = "results", cache: str | Path = "runs/reproduce", fast: bool = False,
+              workers: int = 2, scheduler: str | None = None, rows: list[str] | None = None, sweep: bool = True,
+              plan_only: bool = False, progress: bool = True, command: str = "python -m interfuser_lite reproduce"
+              ) -> dict:
+    """Run (or continue) the whole plan; returns {"plan": counts and cost, "written": paths}."""
+    recipe = recipe_for(fast)
+    chosen = ROWS
+    if rows:
+        unknown = [r for r in rows if r not in {row.name for row in ROWS}]
+        if unknown:
+            raise ValueError(f"unknown rows {unknown}; choose from {', '.join(r.name for r in ROWS)}")
+        chosen = tuple(r for r in ROWS if r.name in rows)
+    if not plan_only:
+        ensure_data(recipe, workers, progress)
+    plan = make_plan(recipe, Path(cache), chosen, sweep)
+    jobs = plan.jobs()
+    cost = CostModel(recipe)
+    summary = {"jobs": len(jobs), "cached": sum(j.result is not None for j in jobs),
+               "train_jobs": len(plan.trains), "eval_jobs": len(jobs) - len(plan.trains), "code": plan.code,
+               "estimate_one_core_h": round(cost.remaining_s(jobs, 1) / 3600, 2),
+               "estimate_h": round(cost.remaining_s(jobs, workers) / 3600, 2), "workers": workers}
+    print(f"reproduce: {summary['jobs']} jobs ({summary['train_jobs']} train, {summary['eval_jobs']} evaluate), "
+          f"{summary['cached']} cached; about {_hours(cost.remaining_s(jobs, workers))} left on {workers} "
+          f"worker(s) (code {plan.code})", file=sys.stderr)
+    if plan_only:
+        return {"plan": summary, "written": {}}
+    if summary["cached"] < summary["jobs"]:   # everything cached: no engine to start
+        client = open_client(scheduler, workers)
+        try:
+            n = len(client.scheduler_info().get("workers", {})) or workers
+            run_plan(plan, client, n, progress)
+        finally:
+            cluster = getattr(client, "cluster", None)
+            client.close()
+            if cluster is not None and not scheduler:
+                cluster.close()
+    written = write_results(plan, Path(out), command)
+    return {"plan": summary, "written": {k: str(v) for k, v in written.items()}}
+
+
+def add_commands(subparsers) -> None:
+    p = subparsers.add_parser("reproduce", help="the paper's ablation tables and safety-factor sweep, end to end",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="results", help="where ablations.json|md and safety_factor.json|png go "
+                   "(default: results)")
+    p.add_argument("--cache", default="runs/reproduce", help="finished jobs, keyed by code version and config "
+                   "(default: runs/reproduce)")
+    p.add_argument("--fast", action="store_true", help="every stage tiny: the committed sample, 2 steps, "
+                   "1 route, 40 steps a drive (also INTERFUSER_FAST=1)")
+    p.add_argument("--workers", type=int, default=2, help="local engine: worker processes, one thread each "
+                   "(default: 2)")
+    p.add_argument("--scheduler", default=None, help="address of a running Dask scheduler, e.g. "
+                   "tcp://10.0.0.1:8786 (default: an embedded local cluster)")
+    p.add_argument("--rows", default=None, help="comma-separated subset of the paper's rows (default: all): "
+                   + ", ".join(r.name for r in ROWS))
+    p.add_argument("--no-sweep", action="store_true", help="skip the safety-factor sweep")
+    p.add_argument("--plan", action="store_true", help="print the plan, what is cached and the cost; run nothing")
+    p.set_defaults(func=_cmd_reproduce)
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    command = "python -m interfuser_lite reproduce " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else \
+        "python -m interfuser_lite reproduce"
+    result = reproduce(out=args.out, cache=args.cache, fast=args.fast or fast_mode(), workers=args.workers,
+                       scheduler=args.scheduler, rows=args.rows.split(",") if args.rows else None,
+                       sweep=not args.no_sweep, plan_only=args.plan, command=command.strip())
+    print(json.dumps(result))
+    return 0
+
+
+__all__ = ["PAPER", "ROWS", "VARIANTS", "CLAIMS", "SWEEP_PERCEPTIONS", "Row", "Recipe", "FULL", "FAST",
+           "GOAL_LOOKAHEAD_M", "REPO", "FORMAT", "CostModel", "Plan", "code_version", "stage_modules", "make_plan",
+           "recipe_for", "ensure_data", "open_client", "run_plan", "run_train_job", "run_eval_job", "reproduce",
+           "write_results", "ablations_md", "claims_table"]

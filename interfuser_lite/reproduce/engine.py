@@ -1,0 +1,98 @@
+"""The jobs and the engine: Dask (`dask.distributed`), an embedded local cluster of single-threaded
+processes by default, or a running scheduler; every job writes its own result into the cache."""
+from __future__ import annotations
+
+import contextlib
+import logging
+import time
+from pathlib import Path
+
+from tqdm.auto import tqdm
+
+from interfuser_lite.reproduce.plan import REPO, CostModel, Plan, _hours, _write_json, job_key
+
+
+# ----------------------------------------------------------------------------- jobs (run on workers)
+def run_train_job(spec: dict, cache: str) -> dict:
+    """Train one variant; returns {"checkpoint": path, "best": validation metrics, "wall_s"}."""
+    import torch
+
+    from interfuser_lite.train import TrainConfig, train
+
+    torch.set_num_threads(int(spec["train"].get("threads") or 1))
+    out = Path(cache) / "train" / f"{spec['variant']}-{job_key(spec)}"
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = TrainConfig(**spec["train"], data=str(REPO / spec["train_root"]), val=str(REPO / spec["val_root"]),
+                      out=str(out / "run"), model_overrides=spec["overrides"],
+                      resume=(out / "run" / "last.pt").exists())
+    t0 = time.perf_counter()
+    with open(out / "worker.log", "a") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+        result = train(cfg)   # its log lines and bars in the job's folder, not interleaved on the console
+    summary = {"checkpoint": str(out / "run" / "model.pt"), "steps": result["steps"],
+               "best": result["best"], "wall_s": round(time.perf_counter() - t0, 1)}
+    _write_json(out / "job.json", {"spec": spec, "result": summary})
+    return summary
+
+
+def run_eval_job(spec: dict, cache: str, trained: dict | None = None) -> dict:
+    """Drive one route on one seed; returns the route's metrics (world.metrics) and the wall time."""
+    from interfuser_lite.evaluate import make_agent, sensor_rig_for
+    from interfuser_lite.world.runner import run_route
+
+    options = {k: v for k, v in spec["agent_options"].items() if k != "checkpoint_sha256"}
+    if trained is not None:
+        options["checkpoint"] = trained["checkpoint"]
+    elif "checkpoint" in options:
+        options["checkpoint"] = str(REPO / options["checkpoint"])
+    t0 = time.perf_counter()
+    agent = make_agent(spec["agent"], **options)
+    r = run_route(spec["town"], spec["route"], agent, spec["seed"], spec["weather"], sensor_rig=sensor_rig_for(agent),
+                  events=True, max_steps=spec["max_steps"])
+    result = dict(r.metrics, wall_s=round(time.perf_counter() - t0, 1))
+    _write_json(Path(cache) / "eval" / f"{job_key(spec)}.json", {"spec": spec, "result": result})
+    return result
+
+
+# ----------------------------------------------------------------------------- the engine
+def open_client(scheduler: str | None, workers: int):
+    """A Dask client: of the cluster at `scheduler`, or of an embedded local cluster of
+    `workers` single-threaded processes (nothing to start by hand; no dashboard)."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler)
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=logging.ERROR)
+    return Client(cluster)
+
+
+def run_plan(plan: Plan, client, workers: int, progress: bool = True) -> None:
+    """Submit every job without a cached result (train jobs first) and wait for all of them."""
+    from dask.distributed import as_completed
+
+    cache = str(plan.cache)
+    cost = CostModel(plan.recipe)
+    jobs = plan.jobs()
+    pending = [j for j in jobs if j.result is None]
+    for job in pending:
+        if job.kind == "train":
+            job.future = client.submit(run_train_job, job.spec, cache, key=f"train-{job_key(job.spec)}",
+                                       priority=10, pure=False)
+    for job in pending:
+        if job.kind == "eval":
+            trained = plan.trains[job.needs] if job.needs else None
+            dep = None if trained is None else (trained.future if trained.result is None else trained.result)
+            job.future = client.submit(run_eval_job, job.spec, cache, dep, key=f"eval-{job_key(job.spec)}",
+                                       priority=1 if job.needs else 5, pure=False)
+    by_future = {j.future.key: j for j in pending}
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(pending), desc="reproduce", unit="job", disable=not progress)
+    bar.set_postfix_str(f"left ~{_hours(cost.remaining_s(jobs, workers))}")
+    try:
+        for future in as_completed([j.future for j in pending]):
+            job = by_future[future.key]
+            job.result = future.result()   # a failed job raises here, with the worker's traceback
+            cost.observe(job, float(job.result.get("wall_s", 0.0)))
+            bar.update(1)
+            bar.set_postfix_str(f"left ~{_hours(cost.remaining_s(jobs, workers))}")
+    finally:
+        bar.close()

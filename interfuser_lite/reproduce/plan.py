@@ -1,0 +1,267 @@
+"""The plan: the recipe, one job per (variant) training and per (row or sweep point, seed, route)
+drive, each with a cache key made of its stage's code version and its config; the cost model."""
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import os
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from interfuser_lite import atomic
+from interfuser_lite.reproduce.paper import ROWS, SWEEP_PERCEPTIONS, VARIANTS, Row
+
+REPO = Path(__file__).resolve().parents[2]
+PACKAGE = Path(__file__).resolve().parents[1]
+
+
+# ----------------------------------------------------------------------------- the recipe
+@dataclass(frozen=True)
+class Recipe:
+    """Everything that decides the results: data, training, evaluation (one per plan)."""
+
+    train_data: dict           # data.GenerateConfig fields of the training set
+    val_data: dict             # ... and of the validation set
+    train_root: str            # where they live (relative to the repository)
+    val_root: str
+    train: dict                # train.TrainConfig fields shared by every variant
+    town: str = "town05"       # held out: no training frame comes from it
+    routes: str = "short"
+    seeds: tuple[int, ...] = (0, 1, 2)
+    weather: str = "dusk"      # held out too
+    max_routes: int | None = None
+    max_eval_steps: int | None = None
+    factors: tuple[float, ...] = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
+    generate: bool = True      # False: the data sets are committed (the fast plan's sample)
+
+
+GOAL_LOOKAHEAD_M = 20.0     # the shipped checkpoint's goal rule (datasets/pretrained/README.md)
+
+FULL = Recipe(
+    train_data=dict(towns=["town01", "town02", "town03", "town04"], weathers=["train"], frames=20000, seed=0,
+                    recovery_noise_hz=0.5, goal_lookahead_m=GOAL_LOOKAHEAD_M),
+    val_data=dict(towns=["town05"], weathers=["test"], frames=2000, seed=1, goal_lookahead_m=GOAL_LOOKAHEAD_M),
+    train_root=f"datasets/minitown-g{GOAL_LOOKAHEAD_M:g}", val_root=f"datasets/minitown-val-g{GOAL_LOOKAHEAD_M:g}",
+    # From scratch, a fixed step count (not a time budget: steps make the rows reproducible).
+    train=dict(preset="lite", epochs=10, batch_size=32, lr=1e-3, max_steps=3000, workers=0, threads=1, device="cpu",
+               val_every=1000, seed=0, balance_traffic=True, turn_weight=2.0, log_every=50),
+)
+FAST = Recipe(
+    train_data={}, val_data={}, train_root="datasets/sample", val_root="datasets/sample", generate=False,
+    train=dict(preset="lite", epochs=1, batch_size=4, lr=1e-3, max_steps=2, workers=0, threads=1, seed=0,
+               log_every=1),
+    seeds=(0, 1), max_routes=1, max_eval_steps=40, factors=(0.5, 1.0, 2.0),
+)
+
+
+def recipe_for(fast: bool) -> Recipe:
+    return FAST if fast else FULL
+
+
+# ----------------------------------------------------------------------------- versions and keys
+# What each stage's jobs import (with what they import lazily, inside functions: the data set,
+# the sensors, preprocessing): a change to any of these modules is a new version of that stage.
+STAGE_IMPORTS = {"train": ("interfuser_lite.train", "interfuser_lite.data", "interfuser_lite.preprocess",
+                           "interfuser_lite.bev"),
+                 "eval": ("interfuser_lite.evaluate", "interfuser_lite.agent", "interfuser_lite.model",
+                          "interfuser_lite.sensors", "interfuser_lite.preprocess", "interfuser_lite.bev")}
+
+
+@functools.lru_cache(maxsize=None)
+def stage_modules(stage: str) -> tuple[str, ...]:
+    """The package's source files (relative paths) that a fresh process imports to run `stage`'s
+    jobs: found by importing them in a subprocess, so nothing this process imported counts."""
+    code = ("import sys, importlib, json\n"
+            f"for m in {STAGE_IMPORTS[stage]!r}: importlib.import_module(m)\n"
+            "print(json.dumps(sorted({getattr(m, '__file__', None) or '' for m in list(sys.modules.values())})))")
+    files = json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                                      cwd=REPO, env=dict(os.environ, PYTHONPATH=str(REPO))).stdout)
+    pkg = PACKAGE
+    return tuple(sorted(Path(f).resolve().relative_to(pkg).as_posix() for f in files
+                        if f and Path(f).resolve().is_relative_to(pkg)))
+
+
+def code_version(stage: str = "eval") -> str:
+    """sha256 (16 hex digits) of the source of every module `stage`'s jobs import (stage_modules):
+    a changed model, world or controller is a new version, and no cached result of another
+    version is ever used; an edit to a lesson, a check or a drawing changes nothing."""
+    pkg = PACKAGE
+    h = hashlib.sha256()
+    for rel in stage_modules(stage):
+        h.update(rel.encode() + b"\0" + (pkg / rel).read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+PRETRAINED = "datasets/pretrained/interfuser_lite.pt"
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def job_key(spec: dict) -> str:
+    return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _write_json(path: Path, obj) -> None:
+    """Whole or not at all (atomic.py): a killed job leaves no half-written result."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(path, json.dumps(obj, indent=1))
+
+
+def read_cached(path: Path, spec: dict) -> dict | None:
+    """A cached job's result if it was made by exactly this spec (code version included), else None."""
+    try:
+        entry = json.loads(path.read_text())
+    except FileNotFoundError:
+        return None
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        print(f"reproduce: {path} is damaged; its job runs again", file=sys.stderr)
+        return None
+    if not isinstance(entry, dict) or entry.get("spec") != spec:
+        return None
+    return entry.get("result")
+
+
+# ----------------------------------------------------------------------------- the plan
+@dataclass
+class Job:
+    kind: str                  # "train" or "eval"
+    spec: dict
+    path: Path                 # its cache file
+    needs: str | None = None   # the train job (variant) an eval job waits for
+    result: dict | None = None
+    future: object = None
+
+
+@dataclass
+class Plan:
+    recipe: Recipe
+    code: str
+    cache: Path
+    trains: dict[str, Job] = field(default_factory=dict)                  # variant -> job
+    ablations: dict[str, list[Job]] = field(default_factory=dict)         # row name -> eval jobs
+    sweep: dict[tuple[str, float], list[Job]] = field(default_factory=dict)   # (perception, factor) -> jobs
+
+    def jobs(self) -> list[Job]:
+        evals = [j for js in self.ablations.values() for j in js] + [j for js in self.sweep.values() for j in js]
+        unique = {id(j): j for j in [*self.trains.values(), *evals]}
+        return list(unique.values())
+
+
+def _route_names(recipe: Recipe) -> list[str]:
+    from interfuser_lite.evaluate import resolve_routes
+
+    names = resolve_routes(recipe.town, recipe.routes)
+    return names[:recipe.max_routes] if recipe.max_routes else names
+
+
+def _data_fingerprint(root: Path) -> dict:
+    """The data set a model trains on, by its manifest's config (the generating code included)."""
+    from interfuser_lite.data import load_manifest
+
+    return load_manifest(root)["config"]
+
+
+def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: bool = True) -> Plan:
+    """Every job of the recipe, each with its cache path and any result already there."""
+    plan = Plan(recipe, code_version("eval"), cache)
+    train_code = code_version("train")
+    data = {"train": _data_fingerprint(REPO / recipe.train_root), "val": _data_fingerprint(REPO / recipe.val_root)}
+    goal_rule = float(data["train"].get("goal_lookahead_m", 0.0))
+    routes = _route_names(recipe)
+    evals: dict[str, Job] = {}
+
+    def eval_job(agent: str, options: dict, seed: int, route: str, needs: str | None) -> Job:
+        spec = {"stage": "eval", "code": plan.code, "agent": agent, "agent_options": options, "needs": needs,
+                "trained": plan.trains[needs].spec if needs else None, "town": recipe.town, "route": route,
+                "seed": seed, "weather": recipe.weather, "max_steps": recipe.max_eval_steps}
+        key = job_key(spec)
+        if key not in evals:
+            path = cache / "eval" / f"{key}.json"
+            evals[key] = Job("eval", spec, path, needs, read_cached(path, spec))
+        return evals[key]
+
+    for row in rows:
+        if row.variant not in plan.trains:
+            overrides = dict(VARIANTS[row.variant], goal_lookahead_m=goal_rule)
+            spec = {"stage": "train", "code": train_code, "variant": row.variant, "overrides": overrides,
+                    "train": recipe.train, "train_root": recipe.train_root, "val_root": recipe.val_root, "data": data}
+            path = cache / "train" / f"{row.variant}-{job_key(spec)}" / "job.json"
+            plan.trains[row.variant] = Job("train", spec, path, None, read_cached(path, spec))
+        options = {"controller": row.controller, "safety_factor": 1.0, "threads": 1}
+        plan.ablations[row.name] = [eval_job("interfuser", options, s, r, row.variant)
+                                    for s in recipe.seeds for r in routes]
+    if sweep:
+        shipped = _sha256(REPO / PRETRAINED)   # the shipped weights are part of the model sweep's key
+        for perception in SWEEP_PERCEPTIONS:
+            agent = "oracle" if perception == "oracle" else "interfuser"
+            for f in recipe.factors:
+                options = {"controller": "lp", "safety_factor": float(f), "threads": 1}
+                if perception == "model":
+                    options["checkpoint"] = PRETRAINED
+                    options["checkpoint_sha256"] = shipped
+                plan.sweep[(perception, float(f))] = [eval_job(agent, options, s, r, None)
+                                                      for s in recipe.seeds for r in routes]
+    return plan
+
+
+# ----------------------------------------------------------------------------- cost
+# Prior cost of a job on one core [s] before any has finished here, measured on this project's
+# 2-core machine: a lite training step of batch 32 on one thread (1.0-1.3 s), a town05 short
+# route with the model (30 routes in 12 min on 2 workers) and with ground truth (30 in 83 s).
+PRIOR_S = {"train_step": 1.3, "eval_model": 50.0, "eval_oracle": 3.0}
+
+
+def _cost_kind(job: Job) -> str:
+    if job.kind == "train":
+        return "train"
+    return "eval_oracle" if job.spec["agent"] == "oracle" else "eval_model"
+
+
+class CostModel:
+    """Seconds each pending job will take: the mean of finished jobs of its kind, else the prior."""
+
+    def __init__(self, recipe: Recipe):
+        steps = recipe.train.get("max_steps") or 3000
+        self.prior = {"train": steps * PRIOR_S["train_step"], "eval_model": PRIOR_S["eval_model"],
+                      "eval_oracle": PRIOR_S["eval_oracle"]}
+        self.seen: dict[str, list[float]] = {}
+
+    def observe(self, job: Job, wall_s: float) -> None:
+        self.seen.setdefault(_cost_kind(job), []).append(wall_s)
+
+    def seconds(self, job: Job) -> float:
+        seen = self.seen.get(_cost_kind(job))
+        return sum(seen) / len(seen) if seen else self.prior[_cost_kind(job)]
+
+    def remaining_s(self, jobs: list[Job], workers: int) -> float:
+        return sum(self.seconds(j) for j in jobs if j.result is None) / max(1, workers)
+
+
+def _hours(seconds: float) -> str:
+    m = int(round(seconds / 60))
+    return f"{m // 60} h {m % 60:02d} min" if m >= 60 else f"{m} min"
+
+
+# ----------------------------------------------------------------------------- data stage
+def ensure_data(recipe: Recipe, workers: int, progress: bool = True) -> None:
+    """Generate (or finish, or verify) the recipe's data sets; the fast plan's are committed."""
+    from interfuser_lite.data import GenerateConfig, generate, parse_weathers
+
+    for root, fields in ((recipe.train_root, recipe.train_data), (recipe.val_root, recipe.val_data)):
+        path = REPO / root
+        if not recipe.generate:
+            if not (path / "manifest.json").exists():
+                raise FileNotFoundError(f"{path} is missing; `make test` (or `python -m interfuser_lite sample "
+                                        f"--out {root}`) makes it")
+            continue
+        cfg = dict(fields, weathers=parse_weathers(",".join(fields["weathers"])))
+        generate(GenerateConfig(**cfg), path, workers=workers, resume=True, progress=progress)
