@@ -1,12 +1,23 @@
-"""InterFuserLite sizes and speed on 2 CPU threads: parameters, training step, inference.
+"""InterFuserLite sizes and speed on 2 CPU threads: parameters, training step, inference, and
+training throughput end to end.
 
-    python benchmarks/model.py [--presets lite,paper] [--repeats 7]
+    python benchmarks/model.py [--presets lite,paper] [--repeats 7] [--threads 2]
+                               [--end-to-end DATA] [--variants baseline,prefetch,prefetch+compile]
 
 Prints one JSON object: per preset the parameter count (and the paper's 52,935,567 for
 comparison), the median wall time of one training step (batch 32: forward, the paper's
 loss, backward, gradient clipping, AdamW step) and the median latency of single-frame
 inference (eval mode, no_grad). Targets for lite: step <= 1.0 s, inference <= 20 ms.
 The paper preset is timed with fewer repeats (a step takes tens of seconds on a CPU).
+
+Training samples/s: of the step alone (BATCH / step time) and, with --end-to-end DATA, as the
+trainer runs: the lite model fed by a MinitownDataset with augmentation through the trainer's
+sampler and DataLoader (workers 0, the shipped recipe), so that reading and augmenting batches
+counts. Each variant (`baseline`: load, then step; `prefetch`: the trainer's default, the next
+batch loaded in a thread meanwhile; `+compile`: torch.compile, after its first step) runs in
+rounds, alternating, in this one process; the figure is the median over rounds, and every
+variant's first step on one fixed batch from the same initial weights must give the baseline's
+losses (`same_losses`).
 """
 from __future__ import annotations
 
@@ -87,16 +98,72 @@ def bench(name: str, repeats: int) -> dict:
     }
 
 
+def end_to_end(root: str, variants: list[str], steps: int, rounds: int) -> dict:
+    """Samples/s of each training variant, data loading included (module docstring)."""
+    from torch.utils.data import DataLoader
+
+    from interfuser_lite.data import MinitownDataset
+    from interfuser_lite.train_sampling import EpochSampler, prefetched
+    from interfuser_lite.val_metrics import to_device
+
+    cfg = PRESETS["lite"]
+    data = MinitownDataset(root, augment=True, seed=0)
+    fixed = to_device(next(iter(DataLoader(data, batch_size=BATCH))), torch.device("cpu"))
+    runs, out = {}, {}
+    for name in variants:
+        torch.manual_seed(0)
+        model = InterFuserLite(cfg).train()
+        optimizer = torch.optim.AdamW(parameter_groups(model, 1e-4, 0.4, 0.05))
+        stepper = torch.compile(model) if "compile" in name else model
+        t = time.perf_counter()
+        first = train_step(stepper, fixed, optimizer, 10.0)   # compiles, for +compile
+        loader = DataLoader(data, batch_size=BATCH, sampler=EpochSampler(len(data), BATCH, seed=0), drop_last=True,
+                            num_workers=0)
+        runs[name] = (stepper, optimizer, loader)
+        out[name] = {"first_step_s": round(time.perf_counter() - t, 2), "first_step_losses": first, "per_step_s": []}
+    for _ in range(rounds):
+        for name, (stepper, optimizer, loader) in runs.items():
+            batches = prefetched(loader) if "prefetch" in name else iter(loader)
+            t = time.perf_counter()
+            for i, batch in enumerate(batches):
+                train_step(stepper, to_device(batch, torch.device("cpu")), optimizer, 10.0)
+                if i + 1 == steps:
+                    break
+            out[name]["per_step_s"].append((time.perf_counter() - t) / steps)
+            if hasattr(batches, "close"):
+                batches.close()
+    base = out[variants[0]]
+    for name, r in out.items():
+        r["samples_per_s"] = round(BATCH / statistics.median(r["per_step_s"]), 2)
+        r["vs_" + variants[0]] = round(r["samples_per_s"] / base["samples_per_s"], 3)
+        r["same_losses"] = all(abs(r["first_step_losses"][k] - v) <= 1e-4 * max(1.0, abs(v))
+                               for k, v in base["first_step_losses"].items() if k != "grad_norm")
+        r["per_step_s"] = [round(x, 3) for x in r["per_step_s"]]
+        r["first_step_losses"] = {k: round(v, 5) for k, v in r["first_step_losses"].items()}
+    return {"data": root, "frames": len(data), "batch": BATCH, "steps_per_round": steps, "rounds": rounds,
+            "variants": out}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--presets", default="lite,paper")
     parser.add_argument("--repeats", type=int, default=3 if fast_mode() else 7)
+    parser.add_argument("--threads", type=int, default=THREADS, help="torch threads (default: the laptop's 2)")
+    parser.add_argument("--end-to-end", default=None, metavar="DATA",
+                        help="also time training end to end on this data set (e.g. datasets/minitown)")
+    parser.add_argument("--variants", default="baseline,prefetch", help="end-to-end variants, the first is the "
+                        "reference: baseline, prefetch, prefetch+compile, compile")
+    parser.add_argument("--steps", type=int, default=8, help="end-to-end steps per variant and round")
+    parser.add_argument("--rounds", type=int, default=3 if fast_mode() else 5)
     args = parser.parse_args()
-    torch.set_num_threads(THREADS)
-    result = {"threads": THREADS, "torch": torch.__version__, "cpu": platform.processor() or platform.machine(),
+    torch.set_num_threads(args.threads)
+    result = {"threads": args.threads, "torch": torch.__version__, "cpu": platform.processor() or platform.machine(),
               "load_average_1min": round(os.getloadavg()[0], 2)}
     for name in args.presets.split(","):
         result[name] = bench(name, args.repeats)
+        result[name]["train_samples_per_s_step_alone"] = round(BATCH / result[name]["train_step_batch32_s"], 2)
+    if args.end_to_end:
+        result["end_to_end"] = end_to_end(args.end_to_end, args.variants.split(","), args.steps, args.rounds)
     result["lite_targets_met"] = (
         result["lite"]["train_step_batch32_s"] <= 1.0 and result["lite"]["inference_single_frame_ms"] <= 20.0
         if "lite" in result else None

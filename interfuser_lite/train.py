@@ -52,7 +52,7 @@ from interfuser_lite.distributed import is_distributed, setup_distributed
 from interfuser_lite.losses import TARGET_KEYS, total_loss
 from interfuser_lite.model import INPUT_KEYS, PRESETS, SENSOR_SUBSETS, InterFuserLite, ModelConfig, count_parameters
 from interfuser_lite.model.checkpoint import load_pretrained
-from interfuser_lite.train_sampling import EpochSampler, label_arrays, traffic_pos_weight, turn_weights
+from interfuser_lite.train_sampling import EpochSampler, label_arrays, prefetched, traffic_pos_weight, turn_weights
 from interfuser_lite.train_state import Run, TrainState
 from interfuser_lite.val_metrics import evaluate, to_device
 
@@ -76,9 +76,10 @@ ABLATIONS = "ablations (paper tables 3 and 4)"
 @dataclass
 class TrainConfig:
     """Arguments of a training run. Every field is the CLI flag `--field-name` (its help and
-    default written once, in the field: `add_commands` reads them), except `augment`, whose
-    flag is `--no-augment`, and `model_overrides`, which has no flag of its own: the ablation
-    flags and `--goal-lookahead-m` fill it (`MODEL_FLAGS`). On the CLI `--data` is required
+    default written once, in the field: `add_commands` reads them), except the switches on by
+    default, whose flags turn them off (`--no-augment`, `--no-prefetch`),
+    and `model_overrides`, which has no flag of its own: the ablation flags and
+    `--goal-lookahead-m` fill it (`MODEL_FLAGS`). On the CLI `--data` is required
     (a caller of `train()` may pass the data set instead)."""
 
     data: str | None = opt(None, "training set directory (with manifest.json)", required=True)
@@ -104,6 +105,13 @@ class TrainConfig:
     val_every: int = opt(0, "also validate + checkpoint every N steps (0: at epoch ends only; resume "
                             "continues mid-epoch)")
     threads: int | None = opt(None, "torch CPU threads (None: torch's default)")
+    # Speed only: the same losses on the same batch (benchmarks/model.py measures them). Not here: the
+    # channels-last layout (10% faster steps on this CPU, but torch 2.13's oneDNN corrupts memory in
+    # its backward for narrow convolutions, e.g. 8 channels: "double free or corruption").
+    prefetch: bool = opt(True, "with --workers 0, load the next batch in a thread while this one trains "
+                               "(prefetch: %(default)s without the flag)", flag="--no-prefetch")
+    compile: bool = opt(False, "torch.compile the model: faster steps after a first step of about two minutes "
+                               "(needs a C++ compiler)")
     time_budget_min: float | None = opt(None, "stop after this many minutes; the lr schedule follows the clock "
                                               "(not step-reproducible)")
     model_overrides: dict = opt({}, "ModelConfig fields (ablations)", flag="")
@@ -308,6 +316,8 @@ def start_run(cfg: TrainConfig, state: TrainState, train_set, val_set, out: Path
         from torch.nn.parallel import DistributedDataParallel as DDP
 
         model = DDP(model, device_ids=[local_rank] if device.type == "cuda" else None)
+    if cfg.compile:   # the steps only: validation and checkpoints use the plain module (state.model)
+        model = torch.compile(model)
     pos_weight, weights = recipe_weights(cfg, train_set, device, out if rank == 0 else None)
     sampler = EpochSampler(len(train_set), cfg.batch_size, cfg.seed, rank, world, weights)
     pin = device.type == "cuda"
@@ -371,7 +381,8 @@ def run_epoch(state: TrainState, run: Run) -> None:
     run.model.train()
     acc: dict[str, float] = {}
     n_acc = 0
-    bar = tqdm(run.loader, desc=f"epoch {state.epoch + 1}/{cfg.epochs}", disable=not run.main_process,
+    batches = prefetched(run.loader) if cfg.prefetch and cfg.workers == 0 else run.loader
+    bar = tqdm(batches, desc=f"epoch {state.epoch + 1}/{cfg.epochs}", disable=not run.main_process,
                initial=state.batches_done, total=run.steps_per_epoch, mininterval=5.0, dynamic_ncols=True)
     for batch in bar:
         at = state.step if run.budget_s is None else (   # a time budget: the clock's share of the run, as a step

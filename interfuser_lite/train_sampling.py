@@ -3,9 +3,14 @@
 `EpochSampler` gives each process its share of one epoch's seeded permutation (so a run
 resumed mid-epoch sees exactly the frames it would have seen); `turn_weights` and
 `traffic_pos_weight` are the two recipe switches not in the paper (`--turn-weight`,
-`--balance-traffic`), computed from the training set's labels (`label_arrays`).
+`--balance-traffic`), computed from the training set's labels (`label_arrays`); `prefetched`
+reads the next batch while this one trains.
 """
 from __future__ import annotations
+
+import queue
+import threading
+from collections.abc import Iterable, Iterator
 
 import numpy as np
 import torch
@@ -73,3 +78,44 @@ class EpochSampler(torch.utils.data.Sampler):
 
     def __len__(self) -> int:
         return (self.batches_per_epoch - self.skip_batches) * self.batch_size
+
+
+def prefetched(batches: Iterable, depth: int = 1) -> Iterator:
+    """`batches` in the same order, read `depth` ahead in a background thread, so that loading
+    and augmenting the next batch (numpy and torch ops, which release the GIL) overlaps this
+    step. Leaving the loop early stops the thread; an error in it is raised here."""
+    items: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+    end = object()
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                items.put(item, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def work() -> None:
+        try:
+            for batch in batches:
+                if not put(batch):
+                    return
+            put(end)
+        except BaseException as err:   # noqa: BLE001 - handed to the consumer, raised there
+            put(err)
+
+    thread = threading.Thread(target=work, name="prefetch", daemon=True)
+    thread.start()
+    try:
+        while True:
+            item = items.get()
+            if item is end:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        thread.join()

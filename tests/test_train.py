@@ -245,6 +245,37 @@ def test_same_seed_same_metrics_and_resume_mid_epoch_continues(tmp_path, monkeyp
     assert "resume at step 4" in (tmp_path / "c" / "run" / "log.txt").read_text()
 
 
+def test_speed_switches_change_no_result(tmp_path):
+    """The prefetching thread: the same weights and metrics as without it."""
+    train_set, val_set = SyntheticDataset(12), SyntheticDataset(4, seed=1)
+    fast = T.train(tiny_config(tmp_path / "fast", epochs=2), train_set, val_set)
+    plain = T.train(tiny_config(tmp_path / "plain", epochs=2, prefetch=False), train_set, val_set)
+    assert fast["steps"] == plain["steps"] == 6
+    wf = torch.load(tmp_path / "fast" / "run" / "last.pt", weights_only=True)["model"]
+    wp = torch.load(tmp_path / "plain" / "run" / "last.pt", weights_only=True)["model"]
+    assert all(torch.equal(wf[k], wp[k]) for k in wp)             # the same batches in the same order
+    same = {k: v for k, v in plain["best"].items() if k != "time_s"}
+    assert json.dumps({k: fast["best"][k] for k in same}) == json.dumps(same)   # NaN-safe: the same metrics
+
+
+def test_prefetched_keeps_order_stops_early_and_raises_errors():
+    from interfuser_lite.train_sampling import prefetched
+
+    assert list(prefetched(range(50), depth=2)) == list(range(50))
+    before = {t.name for t in __import__("threading").enumerate()}
+    for i in prefetched(iter(range(10**9))):   # an endless source: leaving the loop must stop the thread
+        if i == 3:
+            break
+    assert "prefetch" not in {t.name for t in __import__("threading").enumerate()} - before
+
+    def broken():
+        yield 1
+        raise OSError("shard 7 is corrupt")
+
+    with pytest.raises(OSError, match="shard 7"):
+        list(prefetched(broken()))
+
+
 def test_epoch_sampler_splits_ranks_and_skips():
     full = list(T.EpochSampler(20, 3, seed=0))
     assert len(full) == 18 and len(set(full)) == 18  # 6 whole batches of a permutation
