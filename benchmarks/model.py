@@ -17,7 +17,9 @@ counts. Each variant (`baseline`: load, then step; `prefetch`: the trainer's def
 batch loaded in a thread meanwhile; `+compile`: torch.compile, after its first step) runs in
 rounds, alternating, in this one process; the figure is the median over rounds, and every
 variant's first step on one fixed batch from the same initial weights must give the baseline's
-losses (`same_losses`).
+losses (`same_losses`). Not a variant: the channels-last layout (about 10% faster steps here,
+but torch 2.13's oneDNN corrupts memory in its backward for narrow convolutions, 8 channels:
+"double free or corruption").
 """
 from __future__ import annotations
 

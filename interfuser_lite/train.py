@@ -53,7 +53,7 @@ from interfuser_lite.losses import TARGET_KEYS, total_loss
 from interfuser_lite.model import INPUT_KEYS, PRESETS, SENSOR_SUBSETS, InterFuserLite, ModelConfig, count_parameters
 from interfuser_lite.model.checkpoint import load_pretrained
 from interfuser_lite.train_sampling import EpochSampler, label_arrays, prefetched, traffic_pos_weight, turn_weights
-from interfuser_lite.train_state import Run, TrainState
+from interfuser_lite.train_state import Run, TrainState, fmt_value, log
 from interfuser_lite.val_metrics import evaluate, to_device
 
 WARMUP_FRACTION = 5 / 35  # paper: 5 warm-up epochs of 35
@@ -105,9 +105,7 @@ class TrainConfig:
     val_every: int = opt(0, "also validate + checkpoint every N steps (0: at epoch ends only; resume "
                             "continues mid-epoch)")
     threads: int | None = opt(None, "torch CPU threads (None: torch's default)")
-    # Speed only: the same losses on the same batch (benchmarks/model.py measures them). Not here: the
-    # channels-last layout (10% faster steps on this CPU, but torch 2.13's oneDNN corrupts memory in
-    # its backward for narrow convolutions, e.g. 8 channels: "double free or corruption").
+    # Speed only: the same losses on the same batch (benchmarks/model.py measures them; and why not channels-last).
     prefetch: bool = opt(True, "with --workers 0, load the next batch in a thread while this one trains "
                                "(prefetch: %(default)s without the flag)", flag="--no-prefetch")
     compile: bool = opt(False, "torch.compile the model: faster steps after a first step of about two minutes "
@@ -432,24 +430,12 @@ def validate_and_checkpoint(state: TrainState, run: Run, plot: bool = True) -> d
             from interfuser_lite.viz import plot_training_curves  # matplotlib only when drawing
 
             plot_training_curves(state.history, run.out / "curves.png")
-        log(run.out, "validation " + " ".join(f"{k}={_fmt(v)}" for k, v in entry.items()))
+        log(run.out, "validation " + " ".join(f"{k}={fmt_value(v)}" for k, v in entry.items()))
     if run.world > 1:
         import torch.distributed as dist
 
         dist.barrier()
     return entry
-
-
-def _fmt(v) -> str:
-    return f"{v:.4g}" if isinstance(v, float) else str(v)
-
-
-def log(out: Path, line: str) -> None:
-    """Print a line and append it to out/log.txt (the run's human-readable log)."""
-    line = time.strftime("%Y-%m-%d %H:%M:%S ") + line
-    print(line, flush=True)
-    with open(out / "log.txt", "a") as f:
-        f.write(line + "\n")
 
 
 # ----------------------------------------------------------------------------- CLI

@@ -109,3 +109,16 @@ class Run:
 
             dist.broadcast(stop, src=0)
         return bool(stop.item())
+
+
+def fmt_value(v) -> str:
+    """A log value: floats to 4 significant digits."""
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def log(out: Path, line: str) -> None:
+    """Print a line and append it to out/log.txt (the run's human-readable log)."""
+    line = time.strftime("%Y-%m-%d %H:%M:%S ") + line
+    print(line, flush=True)
+    with open(out / "log.txt", "a") as f:
+        f.write(line + "\n")
