@@ -134,10 +134,10 @@ MODEL_FLAGS = (
      lambda v: {"concat_views": True} if v else {}),
     (ABLATIONS, "--view-mask", dict(action="store_true", help="no attention between views (block-diagonal mask)"),
      lambda v: {"view_mask": True} if v else {}),
-    (RECIPE, "--goal-lookahead-m", dict(type=float, default=0.0, help=(
-        "the goal input is the first goal point at least this far away (0: the next goal, as in the paper); "
-        "the data must be generated with the same value")),
-     lambda v: {"goal_lookahead_m": v} if v else {}),
+    (RECIPE, "--goal-lookahead-m", dict(type=float, default=None, help=(
+        "the goal input is the first goal point at least this far away (default: the preset's, 0: the next "
+        "goal, as in the paper); the data must be generated with the same value")),
+     lambda v: {"goal_lookahead_m": v} if v is not None else {}),
 )
 
 

@@ -109,7 +109,7 @@ def test_unknown_rows_and_missing_data_are_named():
 
 def test_the_plan_of_the_full_recipe_counts_and_costs_without_running(tmp_path, monkeypatch):
     # The full recipe's data sets may not exist here: the plan reads only their manifests' configs.
-    monkeypatch.setattr(P, "_data_fingerprint", lambda root: {"goal_lookahead_m": R.GOAL_LOOKAHEAD_M})
+    monkeypatch.setattr(P, "_data_fingerprint", lambda root: {"goal_lookahead_m": 0.0})
     plan = R.make_plan(R.FULL, tmp_path)
     routes = len(P._route_names(R.FULL))
     evals = (len(R.ROWS) - 1) * 3 * routes + len(R.SWEEP_PERCEPTIONS) * len(R.FULL.factors) * 3 * routes

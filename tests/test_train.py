@@ -339,10 +339,10 @@ def test_init_from_starts_from_a_checkpoints_weights(tmp_path):
     start = load_pretrained(ckpt).state_dict()
     assert all(torch.equal(seen["weights"][k], v) for k, v in start.items())
     # a new goal rule changes what the goal input means, not a weight: fine-tuning may change it
-    regoaled = dict(TINY_OVERRIDES, goal_lookahead_m=20.0)
+    regoaled = dict(TINY_OVERRIDES, goal_lookahead_m=TINY.goal_lookahead_m + 10.0)
     T.train(tiny_config(tmp_path / "d", max_steps=1, init_from=str(ckpt), model_overrides=regoaled),
             SyntheticDataset(8))
-    assert load_pretrained(tmp_path / "d" / "run" / "model.pt").cfg.goal_lookahead_m == 20.0
+    assert load_pretrained(tmp_path / "d" / "run" / "model.pt").cfg.goal_lookahead_m == TINY.goal_lookahead_m + 10
     other = dict(TINY_OVERRIDES, d_model=TINY_OVERRIDES.get("d_model", 32) * 2)
     with pytest.raises(ValueError, match="init-from"):
         T.train(tiny_config(tmp_path / "c", max_steps=1, init_from=str(ckpt), model_overrides=other),

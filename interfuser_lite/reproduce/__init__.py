@@ -35,7 +35,6 @@ from interfuser_lite.reproduce.paper import CLAIMS, PAPER, ROWS, SWEEP_PERCEPTIO
 from interfuser_lite.reproduce.plan import (
     FAST,
     FULL,
-    GOAL_LOOKAHEAD_M,
     REPO,
     CostModel,
     Plan,
@@ -122,6 +121,6 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 __all__ = ["PAPER", "ROWS", "VARIANTS", "CLAIMS", "SWEEP_PERCEPTIONS", "Row", "Recipe", "FULL", "FAST",
-           "GOAL_LOOKAHEAD_M", "REPO", "FORMAT", "CostModel", "Plan", "code_version", "stage_modules", "make_plan",
+           "REPO", "FORMAT", "CostModel", "Plan", "code_version", "stage_modules", "make_plan",
            "recipe_for", "ensure_data", "open_client", "run_plan", "run_train_job", "run_eval_job", "reproduce",
            "write_results", "ablations_md", "claims_table"]

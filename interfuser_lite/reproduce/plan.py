@@ -38,13 +38,12 @@ class Recipe:
     generate: bool = True      # False: the data sets are committed (the fast plan's sample)
 
 
-GOAL_LOOKAHEAD_M = 20.0     # the shipped checkpoint's goal rule (datasets/pretrained/README.md)
-
 FULL = Recipe(
+    # the shipped checkpoint's data: `make data`'s configs, so that an existing set is reused
     train_data=dict(towns=["town01", "town02", "town03", "town04"], weathers=["train"], frames=20000, seed=0,
-                    recovery_noise_hz=0.5, goal_lookahead_m=GOAL_LOOKAHEAD_M),
-    val_data=dict(towns=["town05"], weathers=["test"], frames=2000, seed=1, goal_lookahead_m=GOAL_LOOKAHEAD_M),
-    train_root=f"datasets/minitown-g{GOAL_LOOKAHEAD_M:g}", val_root=f"datasets/minitown-val-g{GOAL_LOOKAHEAD_M:g}",
+                    recovery_noise_hz=0.5),
+    val_data=dict(towns=["town05"], weathers=["test"], frames=2000, seed=1),
+    train_root="datasets/minitown", val_root="datasets/minitown-val",
     # From scratch, a fixed step count (not a time budget: steps make the rows reproducible).
     train=dict(preset="lite", epochs=10, batch_size=32, lr=1e-3, max_steps=3000, workers=0, threads=1, device="cpu",
                val_every=1000, seed=0, balance_traffic=True, turn_weight=2.0, log_every=50),
