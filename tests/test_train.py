@@ -543,3 +543,6 @@ def test_committed_pretrained_checkpoint_loads():
         out = model(batch)
     assert out["waypoints"].shape == (1, 10, 2) and torch.isfinite(out["density"]).all()
     assert out["waypoints"][0, -1, 0] > 5  # a trained model drives forward (20 m along the path)
+    # the goal-20-m experiment beside it: the same weights' shapes, its goal rule in its config
+    experiment = load_pretrained(PRETRAINED_PATH.parent / "v3-goal20" / "interfuser_lite.pt")
+    assert experiment.cfg == PRESETS["lite"].replace(goal_lookahead_m=20.0)
