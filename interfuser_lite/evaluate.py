@@ -110,10 +110,6 @@ def sensor_rig_for(agent: Agent):
     """The sensor rig `run_route` needs for this agent: None for a privileged agent, else a `SensorRig`
     that renders only at the steps the agent will perceive (`wants_sensors`). For notebooks and scripts
     that call `run_route` themselves."""
-    return _sensor_rig_for(agent)
-
-
-def _sensor_rig_for(agent: Agent):
     if getattr(agent, "observation_kind", None) not in (SENSORS, BOTH):
         return None
     from interfuser_lite.sensors import SensorRig
@@ -187,7 +183,7 @@ def drive(town: str, route: str, agent_name: str, seed: int = 0, out: str | Path
             bar.update(max(0, min(round(world.ego_s), bar.total) - bar.n))
 
     try:
-        result = run_route(town, route, agent, seed, weather, sensor_rig=_sensor_rig_for(agent), on_step=on_step,
+        result = run_route(town, route, agent, seed, weather, sensor_rig=sensor_rig_for(agent), on_step=on_step,
                            events=events, max_steps=max_steps)
     finally:
         bar.close()
@@ -264,13 +260,19 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
     return report
 
 
-def _run_job(job: tuple) -> dict:
-    """One (route, seed) of `evaluate`: a fresh agent, the route's metrics."""
-    agent_name, agent_options, town, name, seed, weather, events, max_steps = job
+def run_one(agent_name: str, agent_options: dict | None, town: str, route: str, seed: int, weather: str,
+            events: bool = True, max_steps: int | None = None) -> dict:
+    """One (route, seed) with a fresh agent: the route's metrics (world/metrics.py). What `evaluate`
+    and `reproduce` run in each worker process."""
     agent = make_agent(agent_name, **(agent_options or {}))
-    r = run_route(town, name, agent, seed, weather, sensor_rig=_sensor_rig_for(agent), events=events,
+    r = run_route(town, route, agent, seed, weather, sensor_rig=sensor_rig_for(agent), events=events,
                   max_steps=max_steps)
     return r.metrics
+
+
+def _run_job(job: tuple) -> dict:
+    """`run_one` of one job tuple (Pool.imap passes one argument)."""
+    return run_one(*job)
 
 
 def results_table(reports: list[dict]) -> str:

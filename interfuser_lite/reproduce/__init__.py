@@ -111,11 +111,10 @@ def add_commands(subparsers) -> None:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    command = "python -m interfuser_lite reproduce " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else \
-        "python -m interfuser_lite reproduce"
+    command = " ".join(["python -m interfuser_lite", *sys.argv[1:]])   # as typed: the results say how they were made
     result = reproduce(out=args.out, cache=args.cache, fast=args.fast or fast_mode(), workers=args.workers,
                        scheduler=args.scheduler, rows=args.rows.split(",") if args.rows else None,
-                       sweep=not args.no_sweep, plan_only=args.plan, command=command.strip())
+                       sweep=not args.no_sweep, plan_only=args.plan, command=command)
     print(json.dumps(result))
     return 0
 

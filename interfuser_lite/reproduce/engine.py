@@ -36,8 +36,7 @@ def run_train_job(spec: dict, cache: str) -> dict:
 
 def run_eval_job(spec: dict, cache: str, trained: dict | None = None) -> dict:
     """Drive one route on one seed; returns the route's metrics (world.metrics) and the wall time."""
-    from interfuser_lite.evaluate import make_agent, sensor_rig_for
-    from interfuser_lite.world.runner import run_route
+    from interfuser_lite.evaluate import run_one
 
     options = {k: v for k, v in spec["agent_options"].items() if k != "checkpoint_sha256"}
     if trained is not None:
@@ -45,10 +44,9 @@ def run_eval_job(spec: dict, cache: str, trained: dict | None = None) -> dict:
     elif "checkpoint" in options:
         options["checkpoint"] = str(REPO / options["checkpoint"])
     t0 = time.perf_counter()
-    agent = make_agent(spec["agent"], **options)
-    r = run_route(spec["town"], spec["route"], agent, spec["seed"], spec["weather"], sensor_rig=sensor_rig_for(agent),
-                  events=True, max_steps=spec["max_steps"])
-    result = dict(r.metrics, wall_s=round(time.perf_counter() - t0, 1))
+    metrics = run_one(spec["agent"], options, spec["town"], spec["route"], spec["seed"], spec["weather"],
+                      max_steps=spec["max_steps"])
+    result = dict(metrics, wall_s=round(time.perf_counter() - t0, 1))
     _write_json(Path(cache) / "eval" / f"{job_key(spec)}.json", {"spec": spec, "result": result})
     return result
 
@@ -56,12 +54,13 @@ def run_eval_job(spec: dict, cache: str, trained: dict | None = None) -> dict:
 # ----------------------------------------------------------------------------- the engine
 def open_client(scheduler: str | None, workers: int):
     """A Dask client: of the cluster at `scheduler`, or of an embedded local cluster of
-    `workers` single-threaded processes (nothing to start by hand; no dashboard)."""
+    `workers` single-threaded processes (nothing to start by hand). Its status page takes any free
+    port (":0"): None still asks for 8787, which a second run on the machine then finds taken."""
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
         return Client(scheduler)
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                            silence_logs=logging.ERROR)
     return Client(cluster)
 

@@ -97,14 +97,6 @@ def code_version(stage: str = "eval") -> str:
 PRETRAINED = "datasets/pretrained/interfuser_lite.pt"
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def job_key(spec: dict) -> str:
     return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -199,7 +191,9 @@ def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: 
         plan.ablations[row.name] = [eval_job("interfuser", options, s, r, row.variant)
                                     for s in recipe.seeds for r in routes]
     if sweep:
-        shipped = _sha256(REPO / PRETRAINED)   # the shipped weights are part of the model sweep's key
+        from interfuser_lite.data import sha256_file
+
+        shipped = sha256_file(REPO / PRETRAINED)   # the shipped weights are part of the model sweep's key
         for perception in SWEEP_PERCEPTIONS:
             agent = "oracle" if perception == "oracle" else "interfuser"
             for f in recipe.factors:
