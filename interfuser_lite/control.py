@@ -18,6 +18,13 @@ Speed rules (`speed_rule`):
 - "none": no safety controller (the paper's "No safety contrl" row): the speed comes
   from the waypoints alone (v_route below), objects are ignored; traffic rules still apply.
 
+Deadlock timeouts (`DeadlockTimeouts`; not in the paper, in its public reference agent, which
+the leaderboard entry drove with): a car stopped for STUCK_AFTER_S is pushed forward for
+FORCE_FORWARD_S whatever the objects say, and a light output that says "not green" for
+LIGHT_TIMEOUT_S - longer than any red phase - is ignored for LIGHT_IGNORE_S. A phantom
+object or a light misread then costs a minute, not the route. On by default; off with
+`ControllerConfig(deadlock_timeouts=False)` (`evaluate --no-deadlock-timeouts`).
+
 v_route ("the speed from the waypoints"): our waypoints are spaced by arc length (2 m),
 not by time, so their spacing carries no speed; v_route is v_max. Optionally
 (`ControllerConfig.curve_lat_acc_mps2`) it is lowered on curves so that the lateral
@@ -60,6 +67,15 @@ STOP_REACHED_M = 1.5         # [m] standing within this of the planned point cou
 REF_HEADWAY_S = 1.5          # [s] "reference" rule: free distance / headway
 REF_STOP_M = 1.0             # [m] "reference" rule: stop below this free distance (after s_bar)
 HOLD_BRAKE = 1.0             # brake held when stopped with v_d = 0
+
+# Deadlock timeouts (the reference agent's counts of 20 Hz steps, in seconds).
+STUCK_SPEED_MPS = 0.2        # [m/s] slower than this counts as stopped
+STUCK_AFTER_S = 60.0         # [s] stopped this long (moving winds the count back 10x as fast) ...
+FORCE_FORWARD_S = 0.6        # [s] ... drive forward this long, objects, LP and rules ignored
+FORCE_THROTTLE = 0.8
+LIGHT_TIMEOUT_PROB = 0.7     # a light output above this ...
+LIGHT_TIMEOUT_S = 50.0       # [s] ... this long (the longest red phase here is 34 s) ...
+LIGHT_IGNORE_S = 4.0         # [s] ... is ignored this long
 
 
 class PID:
@@ -111,6 +127,7 @@ class ControllerConfig:
     decode_threshold1: float = THRESHOLD1
     decode_threshold2: float = THRESHOLD2
     decode_merge_m: float | None = 1.0  # drop duplicate detections of one object (decode.py)
+    deadlock_timeouts: bool = True      # the reference agent's escapes (DeadlockTimeouts)
 
 
 def heading_error(waypoints_ego: np.ndarray) -> float:
@@ -204,6 +221,46 @@ class TrafficRules:
         return None, float("inf")
 
 
+class DeadlockTimeouts:
+    """The reference agent's two escapes from a standstill that would never end.
+
+    `light(prob, dt_s)` -> the light output to believe: after LIGHT_TIMEOUT_S above
+    LIGHT_TIMEOUT_PROB it reads 0 for LIGHT_IGNORE_S. `force_forward(speed_mps, dt_s)` ->
+    True while the car is to be pushed forward: after STUCK_AFTER_S slower than
+    STUCK_SPEED_MPS (each second of driving takes 10 s off the count), for FORCE_FORWARD_S.
+    """
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.stopped_s = 0.0
+        self.forward_left_s = 0.0
+        self.light_on_s = 0.0
+        self.light_ignore_left_s = 0.0
+
+    def light(self, prob: float, dt_s: float) -> float:
+        self.light_on_s = self.light_on_s + dt_s if prob > LIGHT_TIMEOUT_PROB else 0.0
+        if self.light_on_s > LIGHT_TIMEOUT_S:
+            self.light_ignore_left_s, self.light_on_s = LIGHT_IGNORE_S, 0.0
+        if self.light_ignore_left_s > 1e-9:
+            self.light_ignore_left_s -= dt_s
+            return 0.0
+        return prob
+
+    def force_forward(self, speed_mps: float, dt_s: float) -> bool:
+        if abs(speed_mps) < STUCK_SPEED_MPS:
+            self.stopped_s += dt_s
+        else:
+            self.stopped_s = max(0.0, self.stopped_s - 10.0 * dt_s)
+        if self.stopped_s > STUCK_AFTER_S:
+            self.forward_left_s, self.stopped_s = FORCE_FORWARD_S, 0.0
+        if self.forward_left_s > 1e-9:   # (a float count of 20 Hz steps)
+            self.forward_left_s -= dt_s
+            return True
+        return False
+
+
 @dataclass
 class StepRecord:
     """Everything one controller step saw and decided (for the mind map and debugging)."""
@@ -221,6 +278,7 @@ class StepRecord:
     speed_mps: float
     v_desired: float = 0.0             # [m/s] after the traffic rules (set by `act`)
     stop_reason: str | None = None     # "light" | "stop_sign" | "lp_infeasible" | None
+    forced_forward: bool = False       # pushed forward by the deadlock timeout (set by `act`)
     control: ControlOut = field(default_factory=lambda: ControlOut(0.0, 0.0, 0.0))
     traffic: np.ndarray | None = None  # (3,) traffic probabilities used by `act` (set by the agent)
 
@@ -242,6 +300,7 @@ class SafetyController:
         self.ego_length, self.ego_width = ego_length, ego_width
         self.tracker = Tracker()
         self.rules = TrafficRules(stop_mode=config.stop_mode, ego_length=ego_length)
+        self.timeouts = DeadlockTimeouts() if config.deadlock_timeouts else None
         self.steer_pid = PID(config.steer_kp, config.steer_ki, config.steer_kd)
         self.speed_pid = PID(config.speed_kp, config.speed_ki, config.speed_kd)
         self.last_perception_t: float | None = None
@@ -250,6 +309,8 @@ class SafetyController:
     def reset(self) -> None:
         self.tracker.reset()
         self.rules.reset()
+        if self.timeouts is not None:
+            self.timeouts.reset()
         self.steer_pid.reset()
         self.speed_pid.reset()
         self.last_perception_t = None
@@ -303,6 +364,8 @@ class SafetyController:
         """Control step (20 Hz): traffic rules, then PID on heading and on speed."""
         cfg = self.cfg
         light, stop = float(traffic_probs[0]), float(traffic_probs[1])
+        if self.timeouts is not None:
+            light = self.timeouts.light(light, dt_s)
         rule, v_cap = self.rules.step(light, stop, speed_mps, dt_s)
         reason = rule or record.plan_reason
         v_d = 0.0 if record.plan_reason is not None else min(record.v_plan, v_cap)
@@ -320,8 +383,12 @@ class SafetyController:
                 throttle, brake = 0.0, float(np.clip(cfg.brake_gain * (speed_mps - v_d), 0.0, 1.0))
             else:
                 throttle, brake = float(np.clip(u, 0.0, cfg.throttle_max)), 0.0
+        forced = self.timeouts is not None and self.timeouts.force_forward(speed_mps, dt_s)
+        if forced:   # over every rule: a stop sign that holds the car for a minute is a misreading too
+            throttle, brake = FORCE_THROTTLE, 0.0
         record.v_desired = v_d
         record.stop_reason = reason
+        record.forced_forward = forced
         record.control = ControlOut(steer, throttle, brake)
         self.last_record = record
         return record.control

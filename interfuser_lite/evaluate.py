@@ -19,7 +19,7 @@ from typing import Callable
 from tqdm.auto import tqdm
 
 from interfuser_lite import atomic, fast_mode
-from interfuser_lite.control import SPEED_RULES
+from interfuser_lite.control import SPEED_RULES, ControllerConfig
 from interfuser_lite.world.agent_api import BOTH, SENSORS, Agent
 from interfuser_lite.world.expert import ExpertAgent, NaiveAgent
 from interfuser_lite.world.metrics import aggregate
@@ -42,7 +42,8 @@ CONTROLLERS = SPEED_RULES   # --controller: the speed rules of the safety contro
 
 def _interfuser_agent(checkpoint: str | None = None, controller: str = "lp", safety_factor: float = 1.0,
                       keep_records: bool = False, keep_views: bool = False, views_every: int = 1,
-                      threads: int | None = 1, perception: str = "model", **_) -> Agent:
+                      threads: int | None = 1, perception: str = "model", deadlock_timeouts: bool = True,
+                      **_) -> Agent:
     """InterFuserAgent with the learned model (sensor observations); checkpoint None = the pretrained file.
 
     threads: torch intra-op threads for the model (None leaves torch's default). One is the
@@ -58,7 +59,8 @@ def _interfuser_agent(checkpoint: str | None = None, controller: str = "lp", saf
         torch.set_num_threads(int(threads))
 
     return InterFuserAgent(checkpoint, perception=perception, controller=controller, safety_factor=safety_factor,
-                           keep_records=keep_records, keep_views=keep_views, views_every=views_every)
+                           keep_records=keep_records, keep_views=keep_views, views_every=views_every,
+                           config=ControllerConfig(deadlock_timeouts=deadlock_timeouts))
 
 
 def _mixed_agent(perception: str) -> Callable[..., Agent]:
@@ -69,12 +71,13 @@ def _mixed_agent(perception: str) -> Callable[..., Agent]:
     return factory
 
 
-def _oracle_agent(controller: str = "lp", safety_factor: float = 1.0, keep_records: bool = False, **_) -> Agent:
+def _oracle_agent(controller: str = "lp", safety_factor: float = 1.0, keep_records: bool = False,
+                  deadlock_timeouts: bool = True, **_) -> Agent:
     """InterFuserAgent with ground-truth perception (density map, traffic, route waypoints)."""
     from interfuser_lite.agent import InterFuserAgent
 
     return InterFuserAgent(perception="oracle", controller=controller, safety_factor=safety_factor,
-                           keep_records=keep_records)
+                           keep_records=keep_records, config=ControllerConfig(deadlock_timeouts=deadlock_timeouts))
 
 
 AGENTS["interfuser"] = _interfuser_agent
@@ -250,6 +253,8 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
     label = agent_name
     if agent_name in ("interfuser", "oracle") and agent_options and agent_options.get("controller"):
         label = f"{agent_name} ({agent_options['controller']})"  # one row per controller in the tables
+        if agent_options.get("deadlock_timeouts") is False:
+            label = f"{agent_name} ({agent_options['controller']}, no deadlock timeouts)"
     report = {"agent": agent_name, "label": label, "town": town, "routes": names, "seeds": seeds, "weather": weather,
               "events": events, "aggregate": aggregate(results), "results": results}
     if out is not None:
@@ -298,8 +303,11 @@ def results_table(reports: list[dict]) -> str:
 # ---- CLI ----------------------------------------------------------------------------------
 def _agent_options(args: argparse.Namespace) -> dict:
     """Options of the interfuser / oracle agents from the CLI (other agents ignore them)."""
-    return {"checkpoint": args.checkpoint, "controller": args.controller, "safety_factor": args.safety_factor,
-            "threads": args.threads}
+    options = {"checkpoint": args.checkpoint, "controller": args.controller, "safety_factor": args.safety_factor,
+               "threads": args.threads}
+    if args.no_deadlock_timeouts:   # only when asked, so that default runs keep their options (and cache keys)
+        options["deadlock_timeouts"] = False
+    return options
 
 
 def _add_agent_options(p: argparse.ArgumentParser) -> None:
@@ -309,6 +317,9 @@ def _add_agent_options(p: argparse.ArgumentParser) -> None:
                    help="--agent interfuser/oracle: speed rule: lp (the paper's LP), reference, none")
     p.add_argument("--safety-factor", type=float, default=1.0,
                    help="--agent interfuser/oracle: f of the paper: s_bar = 2 f, v_max = 6.5 / f")
+    p.add_argument("--no-deadlock-timeouts", action="store_true",
+                   help="--agent interfuser/oracle: without the reference agent's escapes from a standstill "
+                        "(pushed forward after 60 s stopped; a light 'red' for 50 s ignored 4 s; control.py)")
     p.add_argument("--threads", type=int, default=1,
                    help="--agent interfuser: torch threads per process (1: batch-1 inference; see evaluate.py)")
 

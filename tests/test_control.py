@@ -7,8 +7,13 @@ import numpy as np
 import pytest
 
 from interfuser_lite.control import (
+    FORCE_FORWARD_S,
+    LIGHT_TIMEOUT_S,
     PID,
     STOP_HOLD_S,
+    STUCK_AFTER_S,
+    ControllerConfig,
+    DeadlockTimeouts,
     SafetyController,
     TrafficRules,
     heading_error,
@@ -129,6 +134,54 @@ def test_halts_behind_a_stopped_car_and_none_hits_it(rule):
     assert states[-1].speed_mps < 0.05 and 0.0 < gap < 6.0
     states = drive(SafetyController("none"), BicycleState(0.0, 0.0, 0.0, 6.0), steps=400, actors=[parked])
     assert max(s.x for s in states) + 2.25 > parked.x - 2.25  # without the safety controller it drives into it
+
+
+# ---- deadlock timeouts (the reference agent's escapes from a standstill)
+def steps_for(seconds: float) -> int:
+    return int(round(seconds / DT_S))
+
+
+def test_a_car_stopped_for_a_minute_is_pushed_forward_once_then_stops_again():
+    parked = ActorState(7, "car", 45.0, 0.0, 0.0, 0.0, 4.5, 1.9, 1.5)   # a phantom would look the same
+    n = steps_for(STUCK_AFTER_S + 20.0)
+    on = drive(SafetyController("lp"), BicycleState(0.0, 0.0, 0.0, 6.0), steps=n, actors=[parked])
+    off = drive(SafetyController("lp", config=ControllerConfig(deadlock_timeouts=False)),
+                BicycleState(0.0, 0.0, 0.0, 6.0), steps=n, actors=[parked])
+    x_on, x_off = np.array([s.x for s in on]), np.array([s.x for s in off])
+    stopped_at = int(np.argmax(x_off > x_off[-1] - 1e-6))
+    assert x_off[-1] == x_off[stopped_at] and off[-1].speed_mps < 0.05      # off: stopped for good
+    before = stopped_at + steps_for(STUCK_AFTER_S) - 20
+    assert np.allclose(x_on[:before], x_off[:before])                     # the same until the minute is up
+    push = x_on[-1] - x_off[-1]
+    assert 0.2 < push < 3.0                 # 0.6 s of throttle: a nudge, not a drive through
+    assert on[-1].speed_mps < 0.05          # and the controller holds it again
+
+
+def test_a_light_output_stuck_on_red_is_ignored_after_longer_than_any_red_phase():
+    def red_from(k0):
+        return lambda k, s: np.array([1.0, 0.0, 0.0]) if k >= k0 else NO_TRAFFIC
+
+    def speeds(config, seconds):
+        states = drive(SafetyController("lp", config=config), BicycleState(0.0, 0.0, 0.0, 0.0),
+                       steps=steps_for(seconds), traffic=red_from(0))
+        return np.array([s.speed_mps for s in states])
+
+    v = speeds(ControllerConfig(), LIGHT_TIMEOUT_S + 3.0)
+    assert v[:steps_for(LIGHT_TIMEOUT_S) - 1].max() == 0.0    # a red of 34 s (the longest phase) is obeyed
+    assert v[-1] > 0.5                                          # a "red" of 50 s is a misreading: go
+    assert speeds(ControllerConfig(deadlock_timeouts=False), LIGHT_TIMEOUT_S + 3.0).max() == 0.0
+
+
+def test_the_force_forward_lasts_its_time_and_driving_winds_the_count_back():
+    t = DeadlockTimeouts()
+    assert not any(t.force_forward(0.0, DT_S) for _ in range(steps_for(STUCK_AFTER_S)))
+    assert sum(t.force_forward(0.0, DT_S) for _ in range(steps_for(5.0))) == steps_for(FORCE_FORWARD_S)
+    t.reset()
+    for _ in range(steps_for(STUCK_AFTER_S - 1.0)):
+        t.force_forward(0.0, DT_S)
+    for _ in range(steps_for(1.0)):         # one second of driving takes ten off the count
+        t.force_forward(3.0, DT_S)
+    assert t.stopped_s == pytest.approx(STUCK_AFTER_S - 11.0, abs=1e-6)
 
 
 def test_helpers():

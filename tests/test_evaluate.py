@@ -68,3 +68,16 @@ def test_parallel_evaluate_matches_serial():
     kw = dict(agent_name="expert", town="town01", routes="short-00,short-01", seeds=[0], max_steps=60,
               progress=False)
     assert ev.evaluate(**kw, workers=2)["results"] == ev.evaluate(**kw, workers=1)["results"]
+
+
+def test_no_deadlock_timeouts_reaches_the_controller_and_names_the_row(tmp_path, monkeypatch, capsys):
+    from interfuser_lite.__main__ import main
+
+    made = []
+    real = ev.AGENTS["oracle"]
+    monkeypatch.setitem(ev.AGENTS, "oracle", lambda **o: made.append(real(**o)) or made[-1])
+    assert ev.make_agent("oracle").controller.timeouts is not None          # on by default
+    assert main(["evaluate", "--agent", "oracle", "--routes", "short-00", "--seeds", "0", "--max-steps", "20",
+                 "--no-deadlock-timeouts", "--out", str(tmp_path)]) == 0
+    assert made[-1].controller.timeouts is None
+    assert "oracle (lp, no deadlock timeouts)" in capsys.readouterr().out
