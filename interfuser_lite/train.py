@@ -118,6 +118,9 @@ class TrainConfig:
                                        "negative/positive ratio", group=RECIPE)
     turn_weight: float = opt(1.0, "draw frames whose plan turns or that lie in a junction this many times as "
                                   "often", group=RECIPE)
+    object_balanced_map: bool = opt(False, "weight the density map's positive cells per object, so that a "
+                                           "pedestrian (one or two cells) counts as much as a car (about ten)",
+                                    group=RECIPE)
     init_from: str | None = opt(None, "start from this checkpoint's weights (a fresh optimizer and schedule; not "
                                       "with --resume); default: random init", group=RECIPE)
 
@@ -187,10 +190,10 @@ def schedule_progress(step: int, total_steps: int, elapsed_s: float, budget_s: f
 
 
 def train_step(model: nn.Module, batch: dict, optimizer: torch.optim.Optimizer, grad_clip: float,
-               traffic_pos_weight: torch.Tensor | None = None) -> dict[str, float]:
+               traffic_pos_weight: torch.Tensor | None = None, object_balanced: bool = False) -> dict[str, float]:
     """One optimizer step on one batch (already on the device). Returns the loss parts and grad norm."""
     pred = model({k: batch[k] for k in INPUT_KEYS if k in batch})
-    loss, parts = total_loss(pred, {k: batch[k] for k in TARGET_KEYS}, traffic_pos_weight)
+    loss, parts = total_loss(pred, {k: batch[k] for k in TARGET_KEYS}, traffic_pos_weight, object_balanced)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     parts["grad_norm"] = float(torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip))
@@ -350,20 +353,19 @@ def start_run(cfg: TrainConfig, state: TrainState, train_set, val_set, out: Path
 def recipe_weights(cfg: TrainConfig, train_set, device: torch.device, log_to: Path | None):
     """(traffic BCE pos_weight (3,) or None, per-frame sampling weights (N,) or None): the
     switches not in the paper, from the training labels; logged to `log_to` when given."""
-    if not cfg.balance_traffic and cfg.turn_weight == 1.0:
-        return None, None
     pos_weight, weights = None, None
-    lab = label_arrays(train_set, ("waypoints", "traffic"))
-    if cfg.balance_traffic:
-        pos_weight = traffic_pos_weight(lab["traffic"]).to(device)
-    if cfg.turn_weight != 1.0:
-        weights = turn_weights(lab["waypoints"], lab["traffic"], cfg.turn_weight)
-    if log_to is not None:
-        log(log_to, "not in the paper: "
-            + (f"traffic BCE pos_weight {[round(float(w), 1) for w in pos_weight]} " if pos_weight is not None
-               else "")
-            + (f"turning/junction frames x{cfg.turn_weight:g} ({(weights > 1).mean():.1%} of the frames)"
-               if weights is not None else ""))
+    if cfg.balance_traffic or cfg.turn_weight != 1.0:
+        lab = label_arrays(train_set, ("waypoints", "traffic"))
+        if cfg.balance_traffic:
+            pos_weight = traffic_pos_weight(lab["traffic"]).to(device)
+        if cfg.turn_weight != 1.0:
+            weights = turn_weights(lab["waypoints"], lab["traffic"], cfg.turn_weight)
+    said = ([f"traffic BCE pos_weight {[round(float(w), 1) for w in pos_weight]}"] if pos_weight is not None else []) \
+        + ([f"turning/junction frames x{cfg.turn_weight:g} ({(weights > 1).mean():.1%} of the frames)"]
+           if weights is not None else []) \
+        + (["object-balanced density map loss"] if cfg.object_balanced_map else [])
+    if log_to is not None and said:
+        log(log_to, "not in the paper: " + "; ".join(said))
     return pos_weight, weights
 
 
@@ -388,7 +390,8 @@ def run_epoch(state: TrainState, run: Run) -> None:
         factor = lr_factor(at, run.total_steps, run.warmup_steps)
         for g in state.optimizer.param_groups:
             g["lr"] = g["base_lr"] * factor
-        parts = train_step(run.model, to_device(batch, run.device), state.optimizer, cfg.grad_clip, run.pos_weight)
+        parts = train_step(run.model, to_device(batch, run.device), state.optimizer, cfg.grad_clip, run.pos_weight,
+                           cfg.object_balanced_map)
         state.step += 1
         state.batches_done += 1
         for k, v in parts.items():

@@ -126,3 +126,27 @@ def test_traffic_pos_weight_scales_only_the_positive_term():
                                             "traffic": logits},
                                            {"waypoints": torch.zeros(2, 10, 2), "density": torch.zeros(2, 20, 20, 7),
                                             "traffic": target})[0].item()
+
+
+def test_object_balanced_map_loss_weighs_a_pedestrian_as_much_as_a_car():
+    """A car covering 8 cells and a pedestrian covering 1, both missed: in the paper's pooled
+    positive mean the pedestrian is 1/9 of the error; object-balanced, half of it."""
+    target, pred = density(R=8), density(R=8)
+    car_half = (2.0 / 2.5, 1.0)      # half-length 2 m, half-width 1 m (model units: / 2.5, / 1): 8 m^2
+    target[0, 0:2, 0:4, 0] = 1.0
+    target[0, 0:2, 0:4, 4], target[0, 0:2, 0:4, 5] = car_half
+    target[0, 6, 6, 0] = 1.0         # a pedestrian, half extents 0.3 m: below one cell, weight 1
+    target[0, 6, 6, 4], target[0, 6, 6, 5] = 0.3 / 2.5, 0.3
+    pred[0, 0:2, 0:4, 0] = 1.0       # the car found, the pedestrian missed (error 1)
+    w = losses.positive_weights(target, object_balanced=True)
+    assert w[0, 0, 0].item() == pytest.approx(1 / 8) and w[0, 6, 6].item() == 1.0
+    assert w.sum().item() == pytest.approx(2.0)                           # two objects
+    assert losses.probability_loss(pred, target).item() == pytest.approx(0.5 * 1 / 9)
+    assert losses.probability_loss(pred, target, object_balanced=True).item() == pytest.approx(0.5 * 1 / 2)
+    # The switch off is the paper's loss, term by term.
+    assert losses.total_loss({"waypoints": torch.zeros(1, 2, 2), "density": pred, "traffic": torch.zeros(1, 3)},
+                             {"waypoints": torch.ones(1, 2, 2), "density": target, "traffic": torch.ones(1, 3)},
+                             object_balanced=False)[1]["prob"] == pytest.approx(0.5 / 9)
+    # Meta (pred 0): each car cell errs by 0.8 + 1.0, the pedestrian's by 0.12 + 0.3; one weight per object.
+    assert losses.meta_loss(pred, target, object_balanced=True).item() == pytest.approx((1.8 + 0.42) / 2)
+    assert losses.meta_loss(pred, target).item() == pytest.approx((8 * 1.8 + 0.42) / 9)
