@@ -9,7 +9,7 @@ import sys
 
 _COMMAND_MODULES = (
     "interfuser_lite.data",         # generate, sample
-    "interfuser_lite.train",        # train
+    "interfuser_lite.train",        # train, validate
     "interfuser_lite.evaluate",     # drive, evaluate
     "interfuser_lite.reproduce",    # reproduce (a package)
     "interfuser_lite.course.build", # course build
@@ -26,6 +26,8 @@ commands, in the order of the data flow (COMMAND --help shows every option, its 
              python -m interfuser_lite sample --out datasets/sample
   train      train InterFuserLite (CPU, one GPU, or torchrun)
              python -m interfuser_lite train --data datasets/minitown --val datasets/minitown-val --out runs/lite
+  validate   a checkpoint's validation metrics (waypoint L1, detection F1 and recall per kind, traffic)
+             python -m interfuser_lite validate --checkpoint runs/lite/model.pt --data datasets/minitown-val
   drive      drive one route and write its metrics and animations
              python -m interfuser_lite drive --town town05 --route short-00 --agent interfuser --out runs/drive
   evaluate   drive a route set over seeds: the paper's table (DS, RC, IS, infractions per km)

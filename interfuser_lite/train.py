@@ -471,6 +471,34 @@ def add_commands(subparsers) -> None:
     for group, flag, kw, _to_overrides in MODEL_FLAGS:
         groups[group].add_argument(flag, **kw)
     p.set_defaults(func=_run_cli)
+    v = subparsers.add_parser("validate", help="a checkpoint's validation metrics on a data set (as training "
+                              "logs them)", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    v.add_argument("--checkpoint", default=None, help="checkpoint file (None: the committed pretrained file)")
+    v.add_argument("--data", default="datasets/minitown-val", help="labelled data set (manifest.json inside)")
+    v.add_argument("--batch-size", type=int, default=50, help="frames per forward pass")
+    v.add_argument("--threads", type=int, default=None, help="torch CPU threads (None: torch's default)")
+    v.add_argument("--out", default=None, help="also write the metrics to this JSON file")
+    v.set_defaults(func=_run_validate)
+
+
+def validate_checkpoint(checkpoint: str | None, data: str, batch_size: int = 50) -> dict[str, float]:
+    """`val_metrics.evaluate` of a checkpoint (None: the pretrained file) on a data set, on the CPU."""
+    model = load_pretrained(None if checkpoint is None else Path(checkpoint))
+    dataset = open_dataset(data, augment=False)
+    check_goal_rule(data, dataset, model.cfg)
+    loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False)
+    return evaluate(model, loader, torch.device("cpu"))
+
+
+def _run_validate(args: argparse.Namespace) -> int:
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    metrics = validate_checkpoint(args.checkpoint, args.data, args.batch_size)
+    text = json.dumps(metrics, indent=1)
+    if args.out:
+        atomic.write_text(Path(args.out), text + "\n")
+    print(text)
+    return 0
 
 
 def _run_cli(args: argparse.Namespace) -> int:

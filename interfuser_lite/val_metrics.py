@@ -19,6 +19,8 @@ Validation metrics, the ones a driving researcher reads:
   itself, the rule scores precision 0.73, recall 0.97, F1 0.83 on minitown. The
   `detection_*_merged` metrics also merge detections within 1 m (`decode_density(...,
   merge_m=1.0)`): the ground truth then scores F1 0.98;
+- detection_recall_{vehicle,bicycle,pedestrian}: the merged recall per kind of ground-truth
+  object (kind from its extents, `decode.classify`), since the pooled F1 is mostly cars;
 - accuracy of light (not green), stop sign and junction (logit > 0 vs label), and the
   balanced accuracy (rare labels: "always no" scores the negative rate) with the label rate.
 """
@@ -29,7 +31,7 @@ import torch
 import torch.nn as nn
 from tqdm.auto import tqdm
 
-from interfuser_lite.decode import decode_density
+from interfuser_lite.decode import KIND_NAMES, classify, decode_density
 from interfuser_lite.labels import SAME_OBJECT_M, denormalize_density, density_objects
 from interfuser_lite.losses import TARGET_KEYS, total_loss
 from interfuser_lite.model import INPUT_KEYS
@@ -43,28 +45,39 @@ def to_device(batch: dict, device: torch.device) -> dict:
     return {k: v.to(device, non_blocking=True) for k, v in batch.items() if torch.is_tensor(v)}
 
 
-def target_objects(density_si: np.ndarray, tol_m: float = SAME_OBJECT_M) -> np.ndarray:
+def target_objects(density_si: np.ndarray, tol_m: float = SAME_OBJECT_M,
+                   with_kinds: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Ground-truth object centres (M, 2) [m] ego frame of a target map (20, 20, 7) in SI units
-    (`labels.density_objects`: cells of one actor store the same centre)."""
+    (`labels.density_objects`: cells of one actor store the same centre); with_kinds also
+    their kinds (M,) from their extents (`decode.classify`)."""
     objects = density_objects(density_si, tol_m=tol_m)
-    return np.array([[o["x"], o["y"]] for o in objects], dtype=np.float64).reshape(-1, 2)
+    xy = np.array([[o["x"], o["y"]] for o in objects], dtype=np.float64).reshape(-1, 2)
+    if not with_kinds:
+        return xy
+    return xy, classify(np.array([o["half_length"] for o in objects]), np.array([o["half_width"] for o in objects]))
 
 
-def match_count(pred_xy: np.ndarray, true_xy: np.ndarray, radius_m: float = MATCH_RADIUS_M) -> int:
-    """Number of one-to-one matches within radius_m, greedily closest pair first."""
+def matched_truth(pred_xy: np.ndarray, true_xy: np.ndarray, radius_m: float = MATCH_RADIUS_M) -> np.ndarray:
+    """(M,) bool: which ground-truth objects a one-to-one matching within radius_m (greedily,
+    closest pair first) pairs with a detection."""
+    hit = np.zeros(len(true_xy), dtype=bool)
     if len(pred_xy) == 0 or len(true_xy) == 0:
-        return 0
+        return hit
     dist = np.linalg.norm(pred_xy[:, None, :] - true_xy[None, :, :], axis=-1)  # (N, M)
-    used_p, used_t, matches = set(), set(), 0
+    used_p = set()
     for flat in np.argsort(dist, axis=None, kind="stable"):
         i, j = divmod(int(flat), dist.shape[1])
         if dist[i, j] > radius_m:
             break
-        if i not in used_p and j not in used_t:
+        if i not in used_p and not hit[j]:
             used_p.add(i)
-            used_t.add(j)
-            matches += 1
-    return matches
+            hit[j] = True
+    return hit
+
+
+def match_count(pred_xy: np.ndarray, true_xy: np.ndarray, radius_m: float = MATCH_RADIUS_M) -> int:
+    """Number of one-to-one matches within radius_m, greedily closest pair first."""
+    return int(matched_truth(pred_xy, true_xy, radius_m).sum())
 
 
 @torch.no_grad()
@@ -76,6 +89,7 @@ def evaluate(model: nn.Module, loader, device: torch.device, progress: bool = Tr
     n = 0
     tp = n_pred = n_true = 0
     tp_merged = n_pred_merged = 0
+    kind_hits, kind_counts = np.zeros(len(KIND_NAMES)), np.zeros(len(KIND_NAMES))
     traffic_correct = np.zeros(3)
     traffic_tp, traffic_pos, traffic_tn = np.zeros(3), np.zeros(3), np.zeros(3)
     for batch in tqdm(loader, desc="validate", leave=False, disable=not progress):
@@ -100,13 +114,16 @@ def evaluate(model: nn.Module, loader, device: torch.device, progress: bool = Tr
         true_si = denormalize_density(batch["density"].float()).cpu().numpy()
         for b in range(B):
             det = decode_density(pred_si[b])
-            truth = target_objects(true_si[b])
+            truth, kinds = target_objects(true_si[b], with_kinds=True)
             tp += match_count(det.xy, truth)
             n_pred += len(det)
             n_true += len(truth)
             merged = decode_density(pred_si[b], merge_m=MERGE_RADIUS_M)
-            tp_merged += match_count(merged.xy, truth)
+            hit = matched_truth(merged.xy, truth)
+            tp_merged += int(hit.sum())
             n_pred_merged += len(merged)
+            np.add.at(kind_hits, kinds, hit)
+            np.add.at(kind_counts, kinds, 1)
     model.train(was_training)
     if n == 0:
         raise ValueError("the validation set is empty")
@@ -126,6 +143,9 @@ def evaluate(model: nn.Module, loader, device: torch.device, progress: bool = Tr
         objects=n_true,
         frames=n,
     )
+    for k, name in enumerate(KIND_NAMES):
+        metrics[f"detection_recall_{name}"] = kind_hits[k] / kind_counts[k] if kind_counts[k] else float("nan")
+        metrics[f"objects_{name}"] = kind_counts[k]
     # Accuracy, and balanced accuracy (mean of the recall on positives and on negatives):
     # stop signs and junctions are rare, so "always no" already scores a high accuracy.
     for k, name in enumerate(("light", "stop", "junction")):

@@ -15,7 +15,7 @@ import torch
 from interfuser_lite import train as T
 from interfuser_lite.labels import cell_centres
 from interfuser_lite.model import CHECKPOINT_FORMAT, PRESETS, PRETRAINED_PATH, InterFuserLite, load_pretrained
-from interfuser_lite.val_metrics import evaluate, match_count, target_objects
+from interfuser_lite.val_metrics import evaluate, match_count, matched_truth, target_objects
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]
@@ -141,6 +141,11 @@ def test_target_objects_and_matching():
     assert match_count(pred, objs) == 1  # two near the same object: one match, one false positive
     assert match_count(pred, objs, radius_m=8.0) == 2  # (10, 9) now reaches (17.7, 9.6)
     assert match_count(np.zeros((0, 2)), objs) == 0
+    assert matched_truth(pred, objs).tolist() == [np.allclose(o, centre) for o in objs]   # which one was found
+    dens[12:14, 10:12, 4:6] = [2.25, 0.95]     # the first object a car's extents, the second a pedestrian's
+    dens[0, 0, 4:6] = [0.25, 0.25]
+    xy, kinds = target_objects(dens, with_kinds=True)
+    assert sorted(kinds[np.argsort(xy[:, 0])].tolist()) == [0, 2] and kinds[np.argmin(xy[:, 0])] == 0
 
 
 def test_evaluate_reports_driving_metrics():
@@ -180,6 +185,9 @@ def test_evaluate_on_the_ground_truth_scores_perfectly():
     assert m["light_accuracy"] == m["stop_accuracy"] == m["junction_accuracy"] == 1
     assert m["detection_recall"] == 1 and m["detection_precision"] >= 0.5  # two cells > 0.9 count twice
     assert m["detection_f1_merged"] == 1
+    kinds = ("vehicle", "bicycle", "pedestrian")
+    assert sum(m[f"objects_{k}"] for k in kinds) == m["objects"]
+    assert all(m[f"detection_recall_{k}"] == 1 for k in kinds if m[f"objects_{k}"])
     wrong = evaluate(OracleModel(data, flip_traffic=True), loader, torch.device("cpu"), progress=False)
     assert wrong["light_accuracy"] == 0 and wrong["light_balanced_accuracy"] == 0
     rate = np.mean([float(data[i]["traffic"][0]) for i in range(10)])
@@ -555,3 +563,15 @@ def test_committed_pretrained_checkpoint_loads():
     # the goal-20-m experiment beside it: the same weights' shapes, its goal rule in its config
     experiment = load_pretrained(PRETRAINED_PATH.parent / "v3-goal20" / "interfuser_lite.pt")
     assert experiment.cfg == PRESETS["lite"].replace(goal_lookahead_m=20.0)
+
+
+def test_validate_command_scores_the_pretrained_checkpoint_on_the_sample(tmp_path, capsys):
+    from interfuser_lite.__main__ import main
+
+    out = tmp_path / "metrics.json"
+    assert main(["validate", "--data", str(SAMPLE), "--batch-size", "25", "--out", str(out)]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed == json.loads(out.read_text()) and printed["frames"] == 100
+    assert 0 < printed["detection_recall_vehicle"] <= 1 and printed["waypoint_l1_m"] > 0
+    assert main(["validate", "--data", str(tmp_path / "nothing")]) == 2
+    assert "make data" in capsys.readouterr().err
