@@ -360,10 +360,13 @@ def recipe_weights(cfg: TrainConfig, train_set, device: torch.device, log_to: Pa
             pos_weight = traffic_pos_weight(lab["traffic"]).to(device)
         if cfg.turn_weight != 1.0:
             weights = turn_weights(lab["waypoints"], lab["traffic"], cfg.turn_weight)
-    said = ([f"traffic BCE pos_weight {[round(float(w), 1) for w in pos_weight]}"] if pos_weight is not None else []) \
-        + ([f"turning/junction frames x{cfg.turn_weight:g} ({(weights > 1).mean():.1%} of the frames)"]
-           if weights is not None else []) \
-        + (["object-balanced density map loss"] if cfg.object_balanced_map else [])
+    said = []
+    if pos_weight is not None:
+        said.append(f"traffic BCE pos_weight {[round(float(w), 1) for w in pos_weight]}")
+    if weights is not None:
+        said.append(f"turning/junction frames x{cfg.turn_weight:g} ({(weights > 1).mean():.1%} of the frames)")
+    if cfg.object_balanced_map:
+        said.append("object-balanced density map loss")
     if log_to is not None and said:
         log(log_to, "not in the paper: " + "; ".join(said))
     return pos_weight, weights

@@ -45,16 +45,18 @@ def to_device(batch: dict, device: torch.device) -> dict:
     return {k: v.to(device, non_blocking=True) for k, v in batch.items() if torch.is_tensor(v)}
 
 
-def target_objects(density_si: np.ndarray, tol_m: float = SAME_OBJECT_M,
-                   with_kinds: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+def target_objects(density_si: np.ndarray, tol_m: float = SAME_OBJECT_M) -> np.ndarray:
     """Ground-truth object centres (M, 2) [m] ego frame of a target map (20, 20, 7) in SI units
-    (`labels.density_objects`: cells of one actor store the same centre); with_kinds also
-    their kinds (M,) from their extents (`decode.classify`)."""
+    (`labels.density_objects`: cells of one actor store the same centre)."""
+    return target_objects_and_kinds(density_si, tol_m)[0]
+
+
+def target_objects_and_kinds(density_si: np.ndarray, tol_m: float = SAME_OBJECT_M) -> tuple[np.ndarray, np.ndarray]:
+    """`target_objects` and each object's kind (M,) from its extents (`decode.classify`)."""
     objects = density_objects(density_si, tol_m=tol_m)
     xy = np.array([[o["x"], o["y"]] for o in objects], dtype=np.float64).reshape(-1, 2)
-    if not with_kinds:
-        return xy
-    return xy, classify(np.array([o["half_length"] for o in objects]), np.array([o["half_width"] for o in objects]))
+    kinds = classify(np.array([o["half_length"] for o in objects]), np.array([o["half_width"] for o in objects]))
+    return xy, kinds
 
 
 def matched_truth(pred_xy: np.ndarray, true_xy: np.ndarray, radius_m: float = MATCH_RADIUS_M) -> np.ndarray:
@@ -114,7 +116,7 @@ def evaluate(model: nn.Module, loader, device: torch.device, progress: bool = Tr
         true_si = denormalize_density(batch["density"].float()).cpu().numpy()
         for b in range(B):
             det = decode_density(pred_si[b])
-            truth, kinds = target_objects(true_si[b], with_kinds=True)
+            truth, kinds = target_objects_and_kinds(true_si[b])
             tp += match_count(det.xy, truth)
             n_pred += len(det)
             n_true += len(truth)

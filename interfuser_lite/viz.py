@@ -340,6 +340,8 @@ def draw_mind_map(record, ax: plt.Axes | None = None, ego_length: float = 4.5, e
     ax.set_xticks([])
     ax.set_yticks([])
     why = f" STOP: {record.stop_reason}" if record.stop_reason else ""
+    if getattr(record, "forced_forward", False):
+        why += " PUSHED (deadlock timeout)"
     ax.set_title(f"t={record.t_s:.1f}s v={record.speed_mps:.1f} v_d={record.v_desired:.1f} m/s{why}\n{s_txt}, "
                  f"{len(record.detections)} objects", fontsize=7)
     return ax

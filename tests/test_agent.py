@@ -101,7 +101,11 @@ def test_mind_map_figure_and_animation(tmp_path):
     run_route("town05", "short-01", agent, seed=0, max_steps=40)
     rec = agent.records[-1]
     fig = viz.mind_map_figure(rec)
-    assert len(fig.axes) == 1
+    assert len(fig.axes) == 1 and "PUSHED" not in fig.axes[0].get_title()
+    plt.close(fig)
+    from dataclasses import replace
+    fig = viz.mind_map_figure(replace(rec, forced_forward=True))     # a deadlock timeout's push is shown
+    assert "PUSHED (deadlock timeout)" in fig.axes[0].get_title()
     plt.close(fig)
     views = {"front": np.zeros((3, 112, 112), np.uint8), "left": np.zeros((3, 64, 64), np.uint8),
              "right": np.zeros((3, 64, 64), np.uint8), "focus": np.zeros((3, 64, 64), np.uint8)}

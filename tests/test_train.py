@@ -15,7 +15,7 @@ import torch
 from interfuser_lite import train as T
 from interfuser_lite.labels import cell_centres
 from interfuser_lite.model import CHECKPOINT_FORMAT, PRESETS, PRETRAINED_PATH, InterFuserLite, load_pretrained
-from interfuser_lite.val_metrics import evaluate, match_count, matched_truth, target_objects
+from interfuser_lite.val_metrics import evaluate, match_count, matched_truth, target_objects, target_objects_and_kinds
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]
@@ -144,7 +144,7 @@ def test_target_objects_and_matching():
     assert matched_truth(pred, objs).tolist() == [np.allclose(o, centre) for o in objs]   # which one was found
     dens[12:14, 10:12, 4:6] = [2.25, 0.95]     # the first object a car's extents, the second a pedestrian's
     dens[0, 0, 4:6] = [0.25, 0.25]
-    xy, kinds = target_objects(dens, with_kinds=True)
+    xy, kinds = target_objects_and_kinds(dens)
     assert sorted(kinds[np.argsort(xy[:, 0])].tolist()) == [0, 2] and kinds[np.argmin(xy[:, 0])] == 0
 
 
