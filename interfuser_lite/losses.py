@@ -17,12 +17,13 @@ Batch conventions (the appendix writes every term for one sample):
 - L_prob and L_meta pool the cells of every map in the batch before dividing by C_0 and
   C_1, so every positive cell weighs the same and a map with no object needs no special
   case (this is what the reference does).
-- Object-balanced map loss (`object_balanced=True`; not in the paper, off by default): a car
+- Object-weighted map loss (`object_power > 0`; not in the paper, 0 by default): a car
   covers about ten cells and a pedestrian one or two, so in the pooled positive means a
   pedestrian weighs a tenth of a car and the model can score well while never finding
-  one (measured on the shipped v2: recall 0.90 for cars, 0.005 for pedestrians, 0.03 for
-  bicycles). With the switch each positive cell weighs 1 / (the cells its object covers,
-  from the target's extents), so that every object counts about the same.
+  one (measured on v2: recall 0.90 for cars, 0.005 for pedestrians, 0.03 for bicycles).
+  With the switch each positive cell weighs 1 / (the cells its object covers, from the
+  target's extents) ** object_power: 1 makes every object count the same (object-balanced),
+  0.5 lies between that and the paper's pooled mean.
 - Positive cells: the paper's indicator [M^_ij0 = 1] assumes 0/1 labels; our labels are
   soft (docs/DESIGN.md section 3: sqrt(0.5 / max(0.5, d)) on every covered cell, 0 elsewhere), so
   a cell is positive when its target probability is > POSITIVE_THRESHOLD = 0, i.e. when
@@ -71,47 +72,49 @@ def positive_cells(target_density: torch.Tensor) -> torch.Tensor:
     return target_density[..., 0] > POSITIVE_THRESHOLD
 
 
-def positive_weights(target_density: torch.Tensor, object_balanced: bool = False) -> torch.Tensor:
-    """(B, R, R) weight of each positive cell in the positive means (0 elsewhere): 1 (the paper),
-    or with object_balanced 1 / max(1, footprint / cell area), the footprint 4 x half-length x
-    half-width [m^2] of the cell's object read from the target."""
+def positive_weights(target_density: torch.Tensor, object_power: float = 0.0) -> torch.Tensor:
+    """(B, R, R) weight of each positive cell in the positive means (0 elsewhere): 1 (the paper,
+    object_power 0), else 1 / max(1, footprint / cell area) ** object_power, the footprint
+    4 x half-length x half-width [m^2] of the cell's object read from the target."""
+    if object_power < 0:
+        raise ValueError(f"object_power is {object_power}; it must be >= 0 (0: the paper's loss, 1: object-balanced)")
     pos = positive_cells(target_density).to(target_density.dtype)
-    if not object_balanced:
+    if object_power == 0:
         return pos
     scale = torch.as_tensor(DENSITY_META_SCALE, dtype=target_density.dtype, device=target_density.device)
     half_length, half_width = target_density[..., 4] * scale[4], target_density[..., 5] * scale[5]
     cells = (4.0 * half_length * half_width / CELL_M ** 2).clamp(min=1.0)
-    return pos / cells
+    return pos / cells ** object_power
 
 
 def probability_loss(pred_density: torch.Tensor, target_density: torch.Tensor,
-                     object_balanced: bool = False) -> torch.Tensor:
+                     object_power: float = 0.0) -> torch.Tensor:
     """L_prob: balanced L1 of channel 0 = (mean over negative cells + mean over positive cells) / 2.
 
     A mean over an empty set contributes 0 (a batch without objects has no positive term).
-    object_balanced: the positive mean weighted per object (module docstring; not the paper's).
+    object_power: the positive mean weighted per object (module docstring; not the paper's).
     """
     err = (pred_density[..., 0] - target_density[..., 0]).abs()  # (B, R, R)
     neg = ~positive_cells(target_density)
-    w = positive_weights(target_density, object_balanced)
+    w = positive_weights(target_density, object_power)
     loss_neg = err[neg].sum() / neg.sum().clamp(min=1)
     loss_pos = (w * err).sum() / w.sum().clamp(min=1e-6)
     return 0.5 * (loss_neg + loss_pos)
 
 
-def meta_loss(pred_density: torch.Tensor, target_density: torch.Tensor, object_balanced: bool = False) -> torch.Tensor:
+def meta_loss(pred_density: torch.Tensor, target_density: torch.Tensor, object_power: float = 0.0) -> torch.Tensor:
     """L_meta: L1 of channels 1-6, summed over the channels, averaged over positive cells only
-    (weighted per object with object_balanced)."""
-    w = positive_weights(target_density, object_balanced)  # (B, R, R)
+    (weighted per object with object_power > 0)."""
+    w = positive_weights(target_density, object_power)  # (B, R, R)
     err = (pred_density[..., 1:] - target_density[..., 1:]).abs().sum(dim=-1)  # (B, R, R)
     return (w * err).sum() / w.sum().clamp(min=1e-6)
 
 
 def density_loss(pred_density: torch.Tensor, target_density: torch.Tensor,
-                 object_balanced: bool = False) -> torch.Tensor:
+                 object_power: float = 0.0) -> torch.Tensor:
     """L_map = L_prob + L_meta."""
-    return (probability_loss(pred_density, target_density, object_balanced)
-            + meta_loss(pred_density, target_density, object_balanced))
+    return (probability_loss(pred_density, target_density, object_power)
+            + meta_loss(pred_density, target_density, object_power))
 
 
 def traffic_losses(pred_logits: torch.Tensor, target: torch.Tensor,
@@ -135,12 +138,12 @@ def traffic_loss(pred_logits: torch.Tensor, target: torch.Tensor) -> torch.Tenso
 
 def total_loss(pred: dict, target: dict,
                traffic_pos_weight: torch.Tensor | None = None,
-               object_balanced: bool = False) -> tuple[torch.Tensor, dict[str, float]]:
+               object_power: float = 0.0) -> tuple[torch.Tensor, dict[str, float]]:
     """L = 0.4 L_pt + 0.4 L_map + 1.0 L_tf. Returns (loss, parts) with parts as floats for logging.
 
     parts: total, pt, map, prob, meta, tf, light, stop, junction (unweighted terms).
     traffic_pos_weight: see traffic_losses (None: the paper's plain BCE).
-    object_balanced: see probability_loss (False: the paper's pooled positive means).
+    object_power: see positive_weights (0: the paper's pooled positive means).
     """
     for key in ("waypoints", "density", "traffic"):
         if key not in pred or key not in target:
@@ -150,8 +153,8 @@ def total_loss(pred: dict, target: dict,
             raise ValueError(f"'{key}': prediction shape {tuple(pred[key].shape)} "
                              f"!= target shape {tuple(target[key].shape)}")
     l_pt = waypoint_loss(pred["waypoints"], target["waypoints"])
-    l_prob = probability_loss(pred["density"], target["density"], object_balanced)
-    l_meta = meta_loss(pred["density"], target["density"], object_balanced)
+    l_prob = probability_loss(pred["density"], target["density"], object_power)
+    l_meta = meta_loss(pred["density"], target["density"], object_power)
     l_map = l_prob + l_meta
     t = traffic_losses(pred["traffic"], target["traffic"], traffic_pos_weight)
     l_tf = LAMBDA_LIGHT * t["light"] + LAMBDA_STOP * t["stop"] + LAMBDA_JUNCTION * t["junction"]

@@ -118,9 +118,9 @@ class TrainConfig:
                                        "negative/positive ratio", group=RECIPE)
     turn_weight: float = opt(1.0, "draw frames whose plan turns or that lie in a junction this many times as "
                                   "often", group=RECIPE)
-    object_balanced_map: bool = opt(False, "weight the density map's positive cells per object, so that a "
-                                           "pedestrian (one or two cells) counts as much as a car (about ten)",
-                                    group=RECIPE)
+    map_object_power: float = opt(0.0, "weight each of the density map's positive cells by one over its object's "
+                                        "cells to this power: 1 counts a pedestrian (one or two cells) as much as a "
+                                        "car (about ten), 0 is the paper's loss", group=RECIPE)
     init_from: str | None = opt(None, "start from this checkpoint's weights (a fresh optimizer and schedule; not "
                                       "with --resume); default: random init", group=RECIPE)
 
@@ -190,10 +190,10 @@ def schedule_progress(step: int, total_steps: int, elapsed_s: float, budget_s: f
 
 
 def train_step(model: nn.Module, batch: dict, optimizer: torch.optim.Optimizer, grad_clip: float,
-               traffic_pos_weight: torch.Tensor | None = None, object_balanced: bool = False) -> dict[str, float]:
+               traffic_pos_weight: torch.Tensor | None = None, object_power: float = 0.0) -> dict[str, float]:
     """One optimizer step on one batch (already on the device). Returns the loss parts and grad norm."""
     pred = model({k: batch[k] for k in INPUT_KEYS if k in batch})
-    loss, parts = total_loss(pred, {k: batch[k] for k in TARGET_KEYS}, traffic_pos_weight, object_balanced)
+    loss, parts = total_loss(pred, {k: batch[k] for k in TARGET_KEYS}, traffic_pos_weight, object_power)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     parts["grad_norm"] = float(torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip))
@@ -365,8 +365,8 @@ def recipe_weights(cfg: TrainConfig, train_set, device: torch.device, log_to: Pa
         said.append(f"traffic BCE pos_weight {[round(float(w), 1) for w in pos_weight]}")
     if weights is not None:
         said.append(f"turning/junction frames x{cfg.turn_weight:g} ({(weights > 1).mean():.1%} of the frames)")
-    if cfg.object_balanced_map:
-        said.append("object-balanced density map loss")
+    if cfg.map_object_power:
+        said.append(f"density map positives weighted by (object cells)^-{cfg.map_object_power:g}")
     if log_to is not None and said:
         log(log_to, "not in the paper: " + "; ".join(said))
     return pos_weight, weights
@@ -394,7 +394,7 @@ def run_epoch(state: TrainState, run: Run) -> None:
         for g in state.optimizer.param_groups:
             g["lr"] = g["base_lr"] * factor
         parts = train_step(run.model, to_device(batch, run.device), state.optimizer, cfg.grad_clip, run.pos_weight,
-                           cfg.object_balanced_map)
+                           cfg.map_object_power)
         state.step += 1
         state.batches_done += 1
         for k, v in parts.items():

@@ -138,15 +138,21 @@ def test_object_balanced_map_loss_weighs_a_pedestrian_as_much_as_a_car():
     target[0, 6, 6, 0] = 1.0         # a pedestrian, half extents 0.3 m: below one cell, weight 1
     target[0, 6, 6, 4], target[0, 6, 6, 5] = 0.3 / 2.5, 0.3
     pred[0, 0:2, 0:4, 0] = 1.0       # the car found, the pedestrian missed (error 1)
-    w = losses.positive_weights(target, object_balanced=True)
+    w = losses.positive_weights(target, object_power=1.0)
     assert w[0, 0, 0].item() == pytest.approx(1 / 8) and w[0, 6, 6].item() == 1.0
     assert w.sum().item() == pytest.approx(2.0)                           # two objects
     assert losses.probability_loss(pred, target).item() == pytest.approx(0.5 * 1 / 9)
-    assert losses.probability_loss(pred, target, object_balanced=True).item() == pytest.approx(0.5 * 1 / 2)
+    assert losses.probability_loss(pred, target, object_power=1.0).item() == pytest.approx(0.5 * 1 / 2)
     # The switch off is the paper's loss, term by term.
     assert losses.total_loss({"waypoints": torch.zeros(1, 2, 2), "density": pred, "traffic": torch.zeros(1, 3)},
                              {"waypoints": torch.ones(1, 2, 2), "density": target, "traffic": torch.ones(1, 3)},
-                             object_balanced=False)[1]["prob"] == pytest.approx(0.5 / 9)
+                             object_power=0.0)[1]["prob"] == pytest.approx(0.5 / 9)
     # Meta (pred 0): each car cell errs by 0.8 + 1.0, the pedestrian's by 0.12 + 0.3; one weight per object.
-    assert losses.meta_loss(pred, target, object_balanced=True).item() == pytest.approx((1.8 + 0.42) / 2)
+    assert losses.meta_loss(pred, target, object_power=1.0).item() == pytest.approx((1.8 + 0.42) / 2)
     assert losses.meta_loss(pred, target).item() == pytest.approx((8 * 1.8 + 0.42) / 9)
+    # Power 0.5 lies between: each car cell weighs 1 / sqrt(8), so the car counts sqrt(8) = 2.83 to the pedestrian's 1.
+    w_half = losses.positive_weights(target, object_power=0.5)
+    assert w_half[0, 0, 0].item() == pytest.approx(8 ** -0.5) and w_half[0, 6, 6].item() == 1.0
+    assert losses.probability_loss(pred, target, object_power=0.5).item() == pytest.approx(0.5 / (1 + 8 ** 0.5))
+    with pytest.raises(ValueError, match="object_power"):
+        losses.positive_weights(target, object_power=-1.0)

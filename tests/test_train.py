@@ -329,13 +329,13 @@ def test_recipe_switches_train_and_are_logged(tmp_path):
     assert saved["balance_traffic"] is True and saved["turn_weight"] == 3.0
 
 
-def test_object_balanced_map_reaches_the_loss_of_every_step(tmp_path, monkeypatch):
+def test_map_object_power_reaches_the_loss_of_every_step(tmp_path, monkeypatch):
     seen = []
     real = T.total_loss
     monkeypatch.setattr(T, "total_loss", lambda *a: seen.append(a[3]) or real(*a))
-    T.train(tiny_config(tmp_path, max_steps=2, object_balanced_map=True), SyntheticDataset(8))
-    assert seen == [True, True]
-    assert "object-balanced density map loss" in (tmp_path / "run" / "log.txt").read_text()
+    T.train(tiny_config(tmp_path, max_steps=2, map_object_power=0.5), SyntheticDataset(8))
+    assert seen == [0.5, 0.5]
+    assert "(object cells)^-0.5" in (tmp_path / "run" / "log.txt").read_text()
 
 
 def test_init_from_starts_from_a_checkpoints_weights(tmp_path):
