@@ -410,3 +410,38 @@ def view_attention(attention_qn: np.ndarray, token_layout: dict, view: str, quer
     q = np.atleast_1d(np.asarray(queries, dtype=np.int64))
     cells = att[q, lay["start"]: lay["start"] + h * w]      # (len(q), h * w)
     return cells.mean(axis=0).reshape(h, w)
+
+
+# ---------------------------------------------------------------------------------------------
+# Where a drive's time goes (owner: time_budget.py)
+# ---------------------------------------------------------------------------------------------
+TIME_BUDGET_COLORS = {"driving": "#4caf50", "light: red": "#e53935", "light: misread": "#ff8a80",
+                      "stop sign": "#8e24aa", "stop sign: misread": "#ce93d8", "object: real": "#1e88e5",
+                      "object: phantom": "#90caf9", "held: no object": "#9e9e9e", "pushed": "#212121"}
+
+
+def plot_time_budget(report: dict, path: str | Path | None = None) -> plt.Figure:
+    """One horizontal bar per (route, seed) of `time_budget.time_budget`'s report: the seconds of
+    each category, stacked, in the categories' order; the route's end reason beside it."""
+    runs = report["runs"]
+    fig, ax = plt.subplots(figsize=(10, 0.45 * len(runs) + 1.6))
+    labels = [f"{r['route']} s{r['seed']}" for r in runs]
+    left = np.zeros(len(runs))
+    for cat in runs[0]["seconds"] if runs else ():   # the report keeps time_budget.CATEGORIES' order
+        width = np.array([r["seconds"][cat] for r in runs])
+        ax.barh(labels, width, left=left, color=TIME_BUDGET_COLORS.get(cat, "#bdbdbd"), label=cat,
+                edgecolor="white", linewidth=0.3)
+        left += width
+    for y, (r, x) in enumerate(zip(runs, left)):
+        m = r["metrics"]
+        ax.text(x + 2, y, f"{m.get('end_reason')}  DS {m['DS']:.0f} RC {m['RC']:.0f}", va="center", fontsize=7)
+    ax.invert_yaxis()
+    ax.set_xlabel("simulated time [s]")
+    ax.set_xlim(0, (left.max() if runs else 0.0) * 1.35 + 1)
+    ax.set_title(f"where the time goes: {report['agent']}, {report['town']}, {report['weather']}", fontsize=10)
+    ax.legend(fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.25 if len(runs) < 4 else -0.08))
+    fig.subplots_adjust(left=0.14, right=0.98, top=0.9, bottom=0.3 if len(runs) < 4 else 0.14)
+    if path is not None:
+        save_figure(fig, path)
+        plt.close(fig)
+    return fig

@@ -1,0 +1,245 @@
+"""Where a drive's time goes: each control step of a closed-loop drive put in one category.
+
+A learned driver that runs out of time (the route's timeout) is held back by something, and
+the DS table cannot say by what. This module drives an agent with the safety controller
+(`agent.InterFuserAgent`: the model, a diagnosis mix, or the oracle) and, at every 20 Hz
+control step, compares what held the car with the ground truth of the world at that step:
+
+    pushed             the deadlock timeout pushes the car forward (control.DeadlockTimeouts)
+    light: red         the light rule brakes, and the light ahead is red or yellow
+    light: misread     the light rule brakes, and the light ahead is green (or there is none)
+    stop sign          the stop-sign rule holds the car, and an unserved sign is ahead (or one
+                       was served in the last SIGN_MEMORY_S: the rule stands STOP_HOLD_S at the
+                       line after the world has counted the stop)
+    stop sign: misread the stop-sign rule holds the car with no sign ahead
+    object: real       an object limits the free path (`blocking_object`), the speed rule plans
+                       less than HELD_FRACTION x v_route (or no feasible speed), and the object
+                       lies within REAL_WITHIN_M of a true actor's box
+    object: phantom    ... and no true actor is that near: the detector saw something that is not there
+    held: no object    the LP is infeasible with no forecast box in the path
+    driving            nothing holds the car back (accelerating from a stop included)
+
+Held-back object time is also split by the kind the detector gave the object (vehicle,
+bicycle, pedestrian). The seconds of every category sum to the drive's simulated time.
+Truth is read from `World.scene()` (every actor, the light and the stop sign of the ego's
+approach), never from what the agent saw. docs/DESIGN.md section 7 (closed-loop evaluation).
+
+CLI: python -m interfuser_lite time-budget --checkpoint X --routes short --seeds 0 --weather dusk --out DIR
+    -> one JSON line; DIR/time_budget.json, DIR/time_budget.md, DIR/time_budget.png
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from interfuser_lite import atomic
+from interfuser_lite.control import StepRecord
+from interfuser_lite.decode import KIND_NAMES
+from interfuser_lite.evaluate import make_agent, parse_seeds, resolve_routes, sensor_rig_for
+from interfuser_lite.safety import free_distances, sample_path
+from interfuser_lite.world.geometry import world_to_ego
+from interfuser_lite.world.runner import run_route
+from interfuser_lite.world.scene import RED, YELLOW, Scene
+from interfuser_lite.world.vehicle import DT_S, EGO_LENGTH_M, EGO_WIDTH_M
+
+CATEGORIES = ("driving", "light: red", "light: misread", "stop sign", "stop sign: misread",
+              "object: real", "object: phantom", "held: no object", "pushed")
+HELD_FRACTION = 0.5      # the speed rule "holds" the car when v_plan < this x v_route
+REAL_WITHIN_M = 1.5      # [m] a blocking detection this near a true actor's box is that actor
+SIGN_MEMORY_S = 3.0      # [s] a stop sign served this recently still explains the stop-sign rule
+FORECAST_HORIZONS_S = (0.5, 1.0)   # the boxes s1', s2' are swept against (safety.safe_distances)
+
+
+def blocking_object(record: StepRecord, ego_length: float = EGO_LENGTH_M, ego_width: float = EGO_WIDTH_M) -> int | None:
+    """Index (into record.forecast) of the tracked object whose 0.5 s or 1 s forecast box
+    stops the ego's sweep along the waypoints first; None when no box blocks the path."""
+    fc = record.forecast
+    if fc is None or len(fc.track_ids) == 0:
+        return None
+    n = len(fc.track_ids)
+    sets = [fc.at(h)[k:k + 1] for h in FORECAST_HORIZONS_S for k in range(n)]
+    free = np.asarray(free_distances(record.waypoints, sets, ego_length, ego_width))
+    free = free.reshape(len(FORECAST_HORIZONS_S), n)
+    path_end = float(sample_path(record.waypoints)[0][-1])
+    per_object = free.min(axis=0)
+    k = int(np.argmin(per_object))
+    return k if per_object[k] < path_end else None
+
+
+def distance_to_actors(point_ego: np.ndarray, scene: Scene) -> float:
+    """[m] from an ego-frame point to the nearest true actor's box (0 inside one); inf with none."""
+    if not scene.actors:
+        return float("inf")
+    ego = scene.ego
+    xy = world_to_ego(np.array([[a.x, a.y] for a in scene.actors]), ego.xy, ego.yaw_rad)   # (N, 2)
+    yaw = np.array([a.yaw_rad for a in scene.actors]) - ego.yaw_rad
+    d = np.asarray(point_ego, dtype=np.float64)[None, :] - xy
+    c, s = np.cos(yaw), np.sin(yaw)
+    along, across = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]   # in each actor's frame
+    half_l = 0.5 * np.array([a.length for a in scene.actors])
+    half_w = 0.5 * np.array([a.width for a in scene.actors])
+    return float(np.hypot(np.maximum(np.abs(along) - half_l, 0.0), np.maximum(np.abs(across) - half_w, 0.0)).min())
+
+
+def classify_step(record: StepRecord, scene: Scene, blocker: int | None,
+                  sign_served_recently: bool = False) -> tuple[str, str | None]:
+    """(category, kind of the blocking object or None) of one control step (module docstring).
+
+    record: the controller's record after `act` (stop_reason, forced_forward, v_plan set);
+    scene: the world at this step; blocker: `blocking_object(record)` of its perception step;
+    sign_served_recently: the world had an unserved stop sign ahead within SIGN_MEMORY_S.
+    """
+    if record.forced_forward:
+        return "pushed", None
+    traffic = scene.ego_traffic
+    if record.stop_reason == "light":
+        return ("light: red" if traffic.light_state in (RED, YELLOW) else "light: misread"), None
+    if record.stop_reason == "stop_sign":
+        return ("stop sign" if traffic.stop_sign_ahead or sign_served_recently else "stop sign: misread"), None
+    if blocker is None:
+        return ("held: no object" if record.plan_reason is not None else "driving"), None
+    if record.plan_reason is None and record.v_plan >= HELD_FRACTION * record.v_route:
+        return "driving", None
+    fc = record.forecast
+    kind = KIND_NAMES[int(fc.kinds[blocker])] if len(fc.kinds) > blocker else None
+    real = distance_to_actors(fc.now[blocker, :2], scene) <= REAL_WITHIN_M
+    return ("object: real" if real else "object: phantom"), kind
+
+
+def route_time_budget(agent_name: str = "interfuser", agent_options: dict | None = None, town: str = "town05",
+                      route: str = "short-00", seed: int = 0, weather: str = "dusk",
+                      max_steps: int | None = None) -> dict:
+    """Drive one route; returns {"route", "seed", "metrics", "seconds": {category: s},
+    "objects": {"real vehicle": s, "phantom pedestrian": s, ...}}.
+
+    The agent must run the safety controller (agents "interfuser", "interfuser-waypoints",
+    "interfuser-objects", "oracle"); its last controller record is read after every step.
+    """
+    agent = make_agent(agent_name, **{**(agent_options or {}), "keep_records": False})
+    controller = getattr(agent, "controller", None)
+    if controller is None or not hasattr(controller, "last_record"):
+        raise ValueError(f"agent {agent_name!r} has no safety controller to read; use interfuser, "
+                         "interfuser-waypoints, interfuser-objects or oracle")
+    seconds = dict.fromkeys(CATEGORIES, 0.0)
+    objects: dict[str, float] = {}
+    cache: dict = {"perception_t": None, "blocker": None, "sign_t": -np.inf}
+
+    def on_step(world, obs, control) -> None:
+        rec = controller.last_record
+        if rec is None:
+            return
+        if cache["perception_t"] != rec.t_s:   # a new perception step: a new forecast to sweep
+            cache["perception_t"], cache["blocker"] = rec.t_s, blocking_object(rec, agent.controller.ego_length,
+                                                                                agent.controller.ego_width)
+        scene = world.scene()
+        if scene.ego_traffic.stop_sign_ahead:
+            cache["sign_t"] = scene.t_s
+        category, kind = classify_step(rec, scene, cache["blocker"], scene.t_s - cache["sign_t"] <= SIGN_MEMORY_S)
+        seconds[category] += DT_S
+        if kind is not None:
+            key = f"{category.split(': ')[1]} {kind}"
+            objects[key] = objects.get(key, 0.0) + DT_S
+
+    result = run_route(town, route, agent, seed, weather, sensor_rig=sensor_rig_for(agent), on_step=on_step,
+                       max_steps=max_steps)
+    return {"route": route, "seed": seed, "metrics": result.metrics,
+            "seconds": {k: round(v, 2) for k, v in seconds.items()},
+            "objects": {k: round(v, 2) for k, v in sorted(objects.items())}}
+
+
+def _run_job(job: tuple) -> dict:
+    return route_time_budget(*job)
+
+
+def time_budget(agent_name: str = "interfuser", agent_options: dict | None = None, town: str = "town05",
+                routes: str = "short", seeds: list[int] | None = None, weather: str = "dusk",
+                workers: int = 1, max_routes: int | None = None, max_steps: int | None = None,
+                out: str | Path | None = None, progress: bool = True) -> dict:
+    """`route_time_budget` of every (route, seed) and the totals; with `out`, writes
+    time_budget.json, time_budget.md and time_budget.png (a bar per route) there."""
+    names = resolve_routes(town, routes)[:max_routes]
+    seeds = [0] if seeds is None else list(seeds)
+    jobs = [(agent_name, agent_options, town, name, seed, weather, max_steps) for seed in seeds for name in names]
+    bar = dict(total=len(jobs), desc=f"time budget {agent_name}", disable=not progress)
+    if workers > 1 and len(jobs) > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("fork").Pool(min(workers, len(jobs))) as pool:
+            runs = list(tqdm(pool.imap(_run_job, jobs), **bar))
+    else:
+        runs = [_run_job(job) for job in tqdm(jobs, **bar)]
+    total = {k: round(sum(r["seconds"][k] for r in runs), 2) for k in CATEGORIES}
+    objects: dict[str, float] = {}
+    for r in runs:
+        for k, v in r["objects"].items():
+            objects[k] = round(objects.get(k, 0.0) + v, 2)
+    report = {"agent": agent_name, "agent_options": {k: v for k, v in (agent_options or {}).items()},
+              "town": town, "weather": weather, "seeds": seeds, "routes": names, "runs": runs,
+              "total_s": total, "objects_s": dict(sorted(objects.items()))}
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic.write_text(out / "time_budget.json", json.dumps(report, indent=1))
+        atomic.write_text(out / "time_budget.md", markdown(report))
+        from interfuser_lite import viz
+
+        viz.plot_time_budget(report, out / "time_budget.png")
+    return report
+
+
+def markdown(report: dict) -> str:
+    """One row per (route, seed): seconds per category, the end reason, DS and RC; then the totals."""
+    head = "| route | seed | " + " | ".join(CATEGORIES) + " | end | DS | RC |"
+    lines = [head, "| --- | ---: | " + " | ".join("---:" for _ in CATEGORIES) + " | --- | ---: | ---: |"]
+    for r in report["runs"]:
+        m = r["metrics"]
+        lines.append(f"| {r['route']} | {r['seed']} | " + " | ".join(f"{r['seconds'][k]:.0f}" for k in CATEGORIES)
+                     + f" | {m.get('end_reason')} | {m['DS']:.1f} | {m['RC']:.1f} |")
+    total = report["total_s"]
+    whole = sum(total.values()) or 1.0
+    shares = [f"**{total[k]:.0f}** ({100 * total[k] / whole:.0f} %)" for k in CATEGORIES]
+    lines.append("| **all** | | " + " | ".join(shares) + " | | | |")
+    lines += ["", "Seconds of simulated time held back by objects, by the kind the detector gave them: "
+              + (", ".join(f"{k} {v:.0f} s" for k, v in report["objects_s"].items()) or "none") + ".", "",
+              f"Agent {report['agent']} {report['agent_options'] or ''}, {report['town']}, "
+              f"weather {report['weather']}. Categories: interfuser_lite/time_budget.py."]
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------- CLI
+def _cmd_time_budget(args: argparse.Namespace) -> int:
+    options = {"controller": args.controller}
+    if args.agent != "oracle":
+        options.update(checkpoint=args.checkpoint, threads=1)
+    report = time_budget(args.agent, options, args.town, args.routes, parse_seeds(args.seeds), args.weather,
+                         args.workers, args.max_routes, args.max_steps, args.out)
+    whole = sum(report["total_s"].values()) or 1.0
+    print(json.dumps({"agent": args.agent, "runs": len(report["runs"]),
+                      "share": {k: round(v / whole, 3) for k, v in report["total_s"].items()},
+                      "objects_s": report["objects_s"]}))
+    return 0
+
+
+def add_commands(subparsers) -> None:
+    p = subparsers.add_parser("time-budget", help="where a drive's time goes: lights, stop signs, real or "
+                                                  "phantom objects, driving",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--agent", default="interfuser",
+                   choices=("interfuser", "interfuser-waypoints", "interfuser-objects", "oracle"),
+                   help="an agent with the safety controller (default interfuser)")
+    p.add_argument("--checkpoint", default=None, help="checkpoint file (default: the committed pretrained one)")
+    p.add_argument("--controller", default="lp", choices=("lp", "reference"),
+                   help="speed rule (default lp; 'none' holds nothing back)")
+    p.add_argument("--town", default="town05", help="default town05 (held out)")
+    p.add_argument("--routes", default="short", help="short, long, all or a comma list (default short)")
+    p.add_argument("--seeds", default="0", help="comma list (default 0)")
+    p.add_argument("--weather", default="dusk", help="default dusk (held out)")
+    p.add_argument("--workers", type=int, default=1, help="route processes (default 1)")
+    p.add_argument("--max-routes", type=int, default=None, help="only the first N routes")
+    p.add_argument("--max-steps", type=int, default=None, help="stop each drive after N steps (smoke tests)")
+    p.add_argument("--out", default=None, help="folder for time_budget.json|md|png")
+    p.set_defaults(func=_cmd_time_budget)

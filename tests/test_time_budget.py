@@ -1,0 +1,98 @@
+"""time_budget.py: where a drive's time goes, against the world's truth."""
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from interfuser_lite import time_budget as TB
+from interfuser_lite.control import StepRecord
+from interfuser_lite.decode import KIND_PEDESTRIAN, KIND_VEHICLE, Detections
+from interfuser_lite.tracker import HORIZONS_S, Forecast
+from interfuser_lite.world.scene import GREEN, PEDESTRIAN, RED, ActorState, EgoTraffic
+from interfuser_lite.world.vehicle import DT_S
+
+STRAIGHT = np.stack([np.arange(1, 11) * 2.0, np.zeros(10)], axis=-1)   # (10, 2) waypoints, 2 m apart, ego frame
+
+
+def forecast(boxes: list[list[float]], kinds: list[int]) -> Forecast:
+    """Static objects: the same (N, 5) boxes at every horizon."""
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 5)
+    return Forecast(horizons_s=HORIZONS_S, now=b, boxes=[b for _ in HORIZONS_S], track_ids=np.arange(len(b)),
+                    velocities=np.zeros((len(b), 2)), kinds=np.asarray(kinds, dtype=np.int64))
+
+
+def record(fc: Forecast | None = None, v_plan: float = 6.5, stop_reason: str | None = None,
+           plan_reason: str | None = None, forced: bool = False) -> StepRecord:
+    return StepRecord(0.0, Detections.empty(), fc, STRAIGHT, (20.0, 20.0), (18.0, 18.0), None, 6.5, v_plan,
+                      plan_reason, 3.0, v_desired=v_plan, stop_reason=stop_reason, forced_forward=forced)
+
+
+def scene(actors_ego: list[tuple[float, float]] = (), light: str | None = None, sign: bool = False):
+    """The ego at the origin facing +x (so world = ego frame), pedestrians at the given points."""
+    ego = ActorState(0, "car", 0.0, 0.0, 0.0, 3.0, 4.5, 1.9, 1.5)
+    actors = [ActorState(i + 1, PEDESTRIAN, x, y, 0.0, 0.0, 0.5, 0.5, 1.8) for i, (x, y) in enumerate(actors_ego)]
+    traffic = EgoTraffic(light, 8.0 if light else np.inf, sign, 6.0 if sign else np.inf, False)
+    return SimpleNamespace(t_s=0.0, ego=ego, actors=actors, ego_traffic=traffic)
+
+
+def test_the_blocking_object_is_the_first_one_the_ego_would_reach():
+    fc = forecast([[12.0, 0.0, 0.0, 4.5, 1.9], [6.0, 0.3, 0.0, 1.0, 1.0], [8.0, 9.0, 0.0, 4.5, 1.9]],
+                  [KIND_VEHICLE, KIND_PEDESTRIAN, KIND_VEHICLE])
+    assert TB.blocking_object(record(fc)) == 1
+    assert TB.blocking_object(record(forecast([[8.0, 9.0, 0.0, 4.5, 1.9]], [KIND_VEHICLE]))) is None   # off the path
+    assert TB.blocking_object(record(forecast([], []))) is None
+    assert TB.blocking_object(record(None)) is None
+
+
+def test_a_blocker_is_real_near_a_true_actor_and_a_phantom_elsewhere():
+    fc = forecast([[6.0, 0.0, 0.0, 1.0, 1.0]], [KIND_PEDESTRIAN])
+    held = record(fc, v_plan=1.0)
+    assert TB.classify_step(held, scene([(6.5, 0.5)]), 0) == ("object: real", "pedestrian")
+    assert TB.classify_step(held, scene([(6.0, 3.0)]), 0) == ("object: phantom", "pedestrian")   # 2.75 m from its box
+    assert TB.classify_step(held, scene(), 0) == ("object: phantom", "pedestrian")
+    # Not held back (the plan is near v_route): driving, whatever is in the path.
+    assert TB.classify_step(record(fc, v_plan=6.0), scene(), 0) == ("driving", None)
+
+
+def test_rules_are_checked_against_the_true_light_and_sign():
+    assert TB.classify_step(record(stop_reason="light"), scene(light=RED), None)[0] == "light: red"
+    assert TB.classify_step(record(stop_reason="light"), scene(light=GREEN), None)[0] == "light: misread"
+    assert TB.classify_step(record(stop_reason="light"), scene(), None)[0] == "light: misread"
+    assert TB.classify_step(record(stop_reason="stop_sign"), scene(sign=True), None)[0] == "stop sign"
+    assert TB.classify_step(record(stop_reason="stop_sign"), scene(), None)[0] == "stop sign: misread"
+    assert TB.classify_step(record(stop_reason="stop_sign"), scene(), None, sign_served_recently=True)[0] == "stop sign"
+    assert TB.classify_step(record(stop_reason="light", forced=True), scene(light=RED), None)[0] == "pushed"
+    assert TB.classify_step(record(v_plan=0.0, plan_reason="lp_infeasible"), scene(), None)[0] == "held: no object"
+    assert TB.classify_step(record(v_plan=0.5), scene(), None)[0] == "driving"   # accelerating, nothing ahead
+
+
+def test_the_oracle_misreads_nothing_and_sees_no_phantom_and_the_seconds_add_up():
+    steps = 400
+    r = TB.route_time_budget("oracle", {"controller": "lp"}, "town05", "short-00", 0, "dusk", max_steps=steps)
+    assert sum(r["seconds"].values()) == pytest.approx(steps * DT_S, abs=1e-6)
+    assert r["seconds"]["light: misread"] == r["seconds"]["stop sign: misread"] == 0.0
+    assert r["seconds"]["object: phantom"] == 0.0
+    assert r["seconds"]["object: real"] > 0.0          # short-00 starts with a pedestrian stepping out
+    assert r["objects"] and all(k.startswith("real ") for k in r["objects"])
+
+
+def test_an_agent_without_the_safety_controller_is_refused():
+    with pytest.raises(ValueError, match="safety controller"):
+        TB.route_time_budget("expert", {}, "town05", "short-00", 0, "dusk", max_steps=2)
+
+
+def test_cli_writes_the_table_the_json_and_the_figure(tmp_path, capsys):
+    from interfuser_lite.__main__ import main
+
+    out = tmp_path / "budget"
+    assert main(["time-budget", "--agent", "oracle", "--routes", "short-00", "--max-steps", "60",
+                 "--out", str(out)]) == 0
+    line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert sum(line["share"].values()) == pytest.approx(1.0, abs=1e-2)
+    report = json.loads((out / "time_budget.json").read_text())
+    assert report["runs"][0]["route"] == "short-00" and list(report["total_s"]) == list(TB.CATEGORIES)
+    assert "| short-00 | 0 |" in (out / "time_budget.md").read_text()
+    assert (out / "time_budget.png").read_bytes()[:4] == b"\x89PNG"
