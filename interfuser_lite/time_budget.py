@@ -7,7 +7,9 @@ control step, compares what held the car with the ground truth of the world at t
 
     pushed             the deadlock timeout pushes the car forward (control.DeadlockTimeouts)
     light: red         the light rule brakes, and the light ahead is red or yellow
-    light: misread     the light rule brakes, and the light ahead is green (or there is none)
+    light: misread     the light rule brakes, and the light ahead is green (or there is none); and
+                       the red that follows until the car drives again (the wait for the next
+                       green, caused by the green it missed; `TimeMeter` only)
     stop sign          the stop-sign rule holds the car, and an unserved sign is ahead (or one
                        was served in the last SIGN_MEMORY_S: the rule stands STOP_HOLD_S at the
                        line after the world has counted the stop)
@@ -23,6 +25,9 @@ Held-back object time is also split by the kind the detector gave the object (ve
 bicycle, pedestrian). The seconds of every category sum to the drive's simulated time.
 Truth is read from `World.scene()` (every actor, the light and the stop sign of the ego's
 approach), never from what the agent saw. docs/DESIGN.md section 7 (closed-loop evaluation).
+
+`TimeMeter(agent).on_step` measures any drive (lesson 10 passes it to its own); `route_time_budget`
+drives one route with it, `time_budget` a route set over seeds.
 
 CLI: python -m interfuser_lite time-budget --checkpoint X --routes short --seeds 0 --weather dusk --out DIR
     -> one JSON line; DIR/time_budget.json, DIR/time_budget.md, DIR/time_budget.png
@@ -110,45 +115,65 @@ def classify_step(record: StepRecord, scene: Scene, blocker: int | None,
     return ("object: real" if real else "object: phantom"), kind
 
 
+class TimeMeter:
+    """The categories of one drive, a control step at a time: pass `meter.on_step` to
+    `runner.run_route(..., on_step=...)` (it runs after the agent's step, before the world's).
+
+    agent: an agent with the safety controller (agents "interfuser", "interfuser-waypoints",
+    "interfuser-objects", "oracle"); its controller's last record is read at every step.
+    seconds: {category: s} in CATEGORIES' order; objects: {"real vehicle": s, ...}.
+    """
+
+    def __init__(self, agent) -> None:
+        self.controller = getattr(agent, "controller", None)
+        if self.controller is None or not hasattr(self.controller, "last_record"):
+            raise ValueError(f"{type(agent).__name__} has no safety controller to read; use the agents "
+                             "interfuser, interfuser-waypoints, interfuser-objects or oracle")
+        self.seconds = dict.fromkeys(CATEGORIES, 0.0)
+        self.objects: dict[str, float] = {}
+        self._perception_t: float | None = None
+        self._blocker: int | None = None
+        self._sign_t = -np.inf
+        self._missed_green = False   # the light rule held the car through a green since it last drove
+
+    def on_step(self, world, obs, control) -> None:
+        rec = self.controller.last_record
+        if rec is None:
+            return
+        if self._perception_t != rec.t_s:   # a new perception step: a new forecast to sweep
+            self._perception_t = rec.t_s
+            self._blocker = blocking_object(rec, self.controller.ego_length, self.controller.ego_width)
+        scene = world.scene()
+        if scene.ego_traffic.stop_sign_ahead:
+            self._sign_t = scene.t_s
+        category, kind = classify_step(rec, scene, self._blocker, scene.t_s - self._sign_t <= SIGN_MEMORY_S)
+        if category == "light: misread":
+            self._missed_green = True
+        elif category == "light: red" and self._missed_green:
+            category = "light: misread"
+        elif category == "driving":
+            self._missed_green = False
+        self.seconds[category] += DT_S
+        if kind is not None:
+            key = f"{category.split(': ')[1]} {kind}"
+            self.objects[key] = self.objects.get(key, 0.0) + DT_S
+
+    def summary(self) -> dict:
+        """{"seconds": {category: s}, "objects": {...}}, rounded to 0.01 s."""
+        return {"seconds": {k: round(v, 2) for k, v in self.seconds.items()},
+                "objects": {k: round(v, 2) for k, v in sorted(self.objects.items())}}
+
+
 def route_time_budget(agent_name: str = "interfuser", agent_options: dict | None = None, town: str = "town05",
                       route: str = "short-00", seed: int = 0, weather: str = "dusk",
                       max_steps: int | None = None) -> dict:
-    """Drive one route; returns {"route", "seed", "metrics", "seconds": {category: s},
-    "objects": {"real vehicle": s, "phantom pedestrian": s, ...}}.
-
-    The agent must run the safety controller (agents "interfuser", "interfuser-waypoints",
-    "interfuser-objects", "oracle"); its last controller record is read after every step.
-    """
+    """Drive one route with a fresh agent; returns {"route", "seed", "metrics", "seconds": {category: s},
+    "objects": {"real vehicle": s, "phantom pedestrian": s, ...}} (`TimeMeter`)."""
     agent = make_agent(agent_name, **{**(agent_options or {}), "keep_records": False})
-    controller = getattr(agent, "controller", None)
-    if controller is None or not hasattr(controller, "last_record"):
-        raise ValueError(f"agent {agent_name!r} has no safety controller to read; use interfuser, "
-                         "interfuser-waypoints, interfuser-objects or oracle")
-    seconds = dict.fromkeys(CATEGORIES, 0.0)
-    objects: dict[str, float] = {}
-    cache: dict = {"perception_t": None, "blocker": None, "sign_t": -np.inf}
-
-    def on_step(world, obs, control) -> None:
-        rec = controller.last_record
-        if rec is None:
-            return
-        if cache["perception_t"] != rec.t_s:   # a new perception step: a new forecast to sweep
-            cache["perception_t"], cache["blocker"] = rec.t_s, blocking_object(rec, agent.controller.ego_length,
-                                                                                agent.controller.ego_width)
-        scene = world.scene()
-        if scene.ego_traffic.stop_sign_ahead:
-            cache["sign_t"] = scene.t_s
-        category, kind = classify_step(rec, scene, cache["blocker"], scene.t_s - cache["sign_t"] <= SIGN_MEMORY_S)
-        seconds[category] += DT_S
-        if kind is not None:
-            key = f"{category.split(': ')[1]} {kind}"
-            objects[key] = objects.get(key, 0.0) + DT_S
-
-    result = run_route(town, route, agent, seed, weather, sensor_rig=sensor_rig_for(agent), on_step=on_step,
+    meter = TimeMeter(agent)
+    result = run_route(town, route, agent, seed, weather, sensor_rig=sensor_rig_for(agent), on_step=meter.on_step,
                        max_steps=max_steps)
-    return {"route": route, "seed": seed, "metrics": result.metrics,
-            "seconds": {k: round(v, 2) for k, v in seconds.items()},
-            "objects": {k: round(v, 2) for k, v in sorted(objects.items())}}
+    return {"route": route, "seed": seed, "metrics": result.metrics, **meter.summary()}
 
 
 def _run_job(job: tuple) -> dict:

@@ -80,7 +80,7 @@ def test_the_oracle_misreads_nothing_and_sees_no_phantom_and_the_seconds_add_up(
 
 
 def test_an_agent_without_the_safety_controller_is_refused():
-    with pytest.raises(ValueError, match="safety controller"):
+    with pytest.raises(ValueError, match="ExpertAgent has no safety controller"):
         TB.route_time_budget("expert", {}, "town05", "short-00", 0, "dusk", max_steps=2)
 
 
@@ -96,3 +96,18 @@ def test_cli_writes_the_table_the_json_and_the_figure(tmp_path, capsys):
     assert report["runs"][0]["route"] == "short-00" and list(report["total_s"]) == list(TB.CATEGORIES)
     assert "| short-00 | 0 |" in (out / "time_budget.md").read_text()
     assert (out / "time_budget.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_red_after_a_missed_green_is_the_misreads_fault():
+    meter = TB.TimeMeter(SimpleNamespace(controller=SimpleNamespace(last_record=None, ego_length=4.5,
+                                                                    ego_width=1.9)))
+    steps = [("light", RED), ("light", GREEN), ("light", RED), (None, None), ("light", RED)]
+    for t, (reason, light) in enumerate(steps):
+        meter.controller.last_record = record(stop_reason=reason)
+        meter.controller.last_record.t_s = float(t)
+        world = SimpleNamespace(scene=lambda light=light: scene(light=light))
+        meter.on_step(world, None, None)
+    # red (waited for), green misread, the red after it (caused by the miss), driving, a new red
+    assert meter.seconds["light: red"] == pytest.approx(2 * DT_S)
+    assert meter.seconds["light: misread"] == pytest.approx(2 * DT_S)
+    assert meter.seconds["driving"] == pytest.approx(DT_S)
