@@ -15,9 +15,13 @@ control step, compares what held the car with the ground truth of the world at t
                        line after the world has counted the stop)
     stop sign: misread the stop-sign rule holds the car with no sign ahead
     object: real       an object limits the free path (`blocking_object`), the speed rule plans
-                       less than HELD_FRACTION x v_route (or no feasible speed), and the object
-                       lies within REAL_WITHIN_M of a true actor's box
-    object: phantom    ... and no true actor is that near: the detector saw something that is not there
+                       less than HELD_FRACTION x v_route (or no feasible speed), the object lies
+                       within REAL_WITHIN_M of a true actor's box, and that actor's true box (now,
+                       or moved at its true velocity for 0.5 s or 1 s) blocks the path too
+    object: misplaced  ... a true actor is that near, but its true box leaves the path free: the
+                       detector put a real actor (a car parked at the kerb, a pedestrian on the
+                       pavement) where it is not
+    object: phantom    ... no true actor is that near: the detector saw something that is not there
     held: no object    the LP is infeasible with no forecast box in the path
     driving            nothing holds the car back (accelerating from a stop included)
 
@@ -52,7 +56,7 @@ from interfuser_lite.world.scene import RED, YELLOW, Scene
 from interfuser_lite.world.vehicle import DT_S, EGO_LENGTH_M, EGO_WIDTH_M
 
 CATEGORIES = ("driving", "light: red", "light: misread", "stop sign", "stop sign: misread",
-              "object: real", "object: phantom", "held: no object", "pushed")
+              "object: real", "object: misplaced", "object: phantom", "held: no object", "pushed")
 HELD_FRACTION = 0.5      # the speed rule "holds" the car when v_plan < this x v_route
 REAL_WITHIN_M = 1.5      # [m] a blocking detection this near a true actor's box is that actor
 SIGN_MEMORY_S = 3.0      # [s] a stop sign served this recently still explains the stop-sign rule
@@ -75,19 +79,36 @@ def blocking_object(record: StepRecord, ego_length: float = EGO_LENGTH_M, ego_wi
     return k if per_object[k] < path_end else None
 
 
-def distance_to_actors(point_ego: np.ndarray, scene: Scene) -> float:
-    """[m] from an ego-frame point to the nearest true actor's box (0 inside one); inf with none."""
+def true_boxes(scene: Scene, horizon_s: float = 0.0) -> np.ndarray:
+    """(N, 5) [x, y, yaw, length, width] of every true actor (parked ones included), ego frame,
+    moved at its true speed along its heading for horizon_s [s] (constant velocity)."""
     if not scene.actors:
-        return float("inf")
+        return np.zeros((0, 5))
     ego = scene.ego
-    xy = world_to_ego(np.array([[a.x, a.y] for a in scene.actors]), ego.xy, ego.yaw_rad)   # (N, 2)
-    yaw = np.array([a.yaw_rad for a in scene.actors]) - ego.yaw_rad
-    d = np.asarray(point_ego, dtype=np.float64)[None, :] - xy
-    c, s = np.cos(yaw), np.sin(yaw)
-    along, across = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]   # in each actor's frame
-    half_l = 0.5 * np.array([a.length for a in scene.actors])
-    half_w = 0.5 * np.array([a.width for a in scene.actors])
-    return float(np.hypot(np.maximum(np.abs(along) - half_l, 0.0), np.maximum(np.abs(across) - half_w, 0.0)).min())
+    a = np.array([[x.x, x.y, x.yaw_rad, x.speed_mps, x.length, x.width] for x in scene.actors], dtype=np.float64)
+    xy = a[:, :2] + horizon_s * a[:, 3:4] * np.stack([np.cos(a[:, 2]), np.sin(a[:, 2])], axis=-1)
+    return np.column_stack([world_to_ego(xy, ego.xy, ego.yaw_rad), a[:, 2] - ego.yaw_rad, a[:, 4], a[:, 5]])
+
+
+def nearest_actor(point_ego: np.ndarray, boxes: np.ndarray) -> tuple[int | None, float]:
+    """(index, distance [m]) of the box (N, 5), ego frame, nearest to an ego-frame point (0 inside
+    it); (None, inf) with no box."""
+    if len(boxes) == 0:
+        return None, float("inf")
+    d = np.asarray(point_ego, dtype=np.float64)[None, :] - boxes[:, :2]
+    c, s = np.cos(boxes[:, 2]), np.sin(boxes[:, 2])
+    along, across = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]   # in each box's frame
+    dist = np.hypot(np.maximum(np.abs(along) - 0.5 * boxes[:, 3], 0.0),
+                    np.maximum(np.abs(across) - 0.5 * boxes[:, 4], 0.0))
+    k = int(np.argmin(dist))
+    return k, float(dist[k])
+
+
+def blocks_path(record: StepRecord, boxes: list[np.ndarray], ego_length: float = EGO_LENGTH_M,
+                ego_width: float = EGO_WIDTH_M) -> bool:
+    """Whether any of the boxes (each (1, 5), ego frame) stops the ego's sweep along the record's waypoints."""
+    path_end = float(sample_path(record.waypoints)[0][-1])
+    return min(free_distances(record.waypoints, boxes, ego_length, ego_width)) < path_end
 
 
 def classify_step(record: StepRecord, scene: Scene, blocker: int | None,
@@ -111,8 +132,11 @@ def classify_step(record: StepRecord, scene: Scene, blocker: int | None,
         return "driving", None
     fc = record.forecast
     kind = KIND_NAMES[int(fc.kinds[blocker])] if len(fc.kinds) > blocker else None
-    real = distance_to_actors(fc.now[blocker, :2], scene) <= REAL_WITHIN_M
-    return ("object: real" if real else "object: phantom"), kind
+    k, dist = nearest_actor(fc.now[blocker, :2], true_boxes(scene))
+    if dist > REAL_WITHIN_M:
+        return "object: phantom", kind
+    truth = [true_boxes(scene, h)[k:k + 1] for h in (0.0, *FORECAST_HORIZONS_S)]
+    return ("object: real" if blocks_path(record, truth) else "object: misplaced"), kind
 
 
 class TimeMeter:

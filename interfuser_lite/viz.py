@@ -416,8 +416,9 @@ def view_attention(attention_qn: np.ndarray, token_layout: dict, view: str, quer
 # Where a drive's time goes (owner: time_budget.py)
 # ---------------------------------------------------------------------------------------------
 TIME_BUDGET_COLORS = {"driving": "#4caf50", "light: red": "#e53935", "light: misread": "#ff8a80",
-                      "stop sign": "#8e24aa", "stop sign: misread": "#ce93d8", "object: real": "#1e88e5",
-                      "object: phantom": "#90caf9", "held: no object": "#9e9e9e", "pushed": "#212121"}
+                      "stop sign": "#8e24aa", "stop sign: misread": "#ce93d8", "object: real": "#1565c0",
+                      "object: misplaced": "#42a5f5", "object: phantom": "#bbdefb", "held: no object": "#9e9e9e",
+                      "pushed": "#212121"}
 
 
 def plot_time_budget(report: dict, path: str | Path | None = None) -> plt.Figure:

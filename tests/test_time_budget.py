@@ -47,14 +47,27 @@ def test_the_blocking_object_is_the_first_one_the_ego_would_reach():
     assert TB.blocking_object(record(None)) is None
 
 
-def test_a_blocker_is_real_near_a_true_actor_and_a_phantom_elsewhere():
+def test_a_blocker_is_real_misplaced_or_a_phantom_against_the_true_actors():
     fc = forecast([[6.0, 0.0, 0.0, 1.0, 1.0]], [KIND_PEDESTRIAN])
     held = record(fc, v_plan=1.0)
+    # A true pedestrian 0.5 m off the path's centre line: its own box blocks the path too.
     assert TB.classify_step(held, scene([(6.5, 0.5)]), 0) == ("object: real", "pedestrian")
+    # 1.35 m from the detection, but beside the path (the ego's half width 0.95 + its 0.25 < 1.6): misplaced.
+    assert TB.classify_step(held, scene([(6.0, 1.6)]), 0) == ("object: misplaced", "pedestrian")
     assert TB.classify_step(held, scene([(6.0, 3.0)]), 0) == ("object: phantom", "pedestrian")   # 2.75 m from its box
     assert TB.classify_step(held, scene(), 0) == ("object: phantom", "pedestrian")
+
+
+def test_a_true_actor_walking_into_the_path_within_a_second_is_real():
+    walker = ActorState(1, PEDESTRIAN, 6.0, 2.5, -np.pi / 2, 1.5, 0.5, 0.5, 1.8)   # 1.5 m/s towards the path
+    sc = scene()
+    sc.actors = [walker]
+    held = record(forecast([[6.0, 1.2, 0.0, 1.0, 1.0]], [KIND_PEDESTRIAN]), v_plan=1.0)
+    assert TB.classify_step(held, sc, 0) == ("object: real", "pedestrian")
+    walker.speed_mps = 0.0                                                         # standing: beside the path
+    assert TB.classify_step(held, sc, 0) == ("object: misplaced", "pedestrian")
     # Not held back (the plan is near v_route): driving, whatever is in the path.
-    assert TB.classify_step(record(fc, v_plan=6.0), scene(), 0) == ("driving", None)
+    assert TB.classify_step(record(held.forecast, v_plan=6.0), scene(), 0) == ("driving", None)
 
 
 def test_rules_are_checked_against_the_true_light_and_sign():
@@ -74,7 +87,7 @@ def test_the_oracle_misreads_nothing_and_sees_no_phantom_and_the_seconds_add_up(
     r = TB.route_time_budget("oracle", {"controller": "lp"}, "town05", "short-00", 0, "dusk", max_steps=steps)
     assert sum(r["seconds"].values()) == pytest.approx(steps * DT_S, abs=1e-6)
     assert r["seconds"]["light: misread"] == r["seconds"]["stop sign: misread"] == 0.0
-    assert r["seconds"]["object: phantom"] == 0.0
+    assert r["seconds"]["object: phantom"] == r["seconds"]["object: misplaced"] == 0.0
     assert r["seconds"]["object: real"] > 0.0          # short-00 starts with a pedestrian stepping out
     assert r["objects"] and all(k.startswith("real ") for k in r["objects"])
 
