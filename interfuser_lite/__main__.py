@@ -11,7 +11,6 @@ _COMMAND_MODULES = (
     "interfuser_lite.data",         # generate, sample
     "interfuser_lite.train",        # train, validate
     "interfuser_lite.evaluate",     # drive, evaluate
-    "interfuser_lite.time_budget",  # time-budget
     "interfuser_lite.reproduce",    # reproduce (a package)
     "interfuser_lite.course.build", # course build
 )
@@ -33,9 +32,7 @@ commands, in the order of the data flow (COMMAND --help shows every option, its 
              python -m interfuser_lite drive --town town05 --route short-00 --agent interfuser --out runs/drive
   evaluate   drive a route set over seeds: the paper's table (DS, RC, IS, infractions per km)
              python -m interfuser_lite evaluate --agent oracle --routes short --seeds 0,1,2 --workers 2
-  time-budget  where a drive's time goes: red lights, misread lights, stop signs, real or phantom
-             objects in the path, driving (seconds per route, against the world's truth)
-             python -m interfuser_lite time-budget --routes short --seeds 0 --weather dusk --out runs/budget
+             (--time-budget: also where each route's time goes - lights, stop signs, real or phantom objects)
   reproduce  the paper's ablation tables and safety-factor sweep: train every variant, evaluate over
              seeds (Dask: local processes, or --scheduler for a cluster); resumable
              python -m interfuser_lite reproduce --plan

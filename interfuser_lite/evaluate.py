@@ -222,11 +222,13 @@ def drive(town: str, route: str, agent_name: str, seed: int = 0, out: str | Path
 def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds: list[int] | None = None,
              out: str | Path | None = None, weather: str = "clear_noon", events: bool = True,
              max_routes: int | None = None, agent_options: dict | None = None, progress: bool = True,
-             max_steps: int | None = None, workers: int = 1) -> dict:
+             max_steps: int | None = None, workers: int = 1, time_budget: bool = False) -> dict:
     """Every (route, seed): per-route metrics and the aggregate (see world/metrics.py).
 
     workers > 1 runs routes in that many processes (same results, in the same order: every
-    route is deterministic on its own).
+    route is deterministic on its own). time_budget: also measure where each route's time goes
+    (`time_budget.TimeMeter`, agents with the safety controller): each result gets a
+    "time_budget", and `out` also gets time_budget.json, .md and .png.
 
     Returns {"agent", "town", "routes", "seeds", "weather", "aggregate", "results"} and, with
     `out`, writes results.json and results.md there.
@@ -239,7 +241,7 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
     seeds = [0, 1, 2] if seeds is None else list(seeds)
     get_weather(weather)
     make_agent(agent_name, **(agent_options or {}))   # validate before the long loop
-    jobs = [(agent_name, agent_options, town, name, seed, weather, events, max_steps)
+    jobs = [(agent_name, agent_options, town, name, seed, weather, events, max_steps, time_budget)
             for seed in seeds for name in names]
     bar = dict(total=len(jobs), desc=f"evaluate {agent_name}", disable=not progress)
     if workers > 1 and len(jobs) > 1:
@@ -262,17 +264,39 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
         out.mkdir(parents=True, exist_ok=True)
         atomic.write_text(out / "results.json", json.dumps(report, indent=2))
         atomic.write_text(out / "results.md", results_table([report]))
+        if time_budget:
+            write_time_budget(report, out)
     return report
 
 
+def write_time_budget(report: dict, out: str | Path) -> dict:
+    """time_budget.json, time_budget.md and time_budget.png of an evaluation made with time_budget=True."""
+    from interfuser_lite import time_budget as tb
+    from interfuser_lite import viz
+
+    budget = tb.report(report["results"], report.get("label", report["agent"]), report["town"], report["weather"])
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(out / "time_budget.json", json.dumps(budget, indent=1))
+    atomic.write_text(out / "time_budget.md", tb.markdown(budget))
+    viz.plot_time_budget(budget, out / "time_budget.png")
+    return budget
+
+
 def run_one(agent_name: str, agent_options: dict | None, town: str, route: str, seed: int, weather: str,
-            events: bool = True, max_steps: int | None = None) -> dict:
-    """One (route, seed) with a fresh agent: the route's metrics (world/metrics.py). What `evaluate`
-    and `reproduce` run in each worker process."""
+            events: bool = True, max_steps: int | None = None, time_budget: bool = False) -> dict:
+    """One (route, seed) with a fresh agent: the route's metrics (world/metrics.py), with
+    time_budget also its "time_budget" (`time_budget.TimeMeter.summary`). What `evaluate` and
+    `reproduce` run in each worker process."""
     agent = make_agent(agent_name, **(agent_options or {}))
+    meter = None
+    if time_budget:
+        from interfuser_lite.time_budget import TimeMeter
+
+        meter = TimeMeter(agent)
     r = run_route(town, route, agent, seed, weather, sensor_rig=sensor_rig_for(agent), events=events,
-                  max_steps=max_steps)
-    return r.metrics
+                  max_steps=max_steps, on_step=None if meter is None else meter.on_step)
+    return r.metrics if meter is None else {**r.metrics, "time_budget": meter.summary()}
 
 
 def _run_job(job: tuple) -> dict:
@@ -339,8 +363,14 @@ def _cmd_drive(args: argparse.Namespace) -> int:
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     rep = evaluate(args.agent, args.town, args.routes, parse_seeds(args.seeds), args.out, args.weather,
                    not args.no_events, args.max_routes, agent_options=_agent_options(args),
-                   max_steps=args.max_steps, workers=args.workers)
+                   max_steps=args.max_steps, workers=args.workers, time_budget=args.time_budget)
     print(results_table([rep]))
+    if args.time_budget:
+        from interfuser_lite.time_budget import report
+
+        total = report(rep["results"], rep["agent"], rep["town"], rep["weather"])["total_s"]
+        whole = sum(total.values()) or 1.0
+        print("time budget:", json.dumps({k: round(v / whole, 3) for k, v in total.items()}))
     return 0
 
 
@@ -395,5 +425,9 @@ def add_commands(subparsers) -> None:
     q.add_argument("--max-steps", type=int, default=None, help="stop each route after this many steps (None: "
                                                                "the whole route)")
     q.add_argument("--workers", type=int, default=1, help="routes run in parallel processes")
+    q.add_argument("--time-budget", action="store_true",
+                   help="also measure where each route's time goes (red lights, misread lights, stop signs, real, "
+                        "misplaced or phantom objects, driving) against the world's truth: OUT/time_budget.json|md|png "
+                        "(interfuser and oracle agents; time_budget.py)")
     _add_agent_options(q)
     q.set_defaults(func=_cmd_evaluate)

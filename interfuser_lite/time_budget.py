@@ -30,28 +30,20 @@ bicycle, pedestrian). The seconds of every category sum to the drive's simulated
 Truth is read from `World.scene()` (every actor, the light and the stop sign of the ego's
 approach), never from what the agent saw. docs/DESIGN.md section 7 (closed-loop evaluation).
 
-`TimeMeter(agent).on_step` measures any drive (lesson 10 passes it to its own); `route_time_budget`
-drives one route with it, `time_budget` a route set over seeds.
+`TimeMeter(agent).on_step` measures any drive (lesson 10 passes it to its own);
+`evaluate.evaluate(..., time_budget=True)` carries one on every route, and `report` sums them.
 
-CLI: python -m interfuser_lite time-budget --checkpoint X --routes short --seeds 0 --weather dusk --out DIR
-    -> one JSON line; DIR/time_budget.json, DIR/time_budget.md, DIR/time_budget.png
+CLI: python -m interfuser_lite evaluate --agent interfuser --routes short --seeds 0 --weather dusk \
+        --time-budget --out DIR   -> also DIR/time_budget.json, DIR/time_budget.md, DIR/time_budget.png
 """
 from __future__ import annotations
 
-import argparse
-import json
-from pathlib import Path
-
 import numpy as np
-from tqdm.auto import tqdm
 
-from interfuser_lite import atomic
 from interfuser_lite.control import StepRecord
 from interfuser_lite.decode import KIND_NAMES
-from interfuser_lite.evaluate import make_agent, parse_seeds, resolve_routes, sensor_rig_for
 from interfuser_lite.safety import free_distances, sample_path
 from interfuser_lite.world.geometry import world_to_ego
-from interfuser_lite.world.runner import run_route
 from interfuser_lite.world.scene import RED, YELLOW, Scene
 from interfuser_lite.world.vehicle import DT_S, EGO_LENGTH_M, EGO_WIDTH_M
 
@@ -188,56 +180,24 @@ class TimeMeter:
                 "objects": {k: round(v, 2) for k, v in sorted(self.objects.items())}}
 
 
-def route_time_budget(agent_name: str = "interfuser", agent_options: dict | None = None, town: str = "town05",
-                      route: str = "short-00", seed: int = 0, weather: str = "dusk",
-                      max_steps: int | None = None) -> dict:
-    """Drive one route with a fresh agent; returns {"route", "seed", "metrics", "seconds": {category: s},
-    "objects": {"real vehicle": s, "phantom pedestrian": s, ...}} (`TimeMeter`)."""
-    agent = make_agent(agent_name, **{**(agent_options or {}), "keep_records": False})
-    meter = TimeMeter(agent)
-    result = run_route(town, route, agent, seed, weather, sensor_rig=sensor_rig_for(agent), on_step=meter.on_step,
-                       max_steps=max_steps)
-    return {"route": route, "seed": seed, "metrics": result.metrics, **meter.summary()}
-
-
-def _run_job(job: tuple) -> dict:
-    return route_time_budget(*job)
-
-
-def time_budget(agent_name: str = "interfuser", agent_options: dict | None = None, town: str = "town05",
-                routes: str = "short", seeds: list[int] | None = None, weather: str = "dusk",
-                workers: int = 1, max_routes: int | None = None, max_steps: int | None = None,
-                out: str | Path | None = None, progress: bool = True) -> dict:
-    """`route_time_budget` of every (route, seed) and the totals; with `out`, writes
-    time_budget.json, time_budget.md and time_budget.png (a bar per route) there."""
-    names = resolve_routes(town, routes)[:max_routes]
-    seeds = [0] if seeds is None else list(seeds)
-    jobs = [(agent_name, agent_options, town, name, seed, weather, max_steps) for seed in seeds for name in names]
-    bar = dict(total=len(jobs), desc=f"time budget {agent_name}", disable=not progress)
-    if workers > 1 and len(jobs) > 1:
-        import multiprocessing as mp
-
-        with mp.get_context("fork").Pool(min(workers, len(jobs))) as pool:
-            runs = list(tqdm(pool.imap(_run_job, jobs), **bar))
-    else:
-        runs = [_run_job(job) for job in tqdm(jobs, **bar)]
+def report(results: list[dict], agent: str, town: str, weather: str, agent_options: dict | None = None) -> dict:
+    """The time budget of an evaluation: `evaluate`'s per-route results, each with its "time_budget"
+    (`TimeMeter.summary`), as {"runs": [{"route", "seed", "seconds", "objects", "metrics"}], "total_s",
+    "objects_s", ...}: what `markdown` and `viz.plot_time_budget` read."""
+    missing = [f"{r.get('route')} seed {r.get('seed')}" for r in results if "time_budget" not in r]
+    if missing:
+        raise ValueError(f"no time budget in the results of {', '.join(missing)}: evaluate with time_budget=True "
+                         "(CLI: --time-budget)")
+    runs = [{"route": r["route"], "seed": r["seed"], **r["time_budget"],
+             "metrics": {k: v for k, v in r.items() if k != "time_budget"}} for r in results]
     total = {k: round(sum(r["seconds"][k] for r in runs), 2) for k in CATEGORIES}
     objects: dict[str, float] = {}
     for r in runs:
         for k, v in r["objects"].items():
             objects[k] = round(objects.get(k, 0.0) + v, 2)
-    report = {"agent": agent_name, "agent_options": {k: v for k, v in (agent_options or {}).items()},
-              "town": town, "weather": weather, "seeds": seeds, "routes": names, "runs": runs,
-              "total_s": total, "objects_s": dict(sorted(objects.items()))}
-    if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        atomic.write_text(out / "time_budget.json", json.dumps(report, indent=1))
-        atomic.write_text(out / "time_budget.md", markdown(report))
-        from interfuser_lite import viz
-
-        viz.plot_time_budget(report, out / "time_budget.png")
-    return report
+    return {"agent": agent, "agent_options": dict(agent_options or {}), "town": town, "weather": weather,
+            "seeds": sorted({r["seed"] for r in runs}), "routes": list(dict.fromkeys(r["route"] for r in runs)),
+            "runs": runs, "total_s": total, "objects_s": dict(sorted(objects.items()))}
 
 
 def markdown(report: dict) -> str:
@@ -257,38 +217,3 @@ def markdown(report: dict) -> str:
               f"Agent {report['agent']} {report['agent_options'] or ''}, {report['town']}, "
               f"weather {report['weather']}. Categories: interfuser_lite/time_budget.py."]
     return "\n".join(lines) + "\n"
-
-
-# ----------------------------------------------------------------------------- CLI
-def _cmd_time_budget(args: argparse.Namespace) -> int:
-    options = {"controller": args.controller}
-    if args.agent != "oracle":
-        options.update(checkpoint=args.checkpoint, threads=1)
-    report = time_budget(args.agent, options, args.town, args.routes, parse_seeds(args.seeds), args.weather,
-                         args.workers, args.max_routes, args.max_steps, args.out)
-    whole = sum(report["total_s"].values()) or 1.0
-    print(json.dumps({"agent": args.agent, "runs": len(report["runs"]),
-                      "share": {k: round(v / whole, 3) for k, v in report["total_s"].items()},
-                      "objects_s": report["objects_s"]}))
-    return 0
-
-
-def add_commands(subparsers) -> None:
-    p = subparsers.add_parser("time-budget", help="where a drive's time goes: lights, stop signs, real or "
-                                                  "phantom objects, driving",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--agent", default="interfuser",
-                   choices=("interfuser", "interfuser-waypoints", "interfuser-objects", "oracle"),
-                   help="an agent with the safety controller (default interfuser)")
-    p.add_argument("--checkpoint", default=None, help="checkpoint file (default: the committed pretrained one)")
-    p.add_argument("--controller", default="lp", choices=("lp", "reference"),
-                   help="speed rule (default lp; 'none' holds nothing back)")
-    p.add_argument("--town", default="town05", help="default town05 (held out)")
-    p.add_argument("--routes", default="short", help="short, long, all or a comma list (default short)")
-    p.add_argument("--seeds", default="0", help="comma list (default 0)")
-    p.add_argument("--weather", default="dusk", help="default dusk (held out)")
-    p.add_argument("--workers", type=int, default=1, help="route processes (default 1)")
-    p.add_argument("--max-routes", type=int, default=None, help="only the first N routes")
-    p.add_argument("--max-steps", type=int, default=None, help="stop each drive after N steps (smoke tests)")
-    p.add_argument("--out", default=None, help="folder for time_budget.json|md|png")
-    p.set_defaults(func=_cmd_time_budget)

@@ -12,7 +12,7 @@ from pathlib import Path
 PKG = Path(__file__).resolve().parents[1] / "interfuser_lite"
 # docs/ARCHITECTURE.md, left to right; a name is a top-level module or package of interfuser_lite.
 FLOW = ("world", "sensors", "bev", "preprocess", "labels", "data", "model", "losses", "decode", "val_metrics",
-        "train", "tracker", "safety", "safety_lp", "control", "agent", "evaluate", "time_budget",
+        "train", "tracker", "safety", "safety_lp", "control", "agent", "time_budget", "evaluate",
         "reproduce")
 PART_OF = {"train_state": "train", "train_sampling": "train", "distributed": "train"}   # the trainer's modules
 FREE = ("viz", "checks", "course", "__main__", "__init__", "atomic")   # outside the chain

@@ -10,6 +10,7 @@ import pytest
 from interfuser_lite import time_budget as TB
 from interfuser_lite.control import StepRecord
 from interfuser_lite.decode import KIND_PEDESTRIAN, KIND_VEHICLE, Detections
+from interfuser_lite.evaluate import run_one
 from interfuser_lite.tracker import HORIZONS_S, Forecast
 from interfuser_lite.world.scene import GREEN, PEDESTRIAN, RED, ActorState, EgoTraffic
 from interfuser_lite.world.vehicle import DT_S
@@ -84,31 +85,39 @@ def test_rules_are_checked_against_the_true_light_and_sign():
 
 def test_the_oracle_misreads_nothing_and_sees_no_phantom_and_the_seconds_add_up():
     steps = 400
-    r = TB.route_time_budget("oracle", {"controller": "lp"}, "town05", "short-00", 0, "dusk", max_steps=steps)
-    assert sum(r["seconds"].values()) == pytest.approx(steps * DT_S, abs=1e-6)
-    assert r["seconds"]["light: misread"] == r["seconds"]["stop sign: misread"] == 0.0
-    assert r["seconds"]["object: phantom"] == r["seconds"]["object: misplaced"] == 0.0
-    assert r["seconds"]["object: real"] > 0.0          # short-00 starts with a pedestrian stepping out
-    assert r["objects"] and all(k.startswith("real ") for k in r["objects"])
+    r = run_one("oracle", {"controller": "lp"}, "town05", "short-00", 0, "dusk", max_steps=steps, time_budget=True)
+    budget = r["time_budget"]
+    assert sum(budget["seconds"].values()) == pytest.approx(steps * DT_S, abs=1e-6)
+    assert budget["seconds"]["light: misread"] == budget["seconds"]["stop sign: misread"] == 0.0
+    assert budget["seconds"]["object: phantom"] == budget["seconds"]["object: misplaced"] == 0.0
+    assert budget["seconds"]["object: real"] > 0.0          # short-00 starts with a pedestrian stepping out
+    assert budget["objects"] and all(k.startswith("real ") for k in budget["objects"])
+    # Without the switch the metrics are the same, and carry no budget.
+    plain = run_one("oracle", {"controller": "lp"}, "town05", "short-00", 0, "dusk", max_steps=steps)
+    assert "time_budget" not in plain and plain == {k: v for k, v in r.items() if k != "time_budget"}
 
 
 def test_an_agent_without_the_safety_controller_is_refused():
     with pytest.raises(ValueError, match="ExpertAgent has no safety controller"):
-        TB.route_time_budget("expert", {}, "town05", "short-00", 0, "dusk", max_steps=2)
+        run_one("expert", {}, "town05", "short-00", 0, "dusk", max_steps=2, time_budget=True)
+    with pytest.raises(ValueError, match="time_budget=True"):
+        TB.report([{"route": "short-00", "seed": 0, "DS": 1.0}], "expert", "town05", "dusk")
 
 
-def test_cli_writes_the_table_the_json_and_the_figure(tmp_path, capsys):
+def test_evaluate_cli_writes_the_budget_table_json_and_figure(tmp_path, capsys):
     from interfuser_lite.__main__ import main
 
     out = tmp_path / "budget"
-    assert main(["time-budget", "--agent", "oracle", "--routes", "short-00", "--max-steps", "60",
-                 "--out", str(out)]) == 0
-    line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert sum(line["share"].values()) == pytest.approx(1.0, abs=1e-2)
+    assert main(["evaluate", "--agent", "oracle", "--routes", "short-00", "--seeds", "0", "--max-steps", "60",
+                 "--time-budget", "--out", str(out)]) == 0
+    line = [x for x in capsys.readouterr().out.splitlines() if x.startswith("time budget:")][0]
+    assert sum(json.loads(line.split(":", 1)[1]).values()) == pytest.approx(1.0, abs=1e-2)
     report = json.loads((out / "time_budget.json").read_text())
     assert report["runs"][0]["route"] == "short-00" and list(report["total_s"]) == list(TB.CATEGORIES)
+    assert sum(report["total_s"].values()) == pytest.approx(60 * DT_S, abs=1e-6)
     assert "| short-00 | 0 |" in (out / "time_budget.md").read_text()
     assert (out / "time_budget.png").read_bytes()[:4] == b"\x89PNG"
+    assert "time_budget" in json.loads((out / "results.json").read_text())["results"][0]
 
 
 def test_the_red_after_a_missed_green_is_the_misreads_fault():
