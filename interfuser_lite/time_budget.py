@@ -214,6 +214,7 @@ def markdown(report: dict) -> str:
     lines.append("| **all** | | " + " | ".join(shares) + " | | | |")
     lines += ["", "Seconds of simulated time held back by objects, by the kind the detector gave them: "
               + (", ".join(f"{k} {v:.0f} s" for k, v in report["objects_s"].items()) or "none") + ".", "",
-              f"Agent {report['agent']} {report['agent_options'] or ''}, {report['town']}, "
+              f"Agent {report['agent']}{' ' + str(report['agent_options']) if report['agent_options'] else ''}, "
+              f"{report['town']}, "
               f"weather {report['weather']}. Categories: interfuser_lite/time_budget.py."]
     return "\n".join(lines) + "\n"
