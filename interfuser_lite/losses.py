@@ -24,6 +24,15 @@ Batch conventions (the appendix writes every term for one sample):
   With the switch each positive cell weighs 1 / (the cells its object covers, from the
   target's extents) ** object_power: 1 makes every object count the same (object-balanced),
   0.5 lies between that and the paper's pooled mean.
+- Negative weight of L_prob (`negative_weight`; not in the paper, 1 by default). An L1 loss
+  is minimised by a (weighted) median, not a mean: where a context holds an object with
+  chance q, the best output is the positive label when q x (weight of a positive cell) >
+  (1 - q) x (weight of a negative cell), and 0 otherwise - a decision, not a probability.
+  The balanced means weigh a positive cell about N_neg / N_pos times a negative one (about
+  40 on minitown's maps, several hundred for a pedestrian with object_power 1), so the model
+  marks an object wherever its chance exceeds a few percent: confident phantoms, which no
+  decoding threshold removes. negative_weight k multiplies the negative mean, which moves
+  that point to about k times as high a chance.
 - Positive cells: the paper's indicator [M^_ij0 = 1] assumes 0/1 labels; our labels are
   soft (docs/DESIGN.md section 3: sqrt(0.5 / max(0.5, d)) on every covered cell, 0 elsewhere), so
   a cell is positive when its target probability is > POSITIVE_THRESHOLD = 0, i.e. when
@@ -88,18 +97,21 @@ def positive_weights(target_density: torch.Tensor, object_power: float = 0.0) ->
 
 
 def probability_loss(pred_density: torch.Tensor, target_density: torch.Tensor,
-                     object_power: float = 0.0) -> torch.Tensor:
+                     object_power: float = 0.0, negative_weight: float = 1.0) -> torch.Tensor:
     """L_prob: balanced L1 of channel 0 = (mean over negative cells + mean over positive cells) / 2.
 
     A mean over an empty set contributes 0 (a batch without objects has no positive term).
-    object_power: the positive mean weighted per object (module docstring; not the paper's).
+    object_power: the positive mean weighted per object; negative_weight: the negative mean
+    multiplied by it (module docstring; neither is the paper's).
     """
+    if not negative_weight > 0:
+        raise ValueError(f"negative_weight is {negative_weight}; it must be > 0 (1: the paper's loss)")
     err = (pred_density[..., 0] - target_density[..., 0]).abs()  # (B, R, R)
     neg = ~positive_cells(target_density)
     w = positive_weights(target_density, object_power)
     loss_neg = err[neg].sum() / neg.sum().clamp(min=1)
     loss_pos = (w * err).sum() / w.sum().clamp(min=1e-6)
-    return 0.5 * (loss_neg + loss_pos)
+    return 0.5 * (negative_weight * loss_neg + loss_pos)
 
 
 def meta_loss(pred_density: torch.Tensor, target_density: torch.Tensor, object_power: float = 0.0) -> torch.Tensor:
@@ -111,9 +123,9 @@ def meta_loss(pred_density: torch.Tensor, target_density: torch.Tensor, object_p
 
 
 def density_loss(pred_density: torch.Tensor, target_density: torch.Tensor,
-                 object_power: float = 0.0) -> torch.Tensor:
+                 object_power: float = 0.0, negative_weight: float = 1.0) -> torch.Tensor:
     """L_map = L_prob + L_meta."""
-    return (probability_loss(pred_density, target_density, object_power)
+    return (probability_loss(pred_density, target_density, object_power, negative_weight)
             + meta_loss(pred_density, target_density, object_power))
 
 
@@ -138,12 +150,13 @@ def traffic_loss(pred_logits: torch.Tensor, target: torch.Tensor) -> torch.Tenso
 
 def total_loss(pred: dict, target: dict,
                traffic_pos_weight: torch.Tensor | None = None,
-               object_power: float = 0.0) -> tuple[torch.Tensor, dict[str, float]]:
+               object_power: float = 0.0, negative_weight: float = 1.0) -> tuple[torch.Tensor, dict[str, float]]:
     """L = 0.4 L_pt + 0.4 L_map + 1.0 L_tf. Returns (loss, parts) with parts as floats for logging.
 
     parts: total, pt, map, prob, meta, tf, light, stop, junction (unweighted terms).
     traffic_pos_weight: see traffic_losses (None: the paper's plain BCE).
-    object_power: see positive_weights (0: the paper's pooled positive means).
+    object_power: see positive_weights (0: the paper's pooled positive means); negative_weight: see
+    probability_loss (1: the paper's).
     """
     for key in ("waypoints", "density", "traffic"):
         if key not in pred or key not in target:
@@ -153,7 +166,7 @@ def total_loss(pred: dict, target: dict,
             raise ValueError(f"'{key}': prediction shape {tuple(pred[key].shape)} "
                              f"!= target shape {tuple(target[key].shape)}")
     l_pt = waypoint_loss(pred["waypoints"], target["waypoints"])
-    l_prob = probability_loss(pred["density"], target["density"], object_power)
+    l_prob = probability_loss(pred["density"], target["density"], object_power, negative_weight)
     l_meta = meta_loss(pred["density"], target["density"], object_power)
     l_map = l_prob + l_meta
     t = traffic_losses(pred["traffic"], target["traffic"], traffic_pos_weight)

@@ -121,6 +121,10 @@ class TrainConfig:
     map_object_power: float = opt(0.0, "weight each of the density map's positive cells by one over its object's "
                                         "cells to this power: 1 counts a pedestrian (one or two cells) as much as a "
                                         "car (about ten), 0 is the paper's loss", group=RECIPE)
+    map_negative_weight: float = opt(1.0, "multiply the density map probability loss's mean over empty cells by "
+                                           "this: an L1 loss marks an object wherever its chance beats the ratio of "
+                                           "the cell weights, a few percent in the paper's balanced means (losses.py); "
+                                           "1 is the paper's", group=RECIPE)
     init_from: str | None = opt(None, "start from this checkpoint's weights (a fresh optimizer and schedule; not "
                                       "with --resume); default: random init", group=RECIPE)
 
@@ -190,10 +194,12 @@ def schedule_progress(step: int, total_steps: int, elapsed_s: float, budget_s: f
 
 
 def train_step(model: nn.Module, batch: dict, optimizer: torch.optim.Optimizer, grad_clip: float,
-               traffic_pos_weight: torch.Tensor | None = None, object_power: float = 0.0) -> dict[str, float]:
+               traffic_pos_weight: torch.Tensor | None = None, object_power: float = 0.0,
+               negative_weight: float = 1.0) -> dict[str, float]:
     """One optimizer step on one batch (already on the device). Returns the loss parts and grad norm."""
     pred = model({k: batch[k] for k in INPUT_KEYS if k in batch})
-    loss, parts = total_loss(pred, {k: batch[k] for k in TARGET_KEYS}, traffic_pos_weight, object_power)
+    loss, parts = total_loss(pred, {k: batch[k] for k in TARGET_KEYS}, traffic_pos_weight, object_power,
+                              negative_weight)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     parts["grad_norm"] = float(torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip))
@@ -367,6 +373,8 @@ def recipe_weights(cfg: TrainConfig, train_set, device: torch.device, log_to: Pa
         said.append(f"turning/junction frames x{cfg.turn_weight:g} ({(weights > 1).mean():.1%} of the frames)")
     if cfg.map_object_power:
         said.append(f"density map positives weighted by (object cells)^-{cfg.map_object_power:g}")
+    if cfg.map_negative_weight != 1.0:
+        said.append(f"density map probability loss over empty cells x{cfg.map_negative_weight:g}")
     if log_to is not None and said:
         log(log_to, "not in the paper: " + "; ".join(said))
     return pos_weight, weights
@@ -394,7 +402,7 @@ def run_epoch(state: TrainState, run: Run) -> None:
         for g in state.optimizer.param_groups:
             g["lr"] = g["base_lr"] * factor
         parts = train_step(run.model, to_device(batch, run.device), state.optimizer, cfg.grad_clip, run.pos_weight,
-                           cfg.map_object_power)
+                           cfg.map_object_power, cfg.map_negative_weight)
         state.step += 1
         state.batches_done += 1
         for k, v in parts.items():

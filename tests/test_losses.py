@@ -156,3 +156,19 @@ def test_object_balanced_map_loss_weighs_a_pedestrian_as_much_as_a_car():
     assert losses.probability_loss(pred, target, object_power=0.5).item() == pytest.approx(0.5 / (1 + 8 ** 0.5))
     with pytest.raises(ValueError, match="object_power"):
         losses.positive_weights(target, object_power=-1.0)
+
+
+def test_negative_weight_scales_the_empty_cells_mean_only():
+    """One phantom (0.8 on an empty cell) and one object found exactly: only the negative mean is
+    non-zero, so the loss grows with the weight; the positive mean is left alone."""
+    target, pred = density(R=4), density(R=4)
+    target[0, 1, 1, 0] = 1.0
+    pred[0, 1, 1, 0] = 1.0
+    pred[0, 3, 3, 0] = 0.8
+    neg_mean = 0.8 / 15
+    assert losses.probability_loss(pred, target).item() == pytest.approx(0.5 * neg_mean)
+    assert losses.probability_loss(pred, target, negative_weight=10.0).item() == pytest.approx(5 * neg_mean)
+    pred[0, 3, 3, 0], pred[0, 1, 1, 0] = 0.0, 0.4         # the object under-predicted: the weight changes nothing
+    assert losses.probability_loss(pred, target, negative_weight=10.0).item() == pytest.approx(0.5 * 0.6)
+    with pytest.raises(ValueError, match="negative_weight"):
+        losses.probability_loss(pred, target, negative_weight=0.0)

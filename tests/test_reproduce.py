@@ -41,6 +41,9 @@ def test_fast_plan_fills_every_row_and_the_sweep(fast_run):
     assert set(doc["trained"]) == set(R.VARIANTS) and all(t["steps"] == 2 for t in doc["trained"].values())
     md = (root / "results" / "ablations.md").read_text()
     assert "| F+Li |" in md and "(47.2)" in md and "Concatenated input" in md and "claims" in md
+    # every drive carries where its time went, and the tables say it per row
+    assert all("time_budget" in r for report in doc["rows"].values() for r in report["results"])
+    assert "Where the time goes" in md and md.count("| No safety contrl |") == 2
     sweep = json.loads((root / "results" / "safety_factor.json").read_text())["sweeps"]
     assert set(sweep) == set(R.SWEEP_PERCEPTIONS)
     assert all(sorted(map(float, s)) == sorted(R.FAST.factors) for s in sweep.values())

@@ -329,13 +329,14 @@ def test_recipe_switches_train_and_are_logged(tmp_path):
     assert saved["balance_traffic"] is True and saved["turn_weight"] == 3.0
 
 
-def test_map_object_power_reaches_the_loss_of_every_step(tmp_path, monkeypatch):
+def test_map_loss_switches_reach_the_loss_of_every_step(tmp_path, monkeypatch):
     seen = []
     real = T.total_loss
-    monkeypatch.setattr(T, "total_loss", lambda *a: seen.append(a[3]) or real(*a))
-    T.train(tiny_config(tmp_path, max_steps=2, map_object_power=0.5), SyntheticDataset(8))
-    assert seen == [0.5, 0.5]
-    assert "(object cells)^-0.5" in (tmp_path / "run" / "log.txt").read_text()
+    monkeypatch.setattr(T, "total_loss", lambda *a: seen.append(a[3:5]) or real(*a))
+    T.train(tiny_config(tmp_path, max_steps=2, map_object_power=0.5, map_negative_weight=10.0), SyntheticDataset(8))
+    assert seen == [(0.5, 10.0), (0.5, 10.0)]
+    log = (tmp_path / "run" / "log.txt").read_text()
+    assert "(object cells)^-0.5" in log and "empty cells x10" in log
 
 
 def test_init_from_starts_from_a_checkpoints_weights(tmp_path):

@@ -69,6 +69,9 @@ def ablations_md(doc: dict) -> str:
             cells = [_cell(k, (agg["mean"][k], agg["std"][k]), PAPER[row.name].get(k)) for k, _t in TABLE_COLUMNS]
             lines.append(f"| {row.name} | " + " | ".join(cells) + " |")
         parts.append("\n".join(lines) + "\n")
+    budgets = time_budget_table(rows)
+    if budgets:
+        parts.append(budgets)
     claims = claims_table(rows)
     if claims:
         parts.append("## The paper's claims here\n\n| claim | here | figures |\n| --- | --- | --- |\n"
@@ -82,6 +85,25 @@ def ablations_md(doc: dict) -> str:
                                  f"{(t['best'] or {}).get('detection_f1', float('nan')):.3f} |"
                                  for v, t in trained.items()) + "\n")
     return "\n".join(parts)
+
+
+def time_budget_table(rows: dict[str, dict]) -> str:
+    """Markdown: each row's share of simulated time per `time_budget` category, over all its drives
+    ("" when the drives carry no time budget, as in results made before it existed)."""
+    from interfuser_lite.time_budget import CATEGORIES, report
+
+    lines = []
+    for row in ROWS:
+        if row.name not in rows or not all("time_budget" in r for r in rows[row.name]["results"]):
+            continue
+        total = report(rows[row.name]["results"], row.name, "", "")["total_s"]
+        whole = sum(total.values()) or 1.0
+        lines.append(f"| {row.name} | " + " | ".join(f"{100 * total[k] / whole:.0f}" for k in CATEGORIES) + " |")
+    if not lines:
+        return ""
+    head = ("## Where the time goes (% of simulated time; `interfuser_lite/time_budget.py`)\n\n| | "
+            + " | ".join(CATEGORIES) + " |\n| --- |" + " ---: |" * len(CATEGORIES))
+    return "\n".join([head, *lines]) + "\n"
 
 
 def plot_sweep(doc: dict, path: Path) -> None:
