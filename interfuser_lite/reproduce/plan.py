@@ -46,7 +46,7 @@ FULL = Recipe(
     train_root="datasets/minitown", val_root="datasets/minitown-val",
     # From scratch, a fixed step count (not a time budget: steps make the rows reproducible).
     train=dict(preset="lite", epochs=10, batch_size=32, lr=1e-3, max_steps=3000, workers=0, threads=1, device="cpu",
-               val_every=1000, seed=0, balance_traffic=True, turn_weight=2.0, map_object_power=1.0, log_every=50),
+               val_every=1000, seed=0, balance_traffic=True, turn_weight=2.0, map_object_power=0.5, log_every=50),
 )
 FAST = Recipe(
     train_data={}, val_data={}, train_root="datasets/sample", val_root="datasets/sample", generate=False,
