@@ -228,7 +228,8 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
     workers > 1 runs routes in that many processes (same results, in the same order: every
     route is deterministic on its own). time_budget: also measure where each route's time goes
     (`time_budget.TimeMeter`, agents with the safety controller): each result gets a
-    "time_budget", and `out` also gets time_budget.json, .md and .png.
+    "time_budget", the report its totals "time_budget_s", and `out` also gets time_budget.json,
+    .md and .png.
 
     Returns {"agent", "town", "routes", "seeds", "weather", "aggregate", "results"} and, with
     `out`, writes results.json and results.md there.
@@ -259,6 +260,10 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
             label = f"{agent_name} ({agent_options['controller']}, no deadlock timeouts)"
     report = {"agent": agent_name, "label": label, "town": town, "routes": names, "seeds": seeds, "weather": weather,
               "events": events, "aggregate": aggregate(results), "results": results}
+    if time_budget:
+        from interfuser_lite.time_budget import report as budget_report
+
+        report["time_budget_s"] = budget_report(results, label, town, weather)["total_s"]   # seconds per category
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
@@ -366,11 +371,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                    max_steps=args.max_steps, workers=args.workers, time_budget=args.time_budget)
     print(results_table([rep]))
     if args.time_budget:
-        from interfuser_lite.time_budget import report
-
-        total = report(rep["results"], rep["agent"], rep["town"], rep["weather"])["total_s"]
-        whole = sum(total.values()) or 1.0
-        print("time budget:", json.dumps({k: round(v / whole, 3) for k, v in total.items()}))
+        whole = sum(rep["time_budget_s"].values()) or 1.0
+        print("time budget:", json.dumps({k: round(v / whole, 3) for k, v in rep["time_budget_s"].items()}))
     return 0
 
 

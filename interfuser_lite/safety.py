@@ -22,6 +22,7 @@ from interfuser_lite.world.vehicle import EGO_LENGTH_M, EGO_WIDTH_M  # noqa: F40
 
 STEP_M = 0.25          # [m] arc-length spacing of the sweep
 S_BAR_M = 2.0          # [m] paper appendix: augmented distance for extra safety (safety_lp reads it)
+SAFE_HORIZONS_S = (0.5, 1.0)   # [s] the forecasts s1' and s2' are swept against
 
 
 def box_corners_batch(boxes: np.ndarray) -> np.ndarray:
@@ -148,7 +149,7 @@ def safe_distances(
     pair (boxes_t1, boxes_t2) of (N, 5) arrays in the ego frame.
     """
     if hasattr(forecasts, "at"):
-        b1, b2 = forecasts.at(0.5), forecasts.at(1.0)
+        b1, b2 = (forecasts.at(h) for h in SAFE_HORIZONS_S)
     else:
         b1, b2 = forecasts
     s1, s2 = free_distances(waypoints_ego, [b1, b2], ego_length, ego_width, step_m)

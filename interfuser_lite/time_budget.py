@@ -42,7 +42,7 @@ import numpy as np
 
 from interfuser_lite.control import StepRecord
 from interfuser_lite.decode import KIND_NAMES
-from interfuser_lite.safety import free_distances, sample_path
+from interfuser_lite.safety import SAFE_HORIZONS_S, free_distances
 from interfuser_lite.world.geometry import world_to_ego
 from interfuser_lite.world.scene import RED, YELLOW, Scene
 from interfuser_lite.world.vehicle import DT_S, EGO_LENGTH_M, EGO_WIDTH_M
@@ -51,8 +51,8 @@ CATEGORIES = ("driving", "light: red", "light: misread", "stop sign", "stop sign
               "object: real", "object: misplaced", "object: phantom", "held: no object", "pushed")
 HELD_FRACTION = 0.5      # the speed rule "holds" the car when v_plan < this x v_route
 REAL_WITHIN_M = 1.5      # [m] a blocking detection this near a true actor's box is that actor
+RUN_SCORES = ("DS", "RC", "IS", "end_reason", "duration_s")   # a run's metrics the budget report keeps
 SIGN_MEMORY_S = 3.0      # [s] a stop sign served this recently still explains the stop-sign rule
-FORECAST_HORIZONS_S = (0.5, 1.0)   # the boxes s1', s2' are swept against (safety.safe_distances)
 
 
 def blocking_object(record: StepRecord, ego_length: float = EGO_LENGTH_M, ego_width: float = EGO_WIDTH_M) -> int | None:
@@ -62,13 +62,19 @@ def blocking_object(record: StepRecord, ego_length: float = EGO_LENGTH_M, ego_wi
     if fc is None or len(fc.track_ids) == 0:
         return None
     n = len(fc.track_ids)
-    sets = [fc.at(h)[k:k + 1] for h in FORECAST_HORIZONS_S for k in range(n)]
-    free = np.asarray(free_distances(record.waypoints, sets, ego_length, ego_width))
-    free = free.reshape(len(FORECAST_HORIZONS_S), n)
-    path_end = float(sample_path(record.waypoints)[0][-1])
-    per_object = free.min(axis=0)
+    free, path_end = _sweep(record, [fc.at(h)[k:k + 1] for h in SAFE_HORIZONS_S for k in range(n)],
+                            ego_length, ego_width)
+    per_object = np.asarray(free).reshape(len(SAFE_HORIZONS_S), n).min(axis=0)
     k = int(np.argmin(per_object))
     return k if per_object[k] < path_end else None
+
+
+def _sweep(record: StepRecord, box_sets: list[np.ndarray], ego_length: float,
+           ego_width: float) -> tuple[list[float], float]:
+    """(free distance [m] of each box set, the path's whole length [m]) in one sweep along the
+    record's waypoints: an empty set leaves the whole path free."""
+    free = free_distances(record.waypoints, [*box_sets, np.zeros((0, 5))], ego_length, ego_width)
+    return free[:-1], free[-1]
 
 
 def true_boxes(scene: Scene, horizon_s: float = 0.0) -> np.ndarray:
@@ -99,8 +105,8 @@ def nearest_actor(point_ego: np.ndarray, boxes: np.ndarray) -> tuple[int | None,
 def blocks_path(record: StepRecord, boxes: list[np.ndarray], ego_length: float = EGO_LENGTH_M,
                 ego_width: float = EGO_WIDTH_M) -> bool:
     """Whether any of the boxes (each (1, 5), ego frame) stops the ego's sweep along the record's waypoints."""
-    path_end = float(sample_path(record.waypoints)[0][-1])
-    return min(free_distances(record.waypoints, boxes, ego_length, ego_width)) < path_end
+    free, path_end = _sweep(record, boxes, ego_length, ego_width)
+    return min(free) < path_end
 
 
 def classify_step(record: StepRecord, scene: Scene, blocker: int | None,
@@ -124,10 +130,11 @@ def classify_step(record: StepRecord, scene: Scene, blocker: int | None,
         return "driving", None
     fc = record.forecast
     kind = KIND_NAMES[int(fc.kinds[blocker])] if len(fc.kinds) > blocker else None
-    k, dist = nearest_actor(fc.now[blocker, :2], true_boxes(scene))
+    now = true_boxes(scene)
+    k, dist = nearest_actor(fc.now[blocker, :2], now)
     if dist > REAL_WITHIN_M:
         return "object: phantom", kind
-    truth = [true_boxes(scene, h)[k:k + 1] for h in (0.0, *FORECAST_HORIZONS_S)]
+    truth = [now[k:k + 1]] + [true_boxes(scene, h)[k:k + 1] for h in SAFE_HORIZONS_S]
     return ("object: real" if blocks_path(record, truth) else "object: misplaced"), kind
 
 
@@ -183,13 +190,14 @@ class TimeMeter:
 def report(results: list[dict], agent: str, town: str, weather: str, agent_options: dict | None = None) -> dict:
     """The time budget of an evaluation: `evaluate`'s per-route results, each with its "time_budget"
     (`TimeMeter.summary`), as {"runs": [{"route", "seed", "seconds", "objects", "metrics"}], "total_s",
-    "objects_s", ...}: what `markdown` and `viz.plot_time_budget` read."""
+    "objects_s", ...}: what `markdown` and `viz.plot_time_budget` read. A run's "metrics" keeps
+    only its scores (the events stay in the evaluation's results.json)."""
     missing = [f"{r.get('route')} seed {r.get('seed')}" for r in results if "time_budget" not in r]
     if missing:
         raise ValueError(f"no time budget in the results of {', '.join(missing)}: evaluate with time_budget=True "
                          "(CLI: --time-budget)")
     runs = [{"route": r["route"], "seed": r["seed"], **r["time_budget"],
-             "metrics": {k: v for k, v in r.items() if k != "time_budget"}} for r in results]
+             "metrics": {k: r[k] for k in RUN_SCORES if k in r}} for r in results]
     total = {k: round(sum(r["seconds"][k] for r in runs), 2) for k in CATEGORIES}
     objects: dict[str, float] = {}
     for r in runs:
