@@ -30,6 +30,20 @@ bicycle, pedestrian). The seconds of every category sum to the drive's simulated
 Truth is read from `World.scene()` (every actor, the light and the stop sign of the ego's
 approach), never from what the agent saw. docs/DESIGN.md section 7 (closed-loop evaluation).
 
+Each collision is also given a cause, from what the car could see in the seconds before it:
+
+    building           the ego hit a building: it left the road (the waypoints or the steering)
+    ego standing       the ego stood (below STANDING_MPS): the other party drove into it
+    outside the map    the actor came into the density map's area (20 m x 20 m, labels.py) less than
+                       REACT_S before the collision: no perception of this map could warn earlier
+    missed             it was in the map's area REACT_S before, but not yet in the controller's
+                       tracks: the detector (or the tracker's confirmation) found it too late
+    seen               it was in the tracks REACT_S before: the forecast, the speed rule or the
+                       waypoints did not keep clear of an object the controller knew of
+
+REACT_S is the safety controller's longest horizon (1 s, safety.SAFE_HORIZONS_S): an object
+first known later than that falls inside its own horizon.
+
 `TimeMeter(agent).on_step` measures any drive (lesson 10 passes it to its own);
 `evaluate.evaluate(..., time_budget=True)` carries one on every route, and `report` sums them.
 
@@ -42,6 +56,7 @@ import numpy as np
 
 from interfuser_lite.control import StepRecord
 from interfuser_lite.decode import KIND_NAMES
+from interfuser_lite.labels import CELL_M, GRID_AHEAD_M, GRID_HALF_WIDTH_M, GRID_SIZE
 from interfuser_lite.safety import SAFE_HORIZONS_S, free_distances
 from interfuser_lite.world.geometry import world_to_ego
 from interfuser_lite.world.scene import RED, YELLOW, Scene
@@ -53,6 +68,11 @@ HELD_FRACTION = 0.5      # the speed rule "holds" the car when v_plan < this x v
 REAL_WITHIN_M = 1.5      # [m] a blocking detection this near a true actor's box is that actor
 RUN_SCORES = ("DS", "RC", "IS", "end_reason", "duration_s")   # a run's metrics the budget report keeps
 SIGN_MEMORY_S = 3.0      # [s] a stop sign served this recently still explains the stop-sign rule
+COLLISION_CAUSES = ("building", "ego standing", "outside the map", "missed", "seen")
+REACT_S = SAFE_HORIZONS_S[-1]   # [s] known this long before a collision, an actor could be avoided
+STANDING_MPS = 0.5       # [m/s] the ego slower than this at a collision stood
+LOOKBACK_S = 5.0         # [s] how far back each actor's history is kept
+WATCH_RADIUS_M = 30.0    # [m] actors this near the ego (either axis) have a history
 
 
 def blocking_object(record: StepRecord, ego_length: float = EGO_LENGTH_M, ego_width: float = EGO_WIDTH_M) -> int | None:
@@ -88,18 +108,49 @@ def true_boxes(scene: Scene, horizon_s: float = 0.0) -> np.ndarray:
     return np.column_stack([world_to_ego(xy, ego.xy, ego.yaw_rad), a[:, 2] - ego.yaw_rad, a[:, 4], a[:, 5]])
 
 
+def box_distances(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """(M, N) distance [m] from each of the points (M, 2) to each box (N, 5) [x, y, yaw, length,
+    width], all in one frame; 0 inside a box."""
+    d = np.asarray(points, dtype=np.float64).reshape(-1, 1, 2) - boxes[None, :, :2]
+    c, s = np.cos(boxes[:, 2]), np.sin(boxes[:, 2])
+    along, across = c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]   # in each box's frame
+    return np.hypot(np.maximum(np.abs(along) - 0.5 * boxes[:, 3], 0.0),
+                    np.maximum(np.abs(across) - 0.5 * boxes[:, 4], 0.0))
+
+
 def nearest_actor(point_ego: np.ndarray, boxes: np.ndarray) -> tuple[int | None, float]:
     """(index, distance [m]) of the box (N, 5), ego frame, nearest to an ego-frame point (0 inside
     it); (None, inf) with no box."""
     if len(boxes) == 0:
         return None, float("inf")
-    d = np.asarray(point_ego, dtype=np.float64)[None, :] - boxes[:, :2]
-    c, s = np.cos(boxes[:, 2]), np.sin(boxes[:, 2])
-    along, across = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]   # in each box's frame
-    dist = np.hypot(np.maximum(np.abs(along) - 0.5 * boxes[:, 3], 0.0),
-                    np.maximum(np.abs(across) - 0.5 * boxes[:, 4], 0.0))
+    dist = box_distances(point_ego, boxes)[0]
     k = int(np.argmin(dist))
     return k, float(dist[k])
+
+
+def in_map(boxes: np.ndarray) -> np.ndarray:
+    """(N,) bool: the ego-frame boxes (N, 5) that touch the density map's area (GRID_AHEAD_M -
+    GRID_SIZE x CELL_M to GRID_AHEAD_M ahead, GRID_HALF_WIDTH_M each side): what the model can see."""
+    r = 0.5 * np.hypot(boxes[:, 3], boxes[:, 4])
+    x, y = boxes[:, 0], boxes[:, 1]
+    return ((x + r > GRID_AHEAD_M - GRID_SIZE * CELL_M) & (x - r < GRID_AHEAD_M)
+            & (np.abs(y) - r < GRID_HALF_WIDTH_M))
+
+
+def collision_cause(detail: str, ego_speed_mps: float, in_map_s: float | None, seen_s: float | None) -> str:
+    """The cause (one of COLLISION_CAUSES, module docstring) of a collision with the actor or
+    building named by `detail` (world/infractions.py), from the ego's speed at the collision and
+    how long [s] before it the actor had been in the density map's area and in the controller's
+    tracks (None: not in the last LOOKBACK_S)."""
+    if detail.startswith("building"):
+        return "building"
+    if ego_speed_mps < STANDING_MPS:
+        return "ego standing"
+    if seen_s is not None and seen_s >= REACT_S:
+        return "seen"
+    if in_map_s is not None and in_map_s >= REACT_S:
+        return "missed"
+    return "outside the map"
 
 
 def blocks_path(record: StepRecord, boxes: list[np.ndarray], ego_length: float = EGO_LENGTH_M,
@@ -144,7 +195,8 @@ class TimeMeter:
 
     agent: an agent with the safety controller (agents "interfuser", "interfuser-waypoints",
     "interfuser-objects", "oracle"); its controller's last record is read at every step.
-    seconds: {category: s} in CATEGORIES' order; objects: {"real vehicle": s, ...}.
+    seconds: {category: s} in CATEGORIES' order; objects: {"real vehicle": s, ...};
+    collisions: one dict per collision (t_s, kind, detail, cause, ego speed, in_map_s, seen_s).
     """
 
     def __init__(self, agent) -> None:
@@ -158,6 +210,9 @@ class TimeMeter:
         self._blocker: int | None = None
         self._sign_t = -np.inf
         self._missed_green = False   # the light rule held the car through a green since it last drove
+        self.collisions: list[dict] = []
+        self._history: dict[int, list[tuple[float, bool, bool]]] = {}   # actor id -> [(t, in map, tracked)]
+        self._events_seen = 0
 
     def on_step(self, world, obs, control) -> None:
         rec = self.controller.last_record
@@ -166,7 +221,13 @@ class TimeMeter:
         if self._perception_t != rec.t_s:   # a new perception step: a new forecast to sweep
             self._perception_t = rec.t_s
             self._blocker = blocking_object(rec, self.controller.ego_length, self.controller.ego_width)
+            new_perception = True
+        else:
+            new_perception = False
         scene = world.scene()
+        if new_perception:
+            self._watch(rec, scene)
+        self._attribute_collisions(world, scene)
         if scene.ego_traffic.stop_sign_ahead:
             self._sign_t = scene.t_s
         category, kind = classify_step(rec, scene, self._blocker, scene.t_s - self._sign_t <= SIGN_MEMORY_S)
@@ -181,10 +242,51 @@ class TimeMeter:
             key = f"{category.split(': ')[1]} {kind}"
             self.objects[key] = self.objects.get(key, 0.0) + DT_S
 
+    def _watch(self, record: StepRecord, scene: Scene) -> None:
+        """At a perception step: for each true actor near the ego, whether it is in the map's area
+        and in the controller's tracks (a track centre within REAL_WITHIN_M of its true box)."""
+        boxes = true_boxes(scene)
+        near = np.flatnonzero(np.abs(boxes[:, :2]).max(axis=1) < WATCH_RADIUS_M) if len(boxes) else []
+        if len(near) == 0:
+            return
+        boxes = boxes[near]
+        tracks = record.forecast.now[:, :2] if record.forecast is not None else np.zeros((0, 2))
+        tracked = ((box_distances(tracks, boxes) <= REAL_WITHIN_M).any(axis=0) if len(tracks)
+                   else np.zeros(len(boxes), dtype=bool))
+        inside = in_map(boxes)
+        for i, k in enumerate(near):
+            h = self._history.setdefault(scene.actors[k].actor_id, [])
+            h.append((scene.t_s, bool(inside[i]), bool(tracked[i])))
+            while h[0][0] < scene.t_s - LOOKBACK_S:
+                h.pop(0)
+        for aid in [a for a, h in self._history.items() if h[-1][0] < scene.t_s - LOOKBACK_S]:
+            del self._history[aid]
+
+    def _attribute_collisions(self, world, scene: Scene) -> None:
+        """Give each collision the world has counted since the last step its cause (module docstring;
+        the world counts it in its step after this call, so a collision in a drive's very last step
+        goes unattributed)."""
+        events = world.tracker.events
+        for ev in events[self._events_seen:]:
+            if not ev.kind.startswith("collision"):
+                continue
+            aid = int(ev.detail.split()[-1]) if ev.detail.split()[-1:] and ev.detail.split()[-1].isdigit() else None
+            h = [] if ev.detail.startswith("building") or aid is None else self._history.get(aid, [])
+            first_in = next((t for t, inside, _ in h if inside), None)
+            first_seen = next((t for t, _, seen in h if seen), None)
+            in_map_s = None if first_in is None else round(ev.t_s - first_in, 2)
+            seen_s = None if first_seen is None else round(ev.t_s - first_seen, 2)
+            speed = float(scene.ego.speed_mps)
+            self.collisions.append({"t_s": ev.t_s, "kind": ev.kind, "detail": ev.detail,
+                                    "cause": collision_cause(ev.detail, speed, in_map_s, seen_s),
+                                    "ego_speed_mps": round(speed, 2), "in_map_s": in_map_s, "seen_s": seen_s})
+        self._events_seen = len(events)
+
     def summary(self) -> dict:
-        """{"seconds": {category: s}, "objects": {...}}, rounded to 0.01 s."""
+        """{"seconds": {category: s}, "objects": {...}, "collisions": [...]}, rounded to 0.01 s."""
         return {"seconds": {k: round(v, 2) for k, v in self.seconds.items()},
-                "objects": {k: round(v, 2) for k, v in sorted(self.objects.items())}}
+                "objects": {k: round(v, 2) for k, v in sorted(self.objects.items())},
+                "collisions": list(self.collisions)}
 
 
 def report(results: list[dict], agent: str, town: str, weather: str, agent_options: dict | None = None) -> dict:
@@ -203,9 +305,13 @@ def report(results: list[dict], agent: str, town: str, weather: str, agent_optio
     for r in runs:
         for k, v in r["objects"].items():
             objects[k] = round(objects.get(k, 0.0) + v, 2)
-    return {"agent": agent, "agent_options": dict(agent_options or {}), "town": town, "weather": weather,
-            "seeds": sorted({r["seed"] for r in runs}), "routes": list(dict.fromkeys(r["route"] for r in runs)),
-            "runs": runs, "total_s": total, "objects_s": dict(sorted(objects.items()))}
+    out = {"agent": agent, "agent_options": dict(agent_options or {}), "town": town, "weather": weather,
+           "seeds": sorted({r["seed"] for r in runs}), "routes": list(dict.fromkeys(r["route"] for r in runs)),
+           "runs": runs, "total_s": total, "objects_s": dict(sorted(objects.items()))}
+    if all("collisions" in r for r in runs):   # (budgets measured before collisions had causes have none)
+        out["collision_causes"] = {c: sum(x["cause"] == c for r in runs for x in r["collisions"])
+                                   for c in COLLISION_CAUSES}
+    return out
 
 
 def markdown(report: dict) -> str:
@@ -221,8 +327,11 @@ def markdown(report: dict) -> str:
     shares = [f"**{total[k]:.0f}** ({100 * total[k] / whole:.0f} %)" for k in CATEGORIES]
     lines.append("| **all** | | " + " | ".join(shares) + " | | | |")
     lines += ["", "Seconds of simulated time held back by objects, by the kind the detector gave them: "
-              + (", ".join(f"{k} {v:.0f} s" for k, v in report["objects_s"].items()) or "none") + ".", "",
-              f"Agent {report['agent']}{' ' + str(report['agent_options']) if report['agent_options'] else ''}, "
-              f"{report['town']}, "
-              f"weather {report['weather']}. Categories: interfuser_lite/time_budget.py."]
+              + (", ".join(f"{k} {v:.0f} s" for k, v in report["objects_s"].items()) or "none") + ".", ""]
+    if "collision_causes" in report:
+        causes = ", ".join(f"{k} {v}" for k, v in report["collision_causes"].items() if v)
+        lines += [f"Collisions by cause: {causes or 'none'}.", ""]
+    options = f" {report['agent_options']}" if report["agent_options"] else ""
+    lines.append(f"Agent {report['agent']}{options}, {report['town']}, weather {report['weather']}. "
+                 "Categories: interfuser_lite/time_budget.py.")
     return "\n".join(lines) + "\n"

@@ -44,6 +44,8 @@ def test_fast_plan_fills_every_row_and_the_sweep(fast_run):
     # every drive carries where its time went, and the tables say it per row
     assert all("time_budget" in r for report in doc["rows"].values() for r in report["results"])
     assert "Where the time goes" in md and md.count("| No safety contrl |") == 2
+    assert "collisions: outside the map" in md
+    assert all("collisions" in r["time_budget"] for report in doc["rows"].values() for r in report["results"])
     sweep = json.loads((root / "results" / "safety_factor.json").read_text())["sweeps"]
     assert set(sweep) == set(R.SWEEP_PERCEPTIONS)
     assert all(sorted(map(float, s)) == sorted(R.FAST.factors) for s in sweep.values())

@@ -127,9 +127,46 @@ def test_the_red_after_a_missed_green_is_the_misreads_fault():
     for t, (reason, light) in enumerate(steps):
         meter.controller.last_record = record(stop_reason=reason)
         meter.controller.last_record.t_s = float(t)
-        world = SimpleNamespace(scene=lambda light=light: scene(light=light))
+        world = SimpleNamespace(scene=lambda light=light: scene(light=light), tracker=SimpleNamespace(events=[]))
         meter.on_step(world, None, None)
     # red (waited for), green misread, the red after it (caused by the miss), driving, a new red
     assert meter.seconds["light: red"] == pytest.approx(2 * DT_S)
     assert meter.seconds["light: misread"] == pytest.approx(2 * DT_S)
     assert meter.seconds["driving"] == pytest.approx(DT_S)
+
+
+def test_the_map_area_is_what_the_density_map_covers():
+    #          ahead, in the map | 19 m right | behind the ego | 11 m left, its corner inside
+    boxes = np.array([[8.0, 0.0, 0.0, 4.5, 1.9], [8.0, -19.0, 0.0, 4.5, 1.9], [-6.0, 0.0, 0.0, 4.5, 1.9],
+                      [8.0, 11.0, 0.0, 4.5, 1.9]])
+    assert TB.in_map(boxes).tolist() == [True, False, False, True]
+    assert TB.box_distances(np.array([[8.0, 2.0]]), boxes[:1])[0, 0] == pytest.approx(2.0 - 0.95)
+
+
+def test_a_collision_is_blamed_on_what_the_car_could_have_known_a_second_before():
+    assert TB.REACT_S == 1.0
+    assert TB.collision_cause("building 4", 5.0, None, None) == "building"
+    assert TB.collision_cause("car 3", 0.2, 3.0, 3.0) == "ego standing"        # it drove into the ego
+    assert TB.collision_cause("car 3", 5.0, 3.0, 2.0) == "seen"                # tracked for 2 s: the plan failed
+    assert TB.collision_cause("car 3", 5.0, 3.0, 0.5) == "missed"              # in view 3 s, tracked late
+    assert TB.collision_cause("car 3", 5.0, 3.0, None) == "missed"
+    assert TB.collision_cause("car 3", 5.0, 0.6, 0.4) == "outside the map"     # came in too late for any detector
+    assert TB.collision_cause("pedestrian 7", 5.0, None, None) == "outside the map"
+
+
+def test_the_oracles_collision_is_attributed_once_with_its_history():
+    # The oracle (lp) on short-03, seed 2 (results/controllers/lp) is hit at 51.45 s by the
+    # scripted car 200002 while it stands.
+    r = run_one("oracle", {"controller": "lp"}, "town05", "short-03", 2, "clear_noon", max_steps=1040,
+                time_budget=True)
+    events = [e for e in r["events"] if e["kind"].startswith("collision")]
+    hits = r["time_budget"]["collisions"]
+    assert [(h["t_s"], h["detail"]) for h in hits] == [(e["t_s"], e["detail"]) for e in events] != []
+    hit = hits[0]
+    assert hit["cause"] == "ego standing" and hit["ego_speed_mps"] < TB.STANDING_MPS
+    # Ground-truth perception tracks an actor soon after it comes into the map's area, never before.
+    assert hit["in_map_s"] is not None and hit["seen_s"] is not None
+    assert 0.0 <= hit["in_map_s"] - hit["seen_s"] <= 0.5
+    rep = TB.report([r], "oracle", "town05", "clear_noon")
+    assert rep["collision_causes"]["ego standing"] == 1 and sum(rep["collision_causes"].values()) == 1
+    assert "Collisions by cause: ego standing 1." in TB.markdown(rep)

@@ -88,21 +88,25 @@ def ablations_md(doc: dict) -> str:
 
 
 def time_budget_table(rows: dict[str, dict]) -> str:
-    """Markdown: each row's share of simulated time per `time_budget` category, over all its drives
-    ("" when the drives carry no time budget, as in results made before it existed)."""
-    from interfuser_lite.time_budget import CATEGORIES, report
+    """Markdown: each row's share of simulated time per `time_budget` category and its collisions
+    by cause, over all its drives ("" when the drives carry no time budget, as in results made
+    before it existed)."""
+    from interfuser_lite.time_budget import CATEGORIES, COLLISION_CAUSES, report
 
     lines = []
     for row in ROWS:
         if row.name not in rows or not all("time_budget" in r for r in rows[row.name]["results"]):
             continue
-        total = report(rows[row.name]["results"], row.name, "", "")["total_s"]
-        whole = sum(total.values()) or 1.0
-        lines.append(f"| {row.name} | " + " | ".join(f"{100 * total[k] / whole:.0f}" for k in CATEGORIES) + " |")
+        rep = report(rows[row.name]["results"], row.name, "", "")
+        total, whole = rep["total_s"], sum(rep["total_s"].values()) or 1.0
+        lines.append(f"| {row.name} | " + " | ".join(f"{100 * total[k] / whole:.0f}" for k in CATEGORIES) + " | "
+                     + " | ".join(str(rep.get("collision_causes", {}).get(c, "-")) for c in COLLISION_CAUSES) + " |")
     if not lines:
         return ""
-    head = ("## Where the time goes (% of simulated time; `interfuser_lite/time_budget.py`)\n\n| | "
-            + " | ".join(CATEGORIES) + " |\n| --- |" + " ---: |" * len(CATEGORIES))
+    columns = [*CATEGORIES, *(f"collisions: {c}" for c in COLLISION_CAUSES)]
+    head = ("## Where the time goes (% of simulated time) and why it collided (counts; "
+            "`interfuser_lite/time_budget.py`)\n\n| | " + " | ".join(columns) + " |\n| --- |"
+            + " ---: |" * len(columns))
     return "\n".join([head, *lines]) + "\n"
 
 
