@@ -228,8 +228,8 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
     workers > 1 runs routes in that many processes (same results, in the same order: every
     route is deterministic on its own). time_budget: also measure where each route's time goes
     (`time_budget.TimeMeter`, agents with the safety controller): each result gets a
-    "time_budget", the report its totals "time_budget_s", and `out` also gets time_budget.json,
-    .md and .png.
+    "time_budget", the report its totals "time_budget_s" and "collision_causes", and `out` also
+    gets time_budget.json, .md and .png.
 
     Returns {"agent", "town", "routes", "seeds", "weather", "aggregate", "results"} and, with
     `out`, writes results.json and results.md there.
@@ -263,7 +263,9 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
     if time_budget:
         from interfuser_lite.time_budget import report as budget_report
 
-        report["time_budget_s"] = budget_report(results, label, town, weather)["total_s"]   # seconds per category
+        budget = budget_report(results, label, town, weather)
+        report["time_budget_s"] = budget["total_s"]                       # seconds per category
+        report["collision_causes"] = budget["collision_causes"]           # collisions per cause
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
@@ -373,6 +375,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.time_budget:
         whole = sum(rep["time_budget_s"].values()) or 1.0
         print("time budget:", json.dumps({k: round(v / whole, 3) for k, v in rep["time_budget_s"].items()}))
+        print("collisions by cause:", json.dumps(rep["collision_causes"]))
     return 0
 
 

@@ -110,7 +110,10 @@ def test_evaluate_cli_writes_the_budget_table_json_and_figure(tmp_path, capsys):
     out = tmp_path / "budget"
     assert main(["evaluate", "--agent", "oracle", "--routes", "short-00", "--seeds", "0", "--max-steps", "60",
                  "--time-budget", "--out", str(out)]) == 0
-    line = [x for x in capsys.readouterr().out.splitlines() if x.startswith("time budget:")][0]
+    printed = capsys.readouterr().out.splitlines()
+    line = [x for x in printed if x.startswith("time budget:")][0]
+    causes = [x for x in printed if x.startswith("collisions by cause:")][0]
+    assert json.loads(causes.split(":", 1)[1]) == dict.fromkeys(TB.COLLISION_CAUSES, 0)   # 3 s, no collision
     assert sum(json.loads(line.split(":", 1)[1]).values()) == pytest.approx(1.0, abs=1e-2)
     report = json.loads((out / "time_budget.json").read_text())
     assert report["runs"][0]["route"] == "short-00" and list(report["total_s"]) == list(TB.CATEGORIES)
