@@ -270,8 +270,9 @@ class TimeMeter:
         for ev in events[self._events_seen:]:
             if not ev.kind.startswith("collision"):
                 continue
-            aid = int(ev.detail.split()[-1]) if ev.detail.split()[-1:] and ev.detail.split()[-1].isdigit() else None
-            h = [] if ev.detail.startswith("building") or aid is None else self._history.get(aid, [])
+            words = ev.detail.split()   # "car 9", "pedestrian 12", "building 4" (world/infractions.py)
+            actor = int(words[-1]) if words and words[-1].isdigit() and words[0] != "building" else None
+            h = self._history.get(actor, []) if actor is not None else []
             first_in = next((t for t, inside, _ in h if inside), None)
             first_seen = next((t for t, _, seen in h if seen), None)
             in_map_s = None if first_in is None else round(ev.t_s - first_in, 2)
