@@ -218,12 +218,10 @@ class TimeMeter:
         rec = self.controller.last_record
         if rec is None:
             return
-        if self._perception_t != rec.t_s:   # a new perception step: a new forecast to sweep
+        new_perception = self._perception_t != rec.t_s   # a new forecast to sweep and to watch
+        if new_perception:
             self._perception_t = rec.t_s
             self._blocker = blocking_object(rec, self.controller.ego_length, self.controller.ego_width)
-            new_perception = True
-        else:
-            new_perception = False
         scene = world.scene()
         if new_perception:
             self._watch(rec, scene)
