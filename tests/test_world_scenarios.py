@@ -72,3 +72,38 @@ def test_noisy_expert_drifts_off_the_lane_centre_and_recovers():
     assert np.array_equal(lat_noisy, lat_again)
     with pytest.raises(ValueError, match="rate_hz"):
         NoisyExpert(-1.0, seed=0)
+
+
+def test_lapse_noise_holds_the_wheel_and_drifts_further():
+    """"lapse" perturbations (world/expert.py): the steering is the onset's command plus the
+    offset, held while the lapse lasts; the car drifts beyond the ~1 m that "offset" noise
+    reaches, and the expert still brings it back to complete the route."""
+    import numpy as np
+
+    from interfuser_lite.world.expert import NoisyExpert
+    from interfuser_lite.world.runner import run_route
+
+    def drive(agent):
+        steers, flags = [], []
+
+        def on_step(w, o, c):
+            steers.append(c.steer)
+            flags.append(agent.perturbed)
+
+        res = run_route("town02", "short-00", agent, seed=3, on_step=on_step)
+        path = make_route("town02", "short-00", 3).path
+        lateral = np.array([np.linalg.norm(path - p, axis=1).min() for p in res.trajectory[:, 1:3]])
+        return res, np.array(steers), np.array(flags), lateral
+
+    res_o, _, _, lat_o = drive(NoisyExpert(0.5, seed=7, mode="offset"))
+    res_l, steer, flags, lat_l = drive(NoisyExpert(0.5, seed=7, mode="lapse"))
+    assert res_l.metrics["end_reason"] == "route_completed"
+    # held: within each perturbation the command does not change (the expert does not correct)
+    onsets = np.flatnonzero(np.diff(flags.astype(int)) == 1) + 1
+    assert len(onsets) >= 3
+    for k in onsets:
+        end = k + int(np.argmin(flags[k:])) if not flags[k:].all() else len(flags)
+        assert np.ptp(steer[k:end]) < 1e-9
+    assert lat_o.max() < 1.2 and lat_l.max() > 1.5
+    with pytest.raises(ValueError, match="mode"):
+        NoisyExpert(0.5, seed=0, mode="swerve")

@@ -47,7 +47,8 @@ def parse_weathers(text: str) -> list[str]:
 def _cmd_generate(args: argparse.Namespace) -> int:
     cfg = GenerateConfig(towns=parse_towns(args.towns), weathers=parse_weathers(args.weathers),
                          frames=args.frames, seed=args.seed, raw=args.raw,
-                         recovery_noise_hz=args.recovery_noise_hz, goal_lookahead_m=args.goal_lookahead_m)
+                         recovery_noise_hz=args.recovery_noise_hz, recovery_noise_mode=args.recovery_noise_mode,
+                         goal_lookahead_m=args.goal_lookahead_m)
     if fast_mode():
         cfg.frames = min(cfg.frames, 40)
     stats: dict = {}
@@ -98,6 +99,9 @@ def add_commands(subparsers) -> None:
     g.add_argument("--recovery-noise-hz", type=float, default=0.0,
                    help="recovery data: steering perturbations of the expert per second (0: the clean "
                         "expert, as in the paper; the shipped checkpoint's training set uses 0.5)")
+    g.add_argument("--recovery-noise-mode", choices=("offset", "lapse"), default="offset",
+                   help="offset: added to the expert's live steering (drifts up to ~1 m); lapse: the "
+                        "steering held, uncorrected, for the perturbation (drifts 2-5 m; world/expert.py)")
     g.add_argument("--goal-lookahead-m", type=float, default=0.0,
                    help="the goal label is the first goal point at least this far away (0: the next goal, "
                         "as in the paper); must match the model's goal_lookahead_m")

@@ -67,6 +67,7 @@ class GenerateConfig:
     max_chunk_frames: int = MAX_CHUNK_FRAMES
     split_height_m: float = SPLIT_HEIGHT_M  # LiDAR BEV split height [m]
     recovery_noise_hz: float = 0.0      # steering perturbations per second (world.expert.NoisyExpert); 0 = clean expert
+    recovery_noise_mode: str = "offset"  # "offset" or "lapse" (world.expert.NOISE_MODES)
     goal_lookahead_m: float = 0.0       # the goal label skips goals nearer than this (labels.select_goal); 0 = paper
     compress_level: int = COMPRESS_LEVEL
     code: str = ""                      # fingerprint of the generating code (set by generate)
@@ -176,7 +177,8 @@ def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
     limit = min(cfg.max_chunk_frames, cfg.frames)
     # Recovery data: the perturbed expert drifts off the lane centre and steers back, while the
     # labels stay the route seen from where the car is (world/expert.py, NoisyExpert).
-    expert = NoisyExpert(cfg.recovery_noise_hz, chunk.seed) if cfg.recovery_noise_hz > 0 else ExpertAgent()
+    expert = (NoisyExpert(cfg.recovery_noise_hz, chunk.seed, cfg.recovery_noise_mode)
+              if cfg.recovery_noise_hz > 0 else ExpertAgent())
     runner.run_route(chunk.town, chunk.route, expert, seed=chunk.seed, weather=chunk.weather,
                      on_step=on_step, max_steps=(limit - 1) * cfg.save_every_steps + 1)
     specs = frame_fields(cfg.preset)
@@ -222,6 +224,7 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, resume: boo
     stats: if given, receives {"frames_generated": frames driven by this call} (a resumed run
     counts only what it had to make again, repaired shards included).
     """
+    from interfuser_lite.world.expert import NOISE_MODES
     from interfuser_lite.world.towns import TOWNS
 
     for t in cfg.towns:
@@ -232,6 +235,9 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, resume: boo
             raise ValueError(f"unknown weather {w!r}; choose from {', '.join(WEATHERS)} or train/test/all")
     if cfg.frames < 1:
         raise ValueError(f"--frames must be >= 1, got {cfg.frames}")
+    if cfg.recovery_noise_mode not in NOISE_MODES:
+        raise ValueError(f"--recovery-noise-mode must be one of {', '.join(NOISE_MODES)}, "
+                         f"got {cfg.recovery_noise_mode!r}")
     if not cfg.code:
         cfg = replace(cfg, code=code_fingerprint())
     out = Path(out)

@@ -22,6 +22,14 @@ a moment, the car drifts off the lane centre, and the expert steers it back. The
 those frames are still the route's lane centre seen from where the car is, so the model
 learns how to return to the route - what a policy trained on clean driving never sees and
 needs after its own first error (compounding error, Ross et al. 2011).
+Two kinds of perturbation (`NOISE_MODES`):
+- "offset": the offset is added to the expert's live command, so the expert fights it at
+  once and the car drifts at most about 1 m;
+- "lapse": a lapse of attention - the steering is held at the expert's command at the
+  onset plus the offset, uncorrected until the lapse ends, so the car drifts 2-5 m (into
+  the next lane, onto the shoulder) and the expert then steers it back. A learned driver
+  that leaves its lane by 2-3 m in a turn needs these frames: after "offset" data it keeps
+  driving parallel to its lane (datasets/README.md).
 """
 from __future__ import annotations
 
@@ -230,8 +238,12 @@ class NaiveAgent:
         return accel_to_control(a, ego.speed_mps, steer)
 
 
-NOISE_STEER_RANGE = (0.1, 0.35)   # [fraction of full lock] offset of one perturbation
-NOISE_DURATION_S = (0.5, 1.2)      # [s] how long one perturbation lasts
+NOISE_MODES = ("offset", "lapse")
+# Per mode: (offset range [fraction of full lock], duration range [s]) of one perturbation.
+# A lapse holds the wheel, so a small offset already drifts far: 0.03-0.15 for 0.5-1.5 s
+# reaches 1 m in about 11 % and 2 m in about 4 % of the driving time (max ~5 m; six short
+# routes of town01-02), where "offset" stays below 1.05 m.
+NOISE_PERTURBATION = {"offset": ((0.1, 0.35), (0.5, 1.2)), "lapse": ((0.03, 0.15), (0.5, 1.5))}
 NOISE_MIN_SPEED_MPS = 2.0          # [m/s] no perturbation while (nearly) standing
 
 
@@ -240,20 +252,25 @@ class NoisyExpert(ExpertAgent):
 
     rate_hz: perturbations started per second of driving, on average (0 = the clean expert).
     seed: the perturbations' random stream, so a data set stays a function of its seed.
+    mode: "offset" (added to the expert's live steering) or "lapse" (the steering held at
+        the onset's command plus the offset); see the module docstring.
     `perturbed` is True while a perturbation acts (the frame's control is not the expert's).
     """
 
-    def __init__(self, rate_hz: float, seed: int):
+    def __init__(self, rate_hz: float, seed: int, mode: str = "offset"):
         super().__init__()
         if rate_hz < 0:
             raise ValueError(f"rate_hz must be >= 0, got {rate_hz}")
+        if mode not in NOISE_MODES:
+            raise ValueError(f"recovery noise mode must be one of {NOISE_MODES}, got {mode!r}")
         self.rate_hz = float(rate_hz)
         self.seed = int(seed)
+        self.mode = mode
 
     def reset(self, route) -> None:
         super().reset(route)
         self._rng = np.random.default_rng([self.seed, 0x5EE5])
-        self._offset, self._until_s = 0.0, -1.0
+        self._offset, self._until_s, self._held = 0.0, -1.0, 0.0
         self.perturbed = False
 
     def run_step(self, obs: Observation) -> Control:
@@ -263,8 +280,10 @@ class NoisyExpert(ExpertAgent):
             self._offset = 0.0
             start_p = self.rate_hz * DT_S
             if obs.speed_mps > NOISE_MIN_SPEED_MPS and self._rng.random() < start_p:
-                lo, hi = NOISE_STEER_RANGE
+                (lo, hi), duration = NOISE_PERTURBATION[self.mode]
                 self._offset = float(self._rng.choice([-1.0, 1.0]) * self._rng.uniform(lo, hi))
-                self._until_s = t + float(self._rng.uniform(*NOISE_DURATION_S))
+                self._until_s = t + float(self._rng.uniform(*duration))
+                self._held = c.steer
         self.perturbed = self._offset != 0.0
-        return Control(float(np.clip(c.steer + self._offset, -1.0, 1.0)), c.throttle, c.brake)
+        base = self._held if self.perturbed and self.mode == "lapse" else c.steer
+        return Control(float(np.clip(base + self._offset, -1.0, 1.0)), c.throttle, c.brake)
