@@ -43,7 +43,7 @@ CONTROLLERS = SPEED_RULES   # --controller: the speed rules of the safety contro
 def _interfuser_agent(checkpoint: str | None = None, controller: str = "lp", safety_factor: float = 1.0,
                       keep_records: bool = False, keep_views: bool = False, views_every: int = 1,
                       threads: int | None = 1, perception: str = "model", deadlock_timeouts: bool = True,
-                      **_) -> Agent:
+                      curve_lat_acc: float | None = None, **_) -> Agent:
     """InterFuserAgent with the learned model (sensor observations); checkpoint None = the pretrained file.
 
     threads: torch intra-op threads for the model (None leaves torch's default). One is the
@@ -60,7 +60,7 @@ def _interfuser_agent(checkpoint: str | None = None, controller: str = "lp", saf
 
     return InterFuserAgent(checkpoint, perception=perception, controller=controller, safety_factor=safety_factor,
                            keep_records=keep_records, keep_views=keep_views, views_every=views_every,
-                           config=ControllerConfig(deadlock_timeouts=deadlock_timeouts))
+                           config=controller_config(deadlock_timeouts, curve_lat_acc))
 
 
 def _mixed_agent(perception: str) -> Callable[..., Agent]:
@@ -72,12 +72,23 @@ def _mixed_agent(perception: str) -> Callable[..., Agent]:
 
 
 def _oracle_agent(controller: str = "lp", safety_factor: float = 1.0, keep_records: bool = False,
-                  deadlock_timeouts: bool = True, **_) -> Agent:
+                  deadlock_timeouts: bool = True, curve_lat_acc: float | None = None, **_) -> Agent:
     """InterFuserAgent with ground-truth perception (density map, traffic, route waypoints)."""
     from interfuser_lite.agent import InterFuserAgent
 
     return InterFuserAgent(perception="oracle", controller=controller, safety_factor=safety_factor,
-                           keep_records=keep_records, config=ControllerConfig(deadlock_timeouts=deadlock_timeouts))
+                           keep_records=keep_records, config=controller_config(deadlock_timeouts, curve_lat_acc))
+
+
+def controller_config(deadlock_timeouts: bool = True, curve_lat_acc: float | None = None) -> ControllerConfig:
+    """The controller of the evaluate options: the paper's, with the reference agent's deadlock
+    timeouts unless turned off, and, when `curve_lat_acc` [m/s^2] is given, the desired speed
+    (the LP's too) capped on curves so that the lateral acceleration on the predicted path
+    stays below it (control.route_speed; not in the paper)."""
+    if curve_lat_acc is not None and not curve_lat_acc > 0:
+        raise ValueError(f"--curve-lat-acc must be > 0 [m/s^2] (leave it out for no curve limit), got {curve_lat_acc}")
+    return ControllerConfig(deadlock_timeouts=deadlock_timeouts, curve_lat_acc_mps2=curve_lat_acc,
+                            curve_limit_lp=curve_lat_acc is not None)
 
 
 AGENTS["interfuser"] = _interfuser_agent
@@ -255,9 +266,12 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
         results = [_run_job(job) for job in tqdm(jobs, **bar)]
     label = agent_name
     if agent_name in ("interfuser", "oracle") and agent_options and agent_options.get("controller"):
-        label = f"{agent_name} ({agent_options['controller']})"  # one row per controller in the tables
+        extras = [agent_options["controller"]]   # one row per controller (and its options) in the tables
         if agent_options.get("deadlock_timeouts") is False:
-            label = f"{agent_name} ({agent_options['controller']}, no deadlock timeouts)"
+            extras.append("no deadlock timeouts")
+        if agent_options.get("curve_lat_acc") is not None:
+            extras.append(f"curve limit {agent_options['curve_lat_acc']:g} m/s²")
+        label = f"{agent_name} ({', '.join(extras)})"
     report = {"agent": agent_name, "label": label, "town": town, "routes": names, "seeds": seeds, "weather": weather,
               "events": events, "aggregate": aggregate(results), "results": results}
     if time_budget:
@@ -338,6 +352,8 @@ def _agent_options(args: argparse.Namespace) -> dict:
                "threads": args.threads}
     if args.no_deadlock_timeouts:   # only when asked, so that default runs keep their options (and cache keys)
         options["deadlock_timeouts"] = False
+    if args.curve_lat_acc is not None:
+        options["curve_lat_acc"] = args.curve_lat_acc
     return options
 
 
@@ -351,6 +367,10 @@ def _add_agent_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-deadlock-timeouts", action="store_true",
                    help="--agent interfuser/oracle: without the reference agent's escapes from a standstill "
                         "(pushed forward after 60 s stopped; a light 'red' for 50 s ignored 4 s; control.py)")
+    p.add_argument("--curve-lat-acc", type=float, default=None, metavar="A",
+                   help="--agent interfuser/oracle: cap the desired speed on curves of the predicted path so "
+                        "that the lateral acceleration stays below A m/s^2 (not in the paper; the expert "
+                        "drives curves at 2; None: no cap)")
     p.add_argument("--threads", type=int, default=1,
                    help="--agent interfuser: torch threads per process (1: batch-1 inference; see evaluate.py)")
 

@@ -81,3 +81,20 @@ def test_no_deadlock_timeouts_reaches_the_controller_and_names_the_row(tmp_path,
                  "--no-deadlock-timeouts", "--out", str(tmp_path)]) == 0
     assert made[-1].controller.timeouts is None
     assert "oracle (lp, no deadlock timeouts)" in capsys.readouterr().out
+
+
+def test_curve_limit_reaches_the_controller_and_names_the_row(tmp_path, monkeypatch, capsys):
+    from interfuser_lite.__main__ import main
+
+    made = []
+    real = ev.AGENTS["oracle"]
+    monkeypatch.setitem(ev.AGENTS, "oracle", lambda **o: made.append(real(**o)) or made[-1])
+    cfg = ev.make_agent("oracle").controller.cfg
+    assert cfg.curve_lat_acc_mps2 is None and not cfg.curve_limit_lp      # off by default (the paper)
+    assert main(["evaluate", "--agent", "oracle", "--routes", "short-00", "--seeds", "0", "--max-steps", "20",
+                 "--curve-lat-acc", "2", "--out", str(tmp_path)]) == 0
+    cfg = made[-1].controller.cfg
+    assert cfg.curve_lat_acc_mps2 == 2.0 and cfg.curve_limit_lp              # the LP's speed is capped too
+    assert "oracle (lp, curve limit 2 m/s²)" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="curve-lat-acc must be > 0"):
+        ev.make_agent("oracle", curve_lat_acc=0.0)
