@@ -36,6 +36,7 @@ GIF_EVERY_STEPS = 10      # one animation frame per 0.5 s of simulated time
 TABLE_COLUMNS = [("DS", "DS"), ("RC", "RC"), ("IS", "IS"),
                  ("collision_static_per_km", "Coll. static"), ("collision_pedestrian_per_km", "Coll. pedestrian"),
                  ("collision_vehicle_per_km", "Coll. vehicle"), ("red_light_per_km", "Red light"),
+                 ("stop_sign_per_km", "Stop sign"), ("outside_pct", "Outside lanes (%)"),
                  ("agent_blocked_per_km", "Agent blocked")]
 CONTROLLERS = SPEED_RULES   # --controller: the speed rules of the safety controller (control.py)
 
@@ -326,7 +327,8 @@ def _run_job(job: tuple) -> dict:
 
 
 def results_table(reports: list[dict]) -> str:
-    """Markdown table in the paper's layout: DS, RC, IS, then infractions per km (mean +- std over seeds)."""
+    """Markdown table in the paper's layout: DS, RC, IS, then infractions per km and the share of
+    the route driven outside its lanes (mean +- std over seeds)."""
     head = "| Agent | " + " | ".join(title for _k, title in TABLE_COLUMNS) + " |"
     sep = "| --- | " + " | ".join("---:" for _ in TABLE_COLUMNS) + " |"
     lines = [head, sep]
@@ -341,7 +343,9 @@ def results_table(reports: list[dict]) -> str:
     lines.append("")
     lines.append(f"{r0['town']}, routes {', '.join(r0['routes'])}; seeds {', '.join(map(str, r0['seeds']))}; "
                  f"weather {r0['weather']}; adversarial events {'on' if r0['events'] else 'off'}. "
-                 "DS, RC in %, IS in [0, 1]; infractions per km driven; mean ± std over seeds.")
+                 "DS, RC in %, IS in [0, 1]; infractions per km driven; outside lanes: % of the route "
+                 "length driven with the centre off its lane (IS is multiplied by 1 - that share); "
+                 "mean ± std over seeds.")
     return "\n".join(lines) + "\n"
 
 

@@ -45,6 +45,22 @@ def test_aggregate_averages_ds_per_route_not_rc_times_is():
     assert agg["std"]["DS"] == pytest.approx(np.std([62.5, 85.0]))
 
 
+def test_outside_lanes_share_is_averaged_over_routes_and_in_the_table():
+    from interfuser_lite.evaluate import results_table
+
+    r = [{"seed": 0, "DS": 60.0, "RC": 100.0, "IS": 0.6, "completed_m": 400.0, "events": [], "outside_pct": 40.0},
+         {"seed": 0, "DS": 90.0, "RC": 100.0, "IS": 0.9, "completed_m": 100.0, "events": [], "outside_pct": 10.0},
+         {"seed": 1, "DS": 100.0, "RC": 100.0, "IS": 1.0, "completed_m": 400.0, "events": [], "outside_pct": 0.0}]
+    agg = aggregate(r)
+    assert agg["per_seed"][0]["outside_pct"] == 25.0            # per route, not per km
+    assert agg["mean"]["outside_pct"] == 12.5 and agg["std"]["outside_pct"] == 12.5
+    rep = {"agent": "x", "town": "town05", "routes": ["a"], "seeds": [0, 1], "weather": "dusk", "events": True,
+           "aggregate": agg}
+    head, _sep, row = results_table([rep]).splitlines()[:3]
+    cols = [c.strip() for c in head.split("|")]
+    assert row.split("|")[cols.index("Outside lanes (%)")].strip() == "12.5 ± 12.5"
+
+
 def test_bad_input():
     with pytest.raises(ValueError, match="route_length_m"):
         route_scores([], 0.0, 0.0, 0.0)

@@ -4,8 +4,10 @@ Per route:  RC = 100 x completed route distance / route length  (in [0, 100])
             IS = prod over penalised events of their penalty x (1 - outside_pct / 100)
             DS = RC x IS
 Aggregates: each of DS, RC, IS averaged over the routes of one seed (so mean DS is not
-mean RC x mean IS); infractions per km = count / km driven (completed distance) over
-all routes of a seed; then mean and standard deviation over seeds.
+mean RC x mean IS), and outside_pct too (the share of each route driven off its lanes, a
+penalty as large as a collision for a driver that hugs the kerb); infractions per km =
+count / km driven (completed distance) over all routes of a seed; then mean and standard
+deviation over seeds.
 """
 from __future__ import annotations
 
@@ -44,7 +46,7 @@ def aggregate(results: list[dict]) -> dict:
     """results: dicts with keys seed, DS, RC, IS, completed_m, events (list of {kind,...}).
 
     Returns {"per_seed": {seed: {...}}, "mean": {...}, "std": {...}} with DS/RC/IS and
-    `<kind>_per_km` for every kind of PER_KM_KINDS.
+    `<kind>_per_km` for every kind of PER_KM_KINDS, and outside_pct (0 for a result without it).
     """
     if not results:
         raise ValueError("no route results to aggregate")
@@ -55,6 +57,7 @@ def aggregate(results: list[dict]) -> dict:
     for seed, rs in sorted(by_seed.items()):
         km = max(sum(r["completed_m"] for r in rs) / 1000.0, 1e-6)
         row = {k: float(np.mean([r[k] for r in rs])) for k in ("DS", "RC", "IS")}
+        row["outside_pct"] = float(np.mean([r.get("outside_pct", 0.0) for r in rs]))
         for kind in PER_KM_KINDS:
             row[f"{kind}_per_km"] = sum(1 for r in rs for e in r["events"] if e["kind"] == kind) / km
         row["km"] = km
