@@ -36,8 +36,10 @@ GIF_EVERY_STEPS = 10      # one animation frame per 0.5 s of simulated time
 TABLE_COLUMNS = [("DS", "DS"), ("RC", "RC"), ("IS", "IS"),
                  ("collision_static_per_km", "Coll. static"), ("collision_pedestrian_per_km", "Coll. pedestrian"),
                  ("collision_vehicle_per_km", "Coll. vehicle"), ("red_light_per_km", "Red light"),
-                 ("stop_sign_per_km", "Stop sign"), ("outside_pct", "Outside lanes (%)"),
-                 ("agent_blocked_per_km", "Agent blocked")]
+                 ("agent_blocked_per_km", "Agent blocked")]   # the paper's tables 3 and 4 (reproduce/paper.py)
+# evaluate's own tables add two more: stop signs, and the share of the route driven off its lanes
+# (which multiplies IS, so a driver that hugs the kerb loses as much as with a collision a route).
+RESULTS_COLUMNS = TABLE_COLUMNS + [("stop_sign_per_km", "Stop sign"), ("outside_pct", "Outside lanes (%)")]
 CONTROLLERS = SPEED_RULES   # --controller: the speed rules of the safety controller (control.py)
 
 
@@ -329,13 +331,16 @@ def _run_job(job: tuple) -> dict:
 def results_table(reports: list[dict]) -> str:
     """Markdown table in the paper's layout: DS, RC, IS, then infractions per km and the share of
     the route driven outside its lanes (mean +- std over seeds)."""
-    head = "| Agent | " + " | ".join(title for _k, title in TABLE_COLUMNS) + " |"
-    sep = "| --- | " + " | ".join("---:" for _ in TABLE_COLUMNS) + " |"
+    head = "| Agent | " + " | ".join(title for _k, title in RESULTS_COLUMNS) + " |"
+    sep = "| --- | " + " | ".join("---:" for _ in RESULTS_COLUMNS) + " |"
     lines = [head, sep]
     for rep in reports:
-        mean, std = rep["aggregate"]["mean"], rep["aggregate"]["std"]
+        # from the per-route results when the report has them: a report written before a column
+        # existed still fills it
+        agg = aggregate(rep["results"]) if rep.get("results") else rep["aggregate"]
+        mean, std = agg["mean"], agg["std"]
         cells = []
-        for key, _title in TABLE_COLUMNS:
+        for key, _title in RESULTS_COLUMNS:
             digits = 2 if key in ("IS",) or key.endswith("_per_km") else 1
             cells.append(f"{mean[key]:.{digits}f} ± {std[key]:.{digits}f}")
         lines.append(f"| {rep.get('label', rep['agent'])} | " + " | ".join(cells) + " |")
