@@ -37,10 +37,14 @@ test: setup
 	$(VENV)/bin/ruff check .
 	INTERFUSER_FAST=1 $(PY) -m pytest -q -ra
 
-# The full training (with recovery data) and validation sets (about 7 minutes on 2 free cores).
+# The training sets (offset and lapse recovery data: v1-v8, v10's phase) and the validation set
+# (about 7 + 12 minutes on 2 free cores; datasets/README.md).
 data: setup
 	$(PY) -m interfuser_lite generate --towns town01,town02,town03,town04 --weathers train \
 	    --frames 20000 --out datasets/minitown --seed 0 --workers 2 --resume --recovery-noise-hz 0.5
+	$(PY) -m interfuser_lite generate --towns town01,town02,town03,town04 --weathers train \
+	    --frames 20000 --out datasets/minitown-lapse --seed 0 --workers 2 --resume --recovery-noise-hz 0.5 \
+	    --recovery-noise-mode lapse
 	$(PY) -m interfuser_lite generate --towns town05 --weathers test \
 	    --frames 2000 --out datasets/minitown-val --seed 1 --workers 2 --resume
 
