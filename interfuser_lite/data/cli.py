@@ -18,6 +18,7 @@ from interfuser_lite.data.generation import (
     generate,
     sample_config,
 )
+from interfuser_lite.world.expert import NOISE_MODES
 from interfuser_lite.world.weather import WEATHER_SPLITS, WEATHERS
 
 
@@ -99,7 +100,7 @@ def add_commands(subparsers) -> None:
     g.add_argument("--recovery-noise-hz", type=float, default=0.0,
                    help="recovery data: steering perturbations of the expert per second (0: the clean "
                         "expert, as in the paper; the shipped checkpoint's training set uses 0.5)")
-    g.add_argument("--recovery-noise-mode", choices=("offset", "lapse"), default="offset",
+    g.add_argument("--recovery-noise-mode", choices=NOISE_MODES, default="offset",
                    help="offset: added to the expert's live steering (drifts up to ~1 m); lapse: the "
                         "steering held, uncorrected, for the perturbation (drifts 2-5 m; world/expert.py)")
     g.add_argument("--goal-lookahead-m", type=float, default=0.0,
