@@ -3,6 +3,7 @@ training throughput end to end.
 
     python benchmarks/model.py [--presets lite,paper] [--repeats 7] [--threads 2]
                                [--end-to-end DATA] [--variants baseline,prefetch,prefetch+compile]
+                               [--against REV [--runs 2]]
 
 Prints one JSON object: per preset the parameter count (and the paper's 52,935,567 for
 comparison), the median wall time of one training step (batch 32: forward, the paper's
@@ -17,21 +18,34 @@ counts. Each variant (`baseline`: load, then step; `prefetch`: the trainer's def
 batch loaded in a thread meanwhile; `+compile`: torch.compile, after its first step) runs in
 rounds, alternating, in this one process; the figure is the median over rounds, and every
 variant's first step on one fixed batch from the same initial weights must give the baseline's
-losses (`same_losses`). Not a variant: the channels-last layout (about 10% faster steps here,
-but torch 2.13's oneDNN corrupts memory in its backward for narrow convolutions, 8 channels:
-"double free or corruption").
+losses (`same_losses`).
+
+Before and after a change: `--against REV` runs this benchmark at git revision REV (its own
+code, from `git archive`) and in this tree in turn, `--runs` fresh processes each, and reports
+this tree's samples/s over REV's trainer (its `prefetch` variant) and whether this tree's first
+step gives REV's losses on the same fixed batch (`same_losses_as_rev`).
+
+Not a variant: the channels-last layout (about 10% faster steps here, but torch 2.13's oneDNN
+corrupts memory in its backward for narrow convolutions, 8 channels: "double free or corruption").
 """
 from __future__ import annotations
 
 import argparse
 import functools
+import io
 import json
 import os
 import platform
 import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
 import time
+from pathlib import Path
 
 import torch
+from tqdm import tqdm
 
 from interfuser_lite import fast_mode
 from interfuser_lite.losses import total_loss
@@ -146,6 +160,34 @@ def end_to_end(root: str, variants: list[str], steps: int, rounds: int) -> dict:
             "variants": out}
 
 
+def against(rev: str, args: argparse.Namespace) -> dict:
+    """This benchmark run at git revision `rev` and here, in turn (rev, here, rev, here ...), each a
+    fresh process with the same arguments (rev times its trainer's loading as it was: variants
+    `baseline,prefetch`). Returns both trees' end-to-end figures and here's samples/s over rev's."""
+    repo = Path(__file__).resolve().parent.parent
+    common = ["--presets", args.presets, "--repeats", str(args.repeats), "--threads", str(args.threads),
+              "--end-to-end", str(Path(args.end_to_end).resolve()), "--steps", str(args.steps),
+              "--rounds", str(args.rounds)]
+    with tempfile.TemporaryDirectory(prefix="bench-rev-") as tmp:
+        tree = subprocess.run(["git", "-C", str(repo), "archive", rev], capture_output=True, check=True).stdout
+        tarfile.open(fileobj=io.BytesIO(tree)).extractall(tmp, filter="data")
+        figures: dict[str, list[dict]] = {"rev": [], "here": []}
+        for _ in tqdm(range(args.runs), desc=f"{rev} vs here", unit="pair"):
+            for name, root, variants in (("rev", Path(tmp), "baseline,prefetch"), ("here", repo, args.variants)):
+                # PYTHONPATH puts that tree's package before the editable install of this one.
+                out = subprocess.run([sys.executable, str(root / "benchmarks" / "model.py"), *common,
+                                      "--variants", variants], env={**os.environ, "PYTHONPATH": str(root)},
+                                     cwd=root, capture_output=True, text=True, check=True)
+                figures[name].append(json.loads(out.stdout)["end_to_end"]["variants"])
+    median = {name: {v: statistics.median(run[v]["samples_per_s"] for run in runs)
+                     for v in runs[0]} for name, runs in figures.items()}
+    reference = figures["rev"][0]["baseline"]["first_step_losses"]
+    same = {v: all(abs(figures["here"][0][v]["first_step_losses"][k] - x) <= 1e-4 * max(1.0, abs(x))
+                   for k, x in reference.items() if k != "grad_norm") for v in median["here"]}
+    return {"rev": rev, "runs": args.runs, "samples_per_s": median, "same_losses_as_rev": same,
+            "here_vs_rev_prefetch": {v: round(x / median["rev"]["prefetch"], 3) for v, x in median["here"].items()}}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--presets", default="lite,paper")
@@ -157,7 +199,16 @@ def main() -> None:
                         "reference: baseline, prefetch, prefetch+compile, compile")
     parser.add_argument("--steps", type=int, default=8, help="end-to-end steps per variant and round")
     parser.add_argument("--rounds", type=int, default=3 if fast_mode() else 5)
+    parser.add_argument("--against", default=None, metavar="REV",
+                        help="with --end-to-end: also run this benchmark at git revision REV, in turn with this "
+                             "tree, --runs times each, and report this tree's samples/s over REV's")
+    parser.add_argument("--runs", type=int, default=2, help="--against: processes of each tree, in turn")
     args = parser.parse_args()
+    if args.against:
+        if not args.end_to_end:
+            parser.error("--against compares end-to-end figures: give --end-to-end DATA too")
+        print(json.dumps(against(args.against, args), indent=2))
+        return
     torch.set_num_threads(args.threads)
     result = {"threads": args.threads, "torch": torch.__version__, "cpu": platform.processor() or platform.machine(),
               "load_average_1min": round(os.getloadavg()[0], 2)}

@@ -52,7 +52,14 @@ from interfuser_lite.distributed import is_distributed, setup_distributed
 from interfuser_lite.losses import TARGET_KEYS, total_loss
 from interfuser_lite.model import INPUT_KEYS, PRESETS, SENSOR_SUBSETS, InterFuserLite, ModelConfig, count_parameters
 from interfuser_lite.model.checkpoint import load_pretrained
-from interfuser_lite.train_sampling import EpochSampler, label_arrays, prefetched, traffic_pos_weight, turn_weights
+from interfuser_lite.train_sampling import (
+    EpochSampler,
+    label_arrays,
+    prefetch_helps,
+    prefetched,
+    traffic_pos_weight,
+    turn_weights,
+)
 from interfuser_lite.train_state import Run, TrainState, fmt_value, log
 from interfuser_lite.val_metrics import evaluate, to_device
 
@@ -106,8 +113,9 @@ class TrainConfig:
                             "continues mid-epoch)")
     threads: int | None = opt(None, "torch CPU threads (None: torch's default)")
     # Speed only: the same losses on the same batch (benchmarks/model.py measures them; and why not channels-last).
-    prefetch: bool = opt(True, "with --workers 0, load the next batch in a thread while this one trains "
-                               "(prefetch: %(default)s without the flag)", flag="--no-prefetch")
+    prefetch: bool = opt(True, "with --workers 0 and fewer --threads than cores, load the next batch in a "
+                               "thread while this one trains (prefetch: %(default)s without the flag)",
+                         flag="--no-prefetch")
     compile: bool = opt(False, "torch.compile the model: faster steps after a first step of about two minutes "
                                "(needs a C++ compiler)")
     time_budget_min: float | None = opt(None, "stop after this many minutes; the lr schedule follows the clock "
@@ -338,8 +346,9 @@ def start_run(cfg: TrainConfig, state: TrainState, train_set, val_set, out: Path
     if cfg.max_steps is not None:
         total_steps = min(total_steps, cfg.max_steps)
     warmup_steps = max(1, int(WARMUP_FRACTION * total_steps))
+    prefetch = cfg.prefetch and cfg.workers == 0 and prefetch_helps(torch.get_num_threads())
     run = Run(cfg, out, device, rank, world, model, sampler, loader, val_loader, total_steps, warmup_steps,
-              pos_weight)
+              pos_weight, prefetch)
     if run.main_process:
         n_params = count_parameters(state.model)
         atomic.write_text(out / "config.json", json.dumps(
@@ -351,7 +360,8 @@ def start_run(cfg: TrainConfig, state: TrainState, train_set, val_set, out: Path
                  + (f"(warm-up {warmup_steps}), " if not cfg.time_budget_min else
                     f"or {cfg.time_budget_min:g} min, whichever ends first (the schedule follows the "
                     f"clock: warm-up over the first {WARMUP_FRACTION:.0%}), ")
-                 + f"{world} process(es) on {device}, {torch.get_num_threads()} threads")
+                 + f"{world} process(es) on {device}, {torch.get_num_threads()} threads"
+                 + (", the next batch loading in a thread" if prefetch else ""))
     run.t_start = time.time() - (state.history["train"][-1]["time_s"] if state.history["train"] else 0.0)
     return run
 
@@ -392,7 +402,7 @@ def run_epoch(state: TrainState, run: Run) -> None:
     run.model.train()
     acc: dict[str, float] = {}
     n_acc = 0
-    batches = prefetched(run.loader) if cfg.prefetch and cfg.workers == 0 else run.loader
+    batches = prefetched(run.loader) if run.prefetch else run.loader
     bar = tqdm(batches, desc=f"epoch {state.epoch + 1}/{cfg.epochs}", disable=not run.main_process,
                initial=state.batches_done, total=run.steps_per_epoch, mininterval=5.0, dynamic_ncols=True)
     for batch in bar:

@@ -4,10 +4,11 @@
 resumed mid-epoch sees exactly the frames it would have seen); `turn_weights` and
 `traffic_pos_weight` are the two recipe switches not in the paper (`--turn-weight`,
 `--balance-traffic`), computed from the training set's labels (`label_arrays`); `prefetched`
-reads the next batch while this one trains.
+reads the next batch while this one trains, where a core is free for it (`prefetch_helps`).
 """
 from __future__ import annotations
 
+import os
 import queue
 import threading
 from collections.abc import Iterable, Iterator
@@ -78,6 +79,14 @@ class EpochSampler(torch.utils.data.Sampler):
 
     def __len__(self) -> int:
         return (self.batches_per_epoch - self.skip_batches) * self.batch_size
+
+
+def prefetch_helps(threads: int) -> bool:
+    """Whether a loading thread can overlap the step: only with a core free beside torch's `threads`.
+    With every core computing it takes one from a step thread, and each parallel op waits for that
+    thread (2 threads on 2 cores: 0.74x to 0.86x of loading, then stepping; benchmarks/model.py)."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return threads < cores
 
 
 def prefetched(batches: Iterable, depth: int = 1) -> Iterator:

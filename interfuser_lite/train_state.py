@@ -85,6 +85,7 @@ class Run:
     total_steps: int
     warmup_steps: int
     pos_weight: torch.Tensor | None  # --balance-traffic
+    prefetch: bool = False           # the next batch loads in a thread during this step
     t_start: float = 0.0             # wall clock [s] of step 0 (earlier than now on a resume)
 
     @property

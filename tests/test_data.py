@@ -212,6 +212,35 @@ def test_augment_image_identity_at_unit_factors():
     torch.testing.assert_close(data.augment_image(img, Fixed()), img, atol=1e-3, rtol=0)  # float32 round-off
 
 
+def test_augment_image_is_the_three_jitters_in_turn():
+    # The definition, written out with torch: bilinear rescale (align_corners=False), then
+    # brightness, contrast about the mean grey, saturation about each pixel's grey, then the clamp.
+    import numpy as np
+    import torch.nn.functional as F
+
+    luma = torch.tensor([0.299, 0.587, 0.114])[:, None, None]
+    for k, size in enumerate((64, 112, 64, 112, 64, 112)):
+        img = torch.rand(3, size, size, generator=torch.Generator().manual_seed(k)) * 255
+        rng = np.random.default_rng(k)
+        s = rng.uniform(*data.SCALE_RANGE)
+        n = round(size * s)
+        x = F.interpolate(img[None], size=(n, n), mode="bilinear", align_corners=False)[0]
+        if n >= size:
+            a = (n - size) // 2
+            x = x[:, a:a + size, a:a + size]
+        else:
+            a = (size - n) // 2
+            x = F.pad(x, (a, size - n - a, a, size - n - a))
+        b, c, sat = (rng.uniform(1 - j, 1 + j) for j in (data.BRIGHTNESS, data.CONTRAST, data.SATURATION))
+        x = x * b
+        x = (x - (x * luma).sum(0).mean()) * c + (x * luma).sum(0).mean()
+        grey = (x * luma).sum(0, keepdim=True)
+        want = (grey + (x - grey) * sat).clamp(0, 255)
+        got = data.augment_image(img, np.random.default_rng(k))
+        assert got.shape == img.shape and got.dtype == torch.float32
+        torch.testing.assert_close(got, want, atol=0.02, rtol=0)  # grey levels of 255: resize round-off
+
+
 def test_dataset_dataloader_and_sampler(synthetic_set):
     ds = data.MinitownDataset(synthetic_set, split="val", max_open_shards=1)
     sampler = data.ShardShuffleSampler(ds, seed=0)
@@ -425,10 +454,24 @@ def test_the_course_data_and_model_share_one_goal_rule():
     assert PRESETS["lite"].goal_lookahead_m == load_pretrained().cfg.goal_lookahead_m == rule
 
 
-def test_committed_sample_first_shard_regenerates_byte_for_byte(tmp_path):
+def test_committed_sample_first_shard_regenerates(tmp_path):
     _needs_rig()
-    # Same seed, same bytes: the first route run of the sample config, made afresh.
+    # Same seed, same frames: the first route run of the sample config, made afresh. Byte for byte
+    # on the CPU type that made it; on another, per-CPU library code (numpy's vectorised float64
+    # functions, AVX2 or AVX-512) may round a last bit otherwise - one pose 1e-14 m apart on an
+    # AMD EPYC - so the images, point counts and labels must be the same and every float equal
+    # to round-off.
     first = data.load_manifest(SAMPLE)["shards"][0]
     m = data.generate(replace(data.sample_config(), frames=first["frames"]), tmp_path / "s", workers=1, progress=False)
-    assert m["shards"][0]["sha256"] == first["sha256"], f"datasets/sample does not regenerate: {REGENERATE}"
+    if m["shards"][0]["sha256"] == first["sha256"]:
+        return
+    with np.load(SAMPLE / first["file"]) as want, np.load(tmp_path / "s" / m["shards"][0]["file"]) as got:
+        assert sorted(want.files) == sorted(got.files), f"datasets/sample does not regenerate: {REGENERATE}"
+        for key in want.files:
+            a, b = want[key], got[key]
+            assert a.shape == b.shape and a.dtype == b.dtype, f"{key}: {a.shape} {a.dtype} != {b.shape} {b.dtype}"
+            if a.dtype.kind == "f":
+                np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-9, err_msg=f"{key}: {REGENERATE}")
+            else:
+                assert np.array_equal(a, b), f"{key} differs from datasets/sample: {REGENERATE}"
 

@@ -99,6 +99,31 @@ def test_attention_weights_are_exposed_and_match_fast_path():
     assert slow["query_layout"] == {"waypoints": (0, 10), "density": (10, 410), "traffic": (410, 411)}
 
 
+def test_shared_queries_give_each_samples_decoder_result_and_gradient():
+    # The model hands the decoder its learned queries once, (1, Q, D), not B copies: the first
+    # layer's self-attention is the same for every sample. Outputs and gradients must not change.
+    torch.manual_seed(0)
+    model = InterFuserLite(TINY).train()
+    queries = torch.randn(411, TINY.d_model, requires_grad=True)
+    memory = torch.randn(3, model.n_tokens, TINY.d_model)
+    shared, _ = model.decoder(queries[None], memory)
+    (g_shared,) = torch.autograd.grad(shared.square().sum(), queries)
+    copies, _ = model.decoder(queries.expand(3, -1, -1), memory)
+    (g_copies,) = torch.autograd.grad(copies.square().sum(), queries)
+    assert shared.shape == (3, 411, TINY.d_model)
+    torch.testing.assert_close(shared, copies, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(g_shared, g_copies, atol=1e-4, rtol=1e-4)
+    # With dropout in training every sample draws its own mask, so the queries are not shared.
+    noisy = InterFuserLite(TINY.replace(dropout=0.5)).train()
+    batch = make_batch(TINY, B=1)
+    twice = {k: v.expand(2, *v.shape[1:]) for k, v in batch.items()}
+    seen = []
+    noisy.decoder.layers[0].self_attn.register_forward_hook(lambda m, args, out: seen.append(args[0].shape[0]))
+    noisy(twice)
+    noisy.eval()(twice)
+    assert seen == [2, 1]
+
+
 def test_attention_mask_matches_readable_path():
     torch.manual_seed(0)
     attn = Attention(16, 2).eval()

@@ -112,9 +112,8 @@ def test_unknown_rows_and_missing_data_are_named():
         R.reproduce(rows=["F+Radar"], fast=True, plan_only=True, progress=False)
 
 
-def test_the_plan_of_the_full_recipe_counts_and_costs_without_running(tmp_path, monkeypatch):
-    # The full recipe's data sets may not exist here: the plan reads only their manifests' configs.
-    monkeypatch.setattr(P, "_data_fingerprint", lambda root: {"goal_lookahead_m": 0.0})
+def test_the_plan_of_the_full_recipe_counts_and_costs_without_running(tmp_path):
+    # The full recipe's data sets need not exist: their keys come from the configs they will have.
     plan = R.make_plan(R.FULL, tmp_path)
     routes = len(P._route_names(R.FULL))
     evals = (len(R.ROWS) - 1) * 3 * routes + len(R.SWEEP_PERCEPTIONS) * len(R.FULL.factors) * 3 * routes
@@ -123,3 +122,18 @@ def test_the_plan_of_the_full_recipe_counts_and_costs_without_running(tmp_path, 
     cost = R.CostModel(R.FULL)
     assert cost.remaining_s(plan.jobs(), 2) == pytest.approx(cost.remaining_s(plan.jobs(), 1) / 2)
     assert os.fspath(tmp_path) in os.fspath(next(iter(plan.trains.values())).path)
+
+
+def test_a_data_set_not_generated_yet_has_the_key_it_will_have(tmp_path):
+    # The plan's cache keys hold the training data's manifest config; before the set exists the
+    # plan uses the config generate will write, so the keys do not change when the data arrive.
+    from interfuser_lite.data import generate
+    from interfuser_lite.data.generation import GenerateConfig
+
+    fields = dict(towns=["town01"], weathers=["clear_noon"], frames=2, seed=3, recovery_noise_hz=0.5,
+                  recovery_noise_mode="lapse")
+    before = P._data_fingerprint(tmp_path / "set", fields, generated=True)
+    generate(GenerateConfig(**fields), tmp_path / "set", workers=1, progress=False)
+    assert P._data_fingerprint(tmp_path / "set", fields, generated=True) == before
+    with pytest.raises(FileNotFoundError, match="manifest"):   # a committed set that is missing: an error
+        P._data_fingerprint(tmp_path / "missing", fields, generated=False)

@@ -255,15 +255,31 @@ def test_same_seed_same_metrics_and_resume_mid_epoch_continues(tmp_path, monkeyp
 
 def test_speed_switches_change_no_result(tmp_path):
     """The prefetching thread: the same weights and metrics as without it."""
+    from interfuser_lite.train_sampling import prefetch_helps
+
+    if not prefetch_helps(1):
+        pytest.skip("one core: no core is free for the prefetching thread")
     train_set, val_set = SyntheticDataset(12), SyntheticDataset(4, seed=1)
-    fast = T.train(tiny_config(tmp_path / "fast", epochs=2), train_set, val_set)
-    plain = T.train(tiny_config(tmp_path / "plain", epochs=2, prefetch=False), train_set, val_set)
+    fast = T.train(tiny_config(tmp_path / "fast", epochs=2, threads=1), train_set, val_set)
+    plain = T.train(tiny_config(tmp_path / "plain", epochs=2, threads=1, prefetch=False), train_set, val_set)
+    assert "the next batch loading in a thread" in (tmp_path / "fast" / "run" / "log.txt").read_text()
+    assert "loading in a thread" not in (tmp_path / "plain" / "run" / "log.txt").read_text()
     assert fast["steps"] == plain["steps"] == 6
     wf = torch.load(tmp_path / "fast" / "run" / "last.pt", weights_only=True)["model"]
     wp = torch.load(tmp_path / "plain" / "run" / "last.pt", weights_only=True)["model"]
     assert all(torch.equal(wf[k], wp[k]) for k in wp)             # the same batches in the same order
     same = {k: v for k, v in plain["best"].items() if k != "time_s"}
     assert json.dumps({k: fast["best"][k] for k in same}) == json.dumps(same)   # NaN-safe: the same metrics
+
+
+def test_prefetch_only_where_a_core_is_free():
+    import os
+
+    from interfuser_lite.train_sampling import prefetch_helps
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    assert not prefetch_helps(cores)       # every core steps: a loading thread would stall them
+    assert prefetch_helps(cores - 1) == (cores > 1)
 
 
 def test_prefetched_keeps_order_stops_early_and_raises_errors():

@@ -136,8 +136,12 @@ class DecoderLayer(nn.Module):
     def forward(
         self, q: torch.Tensor, memory: torch.Tensor, need_weights: bool = False
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """q: (B, Q, D) queries; memory: (B, N, D) encoder tokens. Returns q and (B, Q, N) or None."""
+        """q: (B, Q, D) queries, or (1, Q, D) queries shared by the whole batch; memory: (B, N, D)
+        encoder tokens. Returns q (B, Q, D) and the attention (B, Q, N) or None."""
         q = q + self.dropout(self.self_attn(self.ln1(q))[0])
+        # Shared queries: their self-attention was computed once for the batch; from here on
+        # each sample reads its own memory.
+        q = q.expand(memory.shape[0], -1, -1)
         out, weights = self.cross_attn(self.ln2(q), context=memory, need_weights=need_weights)
         q = q + self.dropout(out)
         return q + self.mlp(self.ln3(q)), weights
@@ -160,7 +164,12 @@ class Encoder(nn.Module):
 
 
 class Decoder(nn.Module):
-    """K decoder layers, then a final LayerNorm. Returns (B, Q, D) and one (B, Q, N) per layer."""
+    """K decoder layers, then a final LayerNorm. Returns (B, Q, D) and one (B, Q, N) per layer.
+
+    The queries may come as (1, Q, D), shared by the batch (the model's learned queries): the
+    first layer's self-attention then runs once instead of B times - the same numbers, a sixth
+    less work per training step of the lite model (benchmarks/model.py).
+    """
 
     def __init__(self, n_layers: int, d: int, n_heads: int, ffn_dim: int, dropout: float, attention_dropout: float):
         super().__init__()

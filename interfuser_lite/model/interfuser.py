@@ -195,7 +195,11 @@ class InterFuserLite(nn.Module):
         B = self.check_inputs(batch)
         memory = self.encoder(self.tokens(batch), self.encoder_mask)  # (B, N, D)
         q = self.query_type_embedding(self.query_type) + self.query_position + self.query_sine  # (Q, D)
-        q, attention = self.decoder(q.expand(B, -1, -1), memory, need_weights=return_attention)  # (B, Q, D)
+        # Every sample starts from the same learned queries, so the first decoder layer's self-attention
+        # is shared by the batch (computed once) unless dropout would make it differ between samples.
+        dropout = self.training and (self.cfg.dropout > 0 or self.cfg.attention_dropout > 0)
+        q = q.expand(B, -1, -1) if dropout else q[None]  # (B or 1, Q, D)
+        q, attention = self.decoder(q, memory, need_weights=return_attention)  # (B, Q, D)
         L, R = self.cfg.n_waypoints, self.cfg.density_size
         out = {
             "waypoints": self.waypoint_head(q[:, :L], batch["goal"]),  # (B, L, 2)

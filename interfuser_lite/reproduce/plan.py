@@ -8,7 +8,7 @@ import json
 import os
 import subprocess
 import sys
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from interfuser_lite import atomic
@@ -39,14 +39,18 @@ class Recipe:
 
 
 FULL = Recipe(
-    # the shipped checkpoint's data: `make data`'s configs, so that an existing set is reused
+    # The shipped checkpoint's last data, the lapse recovery set (`make data`'s config, so that an existing
+    # set is reused): the offset set's drives never leave the lane far enough to teach the way back
+    # (datasets/pretrained/README.md, "Route following").
     train_data=dict(towns=["town01", "town02", "town03", "town04"], weathers=["train"], frames=20000, seed=0,
-                    recovery_noise_hz=0.5),
+                    recovery_noise_hz=0.5, recovery_noise_mode="lapse"),
     val_data=dict(towns=["town05"], weathers=["test"], frames=2000, seed=1),
-    train_root="datasets/minitown", val_root="datasets/minitown-val",
-    # From scratch, a fixed step count (not a time budget: steps make the rows reproducible).
+    train_root="datasets/minitown-lapse", val_root="datasets/minitown-val",
+    # From scratch, a fixed step count (not a time budget: steps make the rows reproducible), with the
+    # shipped checkpoint's loss switches.
     train=dict(preset="lite", epochs=10, batch_size=32, lr=1e-3, max_steps=3000, workers=0, threads=1, device="cpu",
-               val_every=1000, seed=0, balance_traffic=True, turn_weight=2.0, map_object_power=0.5, log_every=50),
+               val_every=1000, seed=0, balance_traffic=True, turn_weight=2.0, map_object_power=0.5,
+               map_negative_weight=3.0, log_every=50),
 )
 FAST = Recipe(
     train_data={}, val_data={}, train_root="datasets/sample", val_root="datasets/sample", generate=False,
@@ -154,10 +158,15 @@ def _route_names(recipe: Recipe) -> list[str]:
     return names[:recipe.max_routes] if recipe.max_routes else names
 
 
-def _data_fingerprint(root: Path) -> dict:
-    """The data set a model trains on, by its manifest's config (the generating code included)."""
-    from interfuser_lite.data import load_manifest
+def _data_fingerprint(root: Path, fields: dict, generated: bool) -> dict:
+    """The data set a model trains on, by its manifest's config (the generating code included); for a
+    set the recipe generates and that is not there yet, the config its manifest will hold, so that
+    `--plan` works on a fresh clone and the keys do not change once the data exist."""
+    from interfuser_lite.data import GenerateConfig, code_fingerprint, load_manifest, parse_weathers
 
+    if generated and not (root / "manifest.json").exists():
+        cfg = GenerateConfig(**dict(fields, weathers=parse_weathers(",".join(fields["weathers"]))))
+        return asdict(replace(cfg, code=code_fingerprint()))
     return load_manifest(root)["config"]
 
 
@@ -165,7 +174,8 @@ def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: 
     """Every job of the recipe, each with its cache path and any result already there."""
     plan = Plan(recipe, code_version("eval"), cache)
     train_code = code_version("train")
-    data = {"train": _data_fingerprint(REPO / recipe.train_root), "val": _data_fingerprint(REPO / recipe.val_root)}
+    data = {"train": _data_fingerprint(REPO / recipe.train_root, recipe.train_data, recipe.generate),
+            "val": _data_fingerprint(REPO / recipe.val_root, recipe.val_data, recipe.generate)}
     goal_rule = float(data["train"].get("goal_lookahead_m", 0.0))
     routes = _route_names(recipe)
     evals: dict[str, Job] = {}
@@ -208,9 +218,10 @@ def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: 
 
 # ----------------------------------------------------------------------------- cost
 # Prior cost of a job on one core [s] before any has finished here, measured on this project's
-# 2-core machine: a lite training step of batch 32 on one thread (1.0-1.3 s), a town05 short
-# route with the model (30 routes in 12 min on 2 workers) and with ground truth (30 in 83 s).
-PRIOR_S = {"train_step": 1.3, "eval_model": 50.0, "eval_oracle": 3.0}
+# 2-core machines: a lite training step of batch 32 on one thread, end to end (2.1 s on the AMD
+# EPYC one, benchmarks/model.py), a town05 short route with the shipped model, which completes
+# its routes (v10: 30 routes in 26 to 34 min on 2 workers) and with ground truth (30 in 83 s).
+PRIOR_S = {"train_step": 2.1, "eval_model": 120.0, "eval_oracle": 3.0}
 
 
 def _cost_kind(job: Job) -> str:
