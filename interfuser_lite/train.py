@@ -133,6 +133,9 @@ class TrainConfig:
                                            "this: an L1 loss marks an object wherever its chance beats the ratio of "
                                            "the cell weights, a few percent in the paper's balanced means (losses.py); "
                                            "1 is the paper's", group=RECIPE)
+    night_augment: float = opt(0.0, "darken this share of the training frames, every camera view by one factor "
+                                    "in [0.15, 0.5] (no training weather is as dark as the held-out night); "
+                                    "0 is the paper's", group=RECIPE)
     init_from: str | None = opt(None, "start from this checkpoint's weights (a fresh optimizer and schedule; not "
                                       "with --resume); default: random init", group=RECIPE)
 
@@ -222,7 +225,7 @@ def model_config_for(cfg: TrainConfig) -> ModelConfig:
     return PRESETS[cfg.preset].replace(**cfg.model_overrides)
 
 
-def open_dataset(root: str, augment: bool, seed: int = 0):
+def open_dataset(root: str, augment: bool, seed: int = 0, night: float = 0.0):
     """MinitownDataset(root, augment=...) - imported here so the trainer imports without data/."""
     if not Path(root, "manifest.json").exists():
         raise FileNotFoundError(
@@ -231,7 +234,7 @@ def open_dataset(root: str, augment: bool, seed: int = 0):
         )
     from interfuser_lite.data import MinitownDataset
 
-    return MinitownDataset(root, augment=augment, seed=seed)
+    return MinitownDataset(root, augment=augment, seed=seed, night=night)
 
 
 def check_goal_rule(name: str, dataset, mcfg: ModelConfig) -> None:
@@ -298,7 +301,7 @@ def open_inputs(cfg: TrainConfig, train_set, val_set, world: int):
     if train_set is None:
         if cfg.data is None:
             raise ValueError("no training data: pass --data DIR")
-        train_set = open_dataset(cfg.data, augment=cfg.augment, seed=cfg.seed)
+        train_set = open_dataset(cfg.data, augment=cfg.augment, seed=cfg.seed, night=cfg.night_augment)
     if val_set is None and cfg.val is not None:
         val_set = open_dataset(cfg.val, augment=False)
     mcfg = model_config_for(cfg)
@@ -385,6 +388,8 @@ def recipe_weights(cfg: TrainConfig, train_set, device: torch.device, log_to: Pa
         said.append(f"density map positives weighted by (object cells)^-{cfg.map_object_power:g}")
     if cfg.map_negative_weight != 1.0:
         said.append(f"density map probability loss over empty cells x{cfg.map_negative_weight:g}")
+    if cfg.night_augment:
+        said.append(f"{cfg.night_augment:.0%} of the frames darkened to a night")
     if log_to is not None and said:
         log(log_to, "not in the paper: " + "; ".join(said))
     return pos_weight, weights

@@ -203,6 +203,25 @@ def test_dataset_augmentation_seeded_and_bounded(synthetic_set):
     assert not torch.allclose(ds[4]["front"], a["front"])         # another epoch, another draw
 
 
+def test_night_augmentation_darkens_every_view_by_one_factor(synthetic_set):
+    day = data.MinitownDataset(synthetic_set, split="train", seed=3)
+    night = data.MinitownDataset(synthetic_set, split="train", seed=3, night=1.0)
+    a, b = day[4], night[4]
+    mean, std = torch.tensor([0.485, 0.456, 0.406])[:, None, None], torch.tensor([0.229, 0.224, 0.225])[:, None, None]
+    ratios = []
+    for v in ("front", "left", "right", "focus"):
+        raw_day, raw_night = a[v] * std + mean, b[v] * std + mean        # back to [0, 1] pixels
+        lit = raw_day > 0.05
+        ratios.append((raw_night[lit] / raw_day[lit]).median())
+    assert data.NIGHT_FACTOR[0] - 1e-3 <= ratios[0] <= data.NIGHT_FACTOR[1] + 1e-3
+    torch.testing.assert_close(torch.stack(ratios), ratios[0].expand(4), atol=1e-3, rtol=0)   # one factor a frame
+    torch.testing.assert_close(a["lidar"], b["lidar"])                                         # the LiDAR sees no night
+    plain = data.MinitownDataset(synthetic_set, split="train", seed=3, night=0.0)
+    torch.testing.assert_close(plain[4]["front"], a["front"], atol=0, rtol=0)   # off: the same draws as before
+    with pytest.raises(ValueError, match="night"):
+        data.MinitownDataset(synthetic_set, night=1.5)
+
+
 def test_augment_image_identity_at_unit_factors():
     img = torch.rand(3, 16, 16, generator=torch.Generator().manual_seed(0)) * 255
 

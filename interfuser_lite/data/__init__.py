@@ -25,6 +25,7 @@ from interfuser_lite.data.dataset import (  # noqa: F401
     _ITEM_KEYS,
     BRIGHTNESS,
     CONTRAST,
+    NIGHT_FACTOR,
     SATURATION,
     SCALE_RANGE,
     MinitownDataset,

@@ -34,6 +34,7 @@ _ITEM_KEYS = ("front", "left", "right", "focus", "lidar_counts", "goal", "speed"
               "density_map", "traffic")
 SCALE_RANGE = (0.9, 1.1)        # random scaling of the camera crops (docs/DESIGN.md section 5)
 BRIGHTNESS, CONTRAST, SATURATION = 0.2, 0.2, 0.2   # colour jitter: factors in [1 - x, 1 + x]
+NIGHT_FACTOR = (0.15, 0.5)      # `night`: a frame's views darkened as one, to the held-out dusk-night light
 _LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)   # ITU-R 601 grey
 
 
@@ -43,7 +44,9 @@ class MinitownDataset(Dataset):
     root: a folder with manifest.json and shards. split: "train" turns on augmentation
     (random scaling 0.9-1.1 of each camera crop about its centre, colour jitter),
     anything else ("val", "test", "eval") leaves the images as recorded; `augment`
-    overrides. Augmentation is seeded by (seed, epoch, index): call `set_epoch`.
+    overrides. Augmentation is seeded by (seed, epoch, index): call `set_epoch`. `night` (not in
+    the paper, default 0): the share of augmented frames whose views are all darkened by one factor
+    in NIGHT_FACTOR.
     Shards are opened lazily and kept in an LRU of `max_open_shards`; each shard's sha256,
     shapes and dtypes are checked when it is first opened. Uncompressed shards (the
     default of `generate`) are memory-mapped, so any sampler is fast; for compressed
@@ -57,7 +60,7 @@ class MinitownDataset(Dataset):
     """
 
     def __init__(self, root: str | Path, split: str = "train", augment: bool | None = None,
-                 seed: int = 0, max_open_shards: int = 64, clip: float | None = None) -> None:
+                 seed: int = 0, max_open_shards: int = 64, clip: float | None = None, night: float = 0.0) -> None:
         self.root = Path(root)
         self.manifest = load_manifest(self.root)
         self.shards = [s for s in self.manifest["shards"] if s["frames"] > 0]
@@ -68,6 +71,9 @@ class MinitownDataset(Dataset):
                 raise ValueError(f"{self.root / MANIFEST} lists no field {key!r}; "
                                  f"{_fix_hint(self.root, self.manifest.get('config'))}")
         self.augment = (split == "train") if augment is None else augment
+        if not 0.0 <= night <= 1.0:
+            raise ValueError(f"night is the share of augmented frames darkened, in [0, 1]; got {night}")
+        self.night = night
         self.seed, self.epoch = seed, 0
         self.max_open_shards = max_open_shards
         from interfuser_lite.bev import CLIP
@@ -126,6 +132,12 @@ class MinitownDataset(Dataset):
         if self.augment:
             rng = np.random.default_rng([self.seed, self.epoch, int(index)])
             views = {v: augment_image(img, rng) for v, img in views.items()}
+            # Not in the paper: a share of the frames darkened, every view by one factor, as a night
+            # would (no training weather is darker than 0.6 of noon). Drawn after the views' draws,
+            # so night = 0 leaves every other frame's augmentation as it was.
+            if self.night > 0 and rng.uniform() < self.night:
+                f = rng.uniform(*NIGHT_FACTOR)
+                views = {v: img * f for v, img in views.items()}
         item = to_model_input(views)
         item["lidar"] = torch.from_numpy(counts_to_histogram(a["lidar_counts"][j], clip=self.clip))
         item["goal"] = torch.from_numpy(a["goal"][j].copy())
