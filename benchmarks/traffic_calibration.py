@@ -36,8 +36,9 @@ def roc_auc(score: np.ndarray, truth: np.ndarray) -> float:
     pos, neg = score[truth], score[~truth]
     if len(pos) == 0 or len(neg) == 0:
         return float("nan")
-    below = np.searchsorted(np.sort(neg), pos, side="left")
-    ties = np.searchsorted(np.sort(neg), pos, side="right") - below
+    neg = np.sort(neg)
+    below = np.searchsorted(neg, pos, side="left")
+    ties = np.searchsorted(neg, pos, side="right") - below
     return float((below + 0.5 * ties).sum() / (len(pos) * len(neg)))
 
 

@@ -162,12 +162,18 @@ def _data_fingerprint(root: Path, fields: dict, generated: bool) -> dict:
     """The data set a model trains on, by its manifest's config (the generating code included); for a
     set the recipe generates and that is not there yet, the config its manifest will hold, so that
     `--plan` works on a fresh clone and the keys do not change once the data exist."""
-    from interfuser_lite.data import GenerateConfig, code_fingerprint, load_manifest, parse_weathers
+    from interfuser_lite.data import code_fingerprint, load_manifest
 
     if generated and not (root / "manifest.json").exists():
-        cfg = GenerateConfig(**dict(fields, weathers=parse_weathers(",".join(fields["weathers"]))))
-        return asdict(replace(cfg, code=code_fingerprint()))
+        return asdict(replace(_generate_config(fields), code=code_fingerprint()))
     return load_manifest(root)["config"]
+
+
+def _generate_config(fields: dict):
+    """The data.GenerateConfig of a recipe's data set fields (weathers by name or split)."""
+    from interfuser_lite.data import GenerateConfig, parse_weathers
+
+    return GenerateConfig(**dict(fields, weathers=parse_weathers(",".join(fields["weathers"]))))
 
 
 def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: bool = True) -> Plan:
@@ -258,7 +264,7 @@ def _hours(seconds: float) -> str:
 # ----------------------------------------------------------------------------- data stage
 def ensure_data(recipe: Recipe, workers: int, progress: bool = True) -> None:
     """Generate (or finish, or verify) the recipe's data sets; the fast plan's are committed."""
-    from interfuser_lite.data import GenerateConfig, generate, parse_weathers
+    from interfuser_lite.data import generate
 
     for root, fields in ((recipe.train_root, recipe.train_data), (recipe.val_root, recipe.val_data)):
         path = REPO / root
@@ -267,5 +273,4 @@ def ensure_data(recipe: Recipe, workers: int, progress: bool = True) -> None:
                 raise FileNotFoundError(f"{path} is missing; `make test` (or `python -m interfuser_lite sample "
                                         f"--out {root}`) makes it")
             continue
-        cfg = dict(fields, weathers=parse_weathers(",".join(fields["weathers"])))
-        generate(GenerateConfig(**cfg), path, workers=workers, resume=True, progress=progress)
+        generate(_generate_config(fields), path, workers=workers, resume=True, progress=progress)
