@@ -134,8 +134,8 @@ class TrainConfig:
                                            "the cell weights, a few percent in the paper's balanced means (losses.py); "
                                            "1 is the paper's", group=RECIPE)
     night_augment: float = opt(0.0, "darken this share of the training frames, every camera view by one factor "
-                                    "in [0.15, 0.5] (no training weather is as dark as the held-out night); "
-                                    "0 is the paper's", group=RECIPE)
+                                    "in [0.15, 0.5], the lit lamps kept (no training weather is as dark as the "
+                                    "held-out night); 0 is the paper's", group=RECIPE)
     init_from: str | None = opt(None, "start from this checkpoint's weights (a fresh optimizer and schedule; not "
                                       "with --resume); default: random init", group=RECIPE)
 
@@ -389,7 +389,7 @@ def recipe_weights(cfg: TrainConfig, train_set, device: torch.device, log_to: Pa
     if cfg.map_negative_weight != 1.0:
         said.append(f"density map probability loss over empty cells x{cfg.map_negative_weight:g}")
     if cfg.night_augment:
-        said.append(f"{cfg.night_augment:.0%} of the frames darkened to a night")
+        said.append(f"{cfg.night_augment:.0%} of the frames darkened to a night, lit lamps kept")
     if log_to is not None and said:
         log(log_to, "not in the paper: " + "; ".join(said))
     return pos_weight, weights

@@ -214,12 +214,28 @@ def test_night_augmentation_darkens_every_view_by_one_factor(synthetic_set):
         lit = raw_day > 0.05
         ratios.append((raw_night[lit] / raw_day[lit]).median())
     assert data.NIGHT_FACTOR[0] - 1e-3 <= ratios[0] <= data.NIGHT_FACTOR[1] + 1e-3
-    torch.testing.assert_close(torch.stack(ratios), ratios[0].expand(4), atol=1e-3, rtol=0)   # one factor a frame
+    torch.testing.assert_close(torch.stack(ratios), ratios[0].expand(4), atol=1e-2, rtol=0)   # one factor a frame
     torch.testing.assert_close(a["lidar"], b["lidar"])                                         # the LiDAR sees no night
     plain = data.MinitownDataset(synthetic_set, split="train", seed=3, night=0.0)
     torch.testing.assert_close(plain[4]["front"], a["front"], atol=0, rtol=0)   # off: the same draws as before
     with pytest.raises(ValueError, match="night"):
         data.MinitownDataset(synthetic_set, night=1.5)
+
+
+def test_night_view_keeps_lit_lamps_lit():
+    from interfuser_lite.sensors.materials import LAMP_DARK_RGB, LAMP_LIT_RGB, SIGN_RED_RGB
+
+    img = torch.full((3, 8, 8), 120.0)
+    for k, (state, rgb) in enumerate(LAMP_LIT_RGB.items()):
+        img[:, k, :2] = torch.tensor(rgb, dtype=torch.float32)[:, None] - 20      # a lit lamp, slightly off
+        img[:, k, 2:4] = torch.tensor(LAMP_DARK_RGB[state], dtype=torch.float32)[:, None]
+    img[:, 5, :] = torch.tensor(SIGN_RED_RGB, dtype=torch.float32)[:, None]     # a stop sign's red
+    mask = data.lamp_mask(img)
+    assert mask[:3, :2].all() and mask.sum() == 6                               # lit lamps only
+    out = data.night_view(img, 0.25)
+    torch.testing.assert_close(out[:, :3, :2], img[:, :3, :2])                   # lamps glow on
+    torch.testing.assert_close(out[:, 5], img[:, 5] * 0.25)                      # the sign darkens
+    torch.testing.assert_close(out[:, 6:], img[:, 6:] * 0.25)
 
 
 def test_augment_image_identity_at_unit_factors():

@@ -35,6 +35,8 @@ _ITEM_KEYS = ("front", "left", "right", "focus", "lidar_counts", "goal", "speed"
 SCALE_RANGE = (0.9, 1.1)        # random scaling of the camera crops (docs/DESIGN.md section 5)
 BRIGHTNESS, CONTRAST, SATURATION = 0.2, 0.2, 0.2   # colour jitter: factors in [1 - x, 1 + x]
 NIGHT_FACTOR = (0.15, 0.5)      # `night`: a frame's views darkened as one, to the held-out dusk-night light
+LAMP_TOLERANCE = 30             # a pixel within this (max over RGB, of 255) of a lit lamp's colour is a lamp
+_NIGHT_STREAM = 1               # the night draws' own rng stream, so night = 0 leaves the others as they were
 _LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)   # ITU-R 601 grey
 
 
@@ -46,7 +48,7 @@ class MinitownDataset(Dataset):
     anything else ("val", "test", "eval") leaves the images as recorded; `augment`
     overrides. Augmentation is seeded by (seed, epoch, index): call `set_epoch`. `night` (not in
     the paper, default 0): the share of augmented frames whose views are all darkened by one factor
-    in NIGHT_FACTOR.
+    in NIGHT_FACTOR, the lit lamps kept (`night_view`).
     Shards are opened lazily and kept in an LRU of `max_open_shards`; each shard's sha256,
     shapes and dtypes are checked when it is first opened. Uncompressed shards (the
     default of `generate`) are memory-mapped, so any sampler is fast; for compressed
@@ -130,14 +132,16 @@ class MinitownDataset(Dataset):
         a = self.shard_arrays(s)
         views = {v: torch.from_numpy(a[v][j].astype(np.float32)) for v in ("front", "left", "right", "focus")}
         if self.augment:
+            # Not in the paper: a share of the frames made a night (no training weather is darker
+            # than 0.6 of noon), before the camera's jitter. Its draws have their own stream, so
+            # night = 0 leaves every frame's augmentation as it was.
+            if self.night > 0:
+                night_rng = np.random.default_rng([self.seed, self.epoch, int(index), _NIGHT_STREAM])
+                if night_rng.uniform() < self.night:
+                    f = night_rng.uniform(*NIGHT_FACTOR)
+                    views = {v: night_view(img, f) for v, img in views.items()}
             rng = np.random.default_rng([self.seed, self.epoch, int(index)])
             views = {v: augment_image(img, rng) for v, img in views.items()}
-            # Not in the paper: a share of the frames darkened, every view by one factor, as a night
-            # would (no training weather is darker than 0.6 of noon). Drawn after the views' draws,
-            # so night = 0 leaves every other frame's augmentation as it was.
-            if self.night > 0 and rng.uniform() < self.night:
-                f = rng.uniform(*NIGHT_FACTOR)
-                views = {v: img * f for v, img in views.items()}
         item = to_model_input(views)
         item["lidar"] = torch.from_numpy(counts_to_histogram(a["lidar_counts"][j], clip=self.clip))
         item["goal"] = torch.from_numpy(a["goal"][j].copy())
@@ -146,6 +150,22 @@ class MinitownDataset(Dataset):
         item["density"] = torch.from_numpy(labels.normalize_density(a["density_map"][j]))
         item["traffic"] = torch.from_numpy(a["traffic"][j].copy())
         return item
+
+
+def lamp_mask(img: "torch.Tensor") -> "torch.Tensor":
+    """(H, W) bool: the pixels of a view (3, H, W) in [0, 255] that show a lit traffic-light lamp,
+    within LAMP_TOLERANCE of one of the renderer's lit lamp colours (sensors/materials.py)."""
+    from interfuser_lite.sensors.materials import LAMP_LIT_RGB
+
+    colours = torch.tensor(list(LAMP_LIT_RGB.values()), dtype=img.dtype)[:, :, None, None]   # (3, 3, 1, 1)
+    return ((img[None] - colours).abs().amax(dim=1) <= LAMP_TOLERANCE).any(dim=0)
+
+
+def night_view(img: "torch.Tensor", factor: float) -> "torch.Tensor":
+    """A view (3, H, W) in [0, 255] as a night would show it: every pixel times `factor`, except the
+    lit lamps, which glow whatever the ambient light (the renderer draws them emissive). Darkening
+    the lamps too would make a lit red lamp look like a stop sign at dusk."""
+    return torch.where(lamp_mask(img)[None], img, img * factor)
 
 
 def augment_image(img: "torch.Tensor", rng: np.random.Generator) -> "torch.Tensor":
