@@ -130,9 +130,11 @@ class InterFuserAgent:
         x = to_model_input(views)
         batch = {k: torch.from_numpy(v)[None].to(self.device) for k, v in x.items()}
         batch["lidar"] = torch.from_numpy(lidar_bev(obs.sensors["lidar"], self.preset))[None].to(self.device)
-        goal = labels.select_goal(obs.goal_points_world, obs.gps_xy, self.model.cfg.goal_lookahead_m)
-        goal = world_to_ego(goal, obs.gps_xy, obs.compass_rad) if goal is not None else np.zeros(2)
-        batch["goal"] = torch.tensor(goal, dtype=torch.float32)[None].to(self.device)
+        goals = labels.select_goals(obs.goal_points_world, obs.gps_xy, self.model.cfg.goal_lookahead_m, 2)
+        goals = world_to_ego(goals, obs.gps_xy, obs.compass_rad) if goals is not None else np.zeros((2, 2))
+        batch["goal"] = torch.tensor(goals[0], dtype=torch.float32)[None].to(self.device)
+        if self.model.cfg.goal_points == 2:
+            batch["goal_next"] = torch.tensor(goals[1], dtype=torch.float32)[None].to(self.device)
         return batch, views
 
     def perceive_model(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -274,47 +274,65 @@ def traffic_labels(scene: Scene) -> np.ndarray:
     return np.array([light, stop, bool(t.in_junction)], dtype=np.float32)
 
 
-def select_goal(goal_points_world: np.ndarray, ego_xy: np.ndarray, lookahead_m: float = 0.0) -> np.ndarray | None:
-    """(2,) [m] world: the target point among the goal points not yet reached (M, 2), in route order.
+def select_goals(goal_points_world: np.ndarray, ego_xy: np.ndarray, lookahead_m: float = 0.0,
+                 n: int = 1) -> np.ndarray | None:
+    """(n, 2) [m] world: the target point among the goal points not yet reached (M, 2), in route
+    order, and the n - 1 goals after it (the last goal repeated where the route ends); None when M = 0.
 
-    The first goal at least `lookahead_m` from the ego (straight-line distance, as a
-    leaderboard agent's route planner measures it from GPS), else the last one; None when
-    M = 0. lookahead_m = 0 gives the next goal, the paper's target point. A look-ahead as
-    long as the waypoint horizon (20 m) shows the junction's exit, and so its turn, before
-    the plan enters the junction (docs/DESIGN.md section 3).
+    The target is the first goal at least `lookahead_m` from the ego (straight-line distance, as a
+    leaderboard agent's route planner measures it from GPS), else the last one. lookahead_m = 0
+    gives the next goal, the paper's target point. A look-ahead as long as the waypoint horizon
+    (20 m) shows the junction's exit, and so its turn, before the plan enters the junction; so does
+    the goal after the target (n = 2), with the target kept where the paper has it (docs/DESIGN.md
+    section 3).
     """
     goals = np.asarray(goal_points_world, dtype=np.float64).reshape(-1, 2)
     if len(goals) == 0:
         return None
     far = np.flatnonzero(np.hypot(*(goals - np.asarray(ego_xy, dtype=np.float64)).T) >= lookahead_m)
-    return goals[far[0] if len(far) else -1]
+    first = far[0] if len(far) else len(goals) - 1
+    return goals[np.minimum(first + np.arange(n), len(goals) - 1)]
 
 
-def goal_ego(scene: Scene, lookahead_m: float = 0.0) -> np.ndarray:
-    """(2,) float32 [m] ego frame: the target point (select_goal) among the goals not yet reached.
+def select_goal(goal_points_world: np.ndarray, ego_xy: np.ndarray, lookahead_m: float = 0.0) -> np.ndarray | None:
+    """(2,) [m] world: the target point (select_goals' first row); None when there is no goal."""
+    goals = select_goals(goal_points_world, ego_xy, lookahead_m)
+    return None if goals is None else goals[0]
+
+
+def goals_ego(scene: Scene, lookahead_m: float = 0.0, n: int = 1) -> np.ndarray:
+    """(n, 2) float32 [m] ego frame: the target point and the n - 1 goals after it (select_goals)
+    among the goals not yet reached.
 
     After the last goal is reached the end of the dense route stands in; with no route
     left at all the goal is the ego itself (0, 0).
     """
-    goal = select_goal(scene.goal_points, scene.ego.xy, lookahead_m)
-    if goal is None and len(scene.route_path):
-        goal = np.asarray(scene.route_path[-1], dtype=np.float64)
-    if goal is None:
-        return np.zeros(2, dtype=np.float32)
-    return world_to_ego(goal, scene.ego.xy, scene.ego.yaw_rad).astype(np.float32)
+    goals = select_goals(scene.goal_points, scene.ego.xy, lookahead_m, n)
+    if goals is None and len(scene.route_path):
+        goals = np.repeat(np.asarray(scene.route_path[-1], dtype=np.float64)[None], n, axis=0)
+    if goals is None:
+        return np.zeros((n, 2), dtype=np.float32)
+    return world_to_ego(goals, scene.ego.xy, scene.ego.yaw_rad).astype(np.float32).reshape(n, 2)
+
+
+def goal_ego(scene: Scene, lookahead_m: float = 0.0) -> np.ndarray:
+    """(2,) float32 [m] ego frame: the target point (goals_ego's first row)."""
+    return goals_ego(scene, lookahead_m)[0]
 
 
 def make_labels(scene: Scene, goal_lookahead_m: float = 0.0) -> dict[str, np.ndarray]:
     """All labels of one frame, ego frame, SI units (module docstring); the goal by select_goal.
 
-    Returns {"waypoints": (10, 2) float32 [m], "goal": (2,) float32 [m],
-    "speed": () float32 [m/s], "density_map": (20, 20, 7) float32 SI,
-    "traffic": (3,) float32 {0, 1}}.
+    Returns {"waypoints": (10, 2) float32 [m], "goal": (2,) float32 [m], "goal_next": (2,)
+    float32 [m] (the goal after it, an input of ModelConfig.goal_points = 2), "speed": () float32
+    [m/s], "density_map": (20, 20, 7) float32 SI, "traffic": (3,) float32 {0, 1}}.
     """
     ego = scene.ego
+    goal, goal_next = goals_ego(scene, goal_lookahead_m, 2)
     return {
         "waypoints": waypoints_ego(scene.route_path, ego.xy, ego.yaw_rad),
-        "goal": goal_ego(scene, goal_lookahead_m),
+        "goal": goal,
+        "goal_next": goal_next,
         "speed": np.float32(ego.speed_mps),
         "density_map": density_map(scene),
         "traffic": traffic_labels(scene),

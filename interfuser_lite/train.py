@@ -156,6 +156,10 @@ MODEL_FLAGS = (
         "the goal input is the first goal point at least this far away (default: the preset's, 0: the next "
         "goal, as in the paper); the data must be generated with the same value")),
      lambda v: {"goal_lookahead_m": v} if v is not None else {}),
+    (RECIPE, "--goal-points", dict(type=int, default=None, choices=(1, 2), help=(
+        "goal points the waypoint GRU embeds: 1, the target (the paper), or 2, also the goal after it, which "
+        "shows where a junction leads before the car reaches it (default: the preset's)")),
+     lambda v: {"goal_points": v} if v is not None else {}),
 )
 
 
@@ -314,13 +318,21 @@ def open_inputs(cfg: TrainConfig, train_set, val_set, world: int):
 
 
 def init_weights(model: InterFuserLite, cfg: TrainConfig, device: torch.device) -> None:
-    """--init-from: the checkpoint's weights; its config may differ from the run's only in goal_lookahead_m."""
+    """--init-from: the checkpoint's weights; its config may differ from the run's only in the goal input
+    (goal_lookahead_m, and goal_points 1 -> 2: the goal embedding gains zero columns for the goal after
+    the target, so the run starts from the checkpoint's outputs exactly)."""
     init = load_pretrained(cfg.init_from, map_location=str(device))
     # the goal rule changes what the goal input means, not a weight: fine-tuning may change it
-    if init.cfg.replace(goal_lookahead_m=model.cfg.goal_lookahead_m) != model.cfg:
+    goal_input = dict(goal_lookahead_m=model.cfg.goal_lookahead_m, goal_points=model.cfg.goal_points)
+    if init.cfg.replace(**goal_input) != model.cfg or init.cfg.goal_points > model.cfg.goal_points:
         raise ValueError(f"--init-from: {cfg.init_from} has another model config than --preset "
-                         f"{cfg.preset} with these ablation flags; use a matching checkpoint")
-    model.load_state_dict(init.state_dict())
+                         f"{cfg.preset} with these ablation flags (or more goal points: {init.cfg.goal_points}); "
+                         "use a matching checkpoint")
+    state = init.state_dict()
+    key = "waypoint_head.goal_embedding.weight"
+    extra = model.state_dict()[key].shape[1] - state[key].shape[1]
+    state[key] = torch.cat([state[key], state[key].new_zeros(state[key].shape[0], extra)], dim=1)
+    model.load_state_dict(state)
 
 
 def start_run(cfg: TrainConfig, state: TrainState, train_set, val_set, out: Path, rank: int, world: int,
@@ -390,6 +402,11 @@ def recipe_weights(cfg: TrainConfig, train_set, device: torch.device, log_to: Pa
         said.append(f"density map probability loss over empty cells x{cfg.map_negative_weight:g}")
     if cfg.night_augment:
         said.append(f"{cfg.night_augment:.0%} of the frames darkened to a night, lit lamps kept")
+    mcfg = model_config_for(cfg)
+    if mcfg.goal_lookahead_m:
+        said.append(f"the goal is the first goal point at least {mcfg.goal_lookahead_m:g} m away")
+    if mcfg.goal_points == 2:
+        said.append("the waypoint GRU also reads the goal after the target")
     if log_to is not None and said:
         log(log_to, "not in the paper: " + "; ".join(said))
     return pos_weight, weights

@@ -178,7 +178,11 @@ def test_model_input_goal_follows_the_models_goal_rule():
         batch, _ = InterFuserAgent(model, perception="model").model_inputs(obs)
         goals[lookahead] = batch["goal"][0].tolist()
     assert goals[0.0] == pytest.approx([8.0, 0.0]) and goals[20.0] == pytest.approx([8.0, 15.0])
-    assert torch.is_tensor(batch["goal"])
+    assert torch.is_tensor(batch["goal"]) and "goal_next" not in batch      # the paper's model reads one goal
+    two = InterFuserLite(PRESETS["lite"].replace(goal_points=2))
+    batch, _ = InterFuserAgent(two, perception="model").model_inputs(obs)
+    assert batch["goal"][0].tolist() == pytest.approx([8.0, 0.0])
+    assert batch["goal_next"][0].tolist() == pytest.approx([8.0, 15.0])   # the junction's exit: the turn
 
 
 def test_driving_with_the_pretrained_model_never_imports_the_trainer():

@@ -175,7 +175,7 @@ def test_dataset_items_shapes_and_dtypes(synthetic_set):
     assert len(ds) == 12
     item = ds[5]
     expect = {"front": (3, 112, 112), "left": (3, 64, 64), "right": (3, 64, 64), "focus": (3, 64, 64),
-              "lidar": (3, 112, 112), "goal": (2,), "speed": (), "waypoints": (10, 2),
+              "lidar": (3, 112, 112), "goal": (2,), "goal_next": (2,), "speed": (), "waypoints": (10, 2),
               "density": (20, 20, 7), "traffic": (3,)}
     assert {k: tuple(v.shape) for k, v in item.items()} == expect
     assert all(v.dtype == torch.float32 for v in item.values())

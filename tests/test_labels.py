@@ -197,7 +197,8 @@ def test_goal_and_speed_and_make_labels():
     lab = labels.make_labels(sc)
     np.testing.assert_allclose(lab["goal"], [30.0, 0.0], atol=1e-5)
     assert lab["speed"] == np.float32(4.25)
-    assert set(lab) == {"waypoints", "goal", "speed", "density_map", "traffic"}
+    assert set(lab) == {"waypoints", "goal", "goal_next", "speed", "density_map", "traffic"}
+    np.testing.assert_allclose(lab["goal_next"], [50.0, -50.0], atol=1e-5)   # the goal after the target
     assert lab["density_map"].shape == (20, 20, 7)
     orc = labels.oracle_perception(sc)
     np.testing.assert_array_equal(orc["density_map"], lab["density_map"])
@@ -215,6 +216,23 @@ def test_select_goal_skips_goals_nearer_than_the_lookahead():
     sc = make_scene(goals=goals.tolist(), ego_yaw=0.0)
     np.testing.assert_allclose(labels.make_labels(sc, goal_lookahead_m=10.0)["goal"], [8.0, 15.0], atol=1e-5)
     np.testing.assert_allclose(labels.goal_ego(sc), [8.0, 0.0], atol=1e-5)
+
+
+def test_select_goals_gives_the_target_and_the_goals_after_it():
+    goals = np.array([[8.0, 0.0], [8.0, 15.0], [40.0, 15.0]])    # junction entry, its exit, further on
+    ego = np.array([0.0, 0.0])
+    np.testing.assert_array_equal(labels.select_goals(goals, ego, 0.0, 2), goals[:2])    # the exit shows the turn
+    np.testing.assert_array_equal(labels.select_goals(goals, ego, 10.0, 2), goals[1:])
+    np.testing.assert_array_equal(labels.select_goals(goals, ego, 100.0, 2), goals[[2, 2]])  # the last, repeated
+    np.testing.assert_array_equal(labels.select_goals(goals[:1], ego, 0.0, 3), goals[[0, 0, 0]])
+    assert labels.select_goals(np.zeros((0, 2)), ego, 0.0, 2) is None
+    sc = make_scene(goals=goals.tolist(), ego_yaw=0.0)
+    lab = labels.make_labels(sc)
+    np.testing.assert_allclose(lab["goal"], [8.0, 0.0], atol=1e-5)
+    np.testing.assert_allclose(lab["goal_next"], [8.0, 15.0], atol=1e-5)
+    np.testing.assert_allclose(labels.make_labels(sc, goal_lookahead_m=10.0)["goal_next"], [40.0, 15.0], atol=1e-5)
+    done = make_scene(goals=np.zeros((0, 2)).tolist(), ego_yaw=0.0)      # every goal reached: the route's end
+    np.testing.assert_array_equal(labels.goals_ego(done, 0.0, 2)[0], labels.goals_ego(done, 0.0, 2)[1])
 
 
 @pytest.mark.parametrize("traffic, expect", [

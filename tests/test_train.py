@@ -67,6 +67,7 @@ class SyntheticDataset(torch.utils.data.Dataset):
                 dens[ci + di, cj + dj] = [np.sqrt(0.5 / max(0.5, d)), *(centre - cc), 0.3, 2.2, 0.9, 4.0]
         item["density"] = torch.from_numpy(normalize_density(dens))
         item["goal"] = torch.tensor([30.0, r.uniform(-10, 10)], dtype=torch.float32)
+        item["goal_next"] = item["goal"] * 2
         s = 2.0 * np.arange(1, 11)  # a path curving towards the goal
         item["waypoints"] = torch.tensor(np.stack([s, item["goal"][1].item() / 900 * s**2], -1), dtype=torch.float32)
         item["traffic"] = torch.from_numpy(traffic)
@@ -343,6 +344,10 @@ def test_recipe_switches_train_and_are_logged(tmp_path):
     assert "not in the paper" in log_text and "pos_weight" in log_text and "x3" in log_text
     saved = json.loads((tmp_path / "run" / "config.json").read_text())["train"]
     assert saved["balance_traffic"] is True and saved["turn_weight"] == 3.0
+    assert "goal after the target" not in log_text
+    two = dict(TINY_OVERRIDES, goal_points=2)
+    T.train(tiny_config(tmp_path / "two", max_steps=1, model_overrides=two), SyntheticDataset(8))
+    assert "the waypoint GRU also reads the goal after the target" in (tmp_path / "two" / "run" / "log.txt").read_text()
 
 
 def test_map_loss_switches_reach_the_loss_of_every_step(tmp_path, monkeypatch):
@@ -381,6 +386,26 @@ def test_init_from_starts_from_a_checkpoints_weights(tmp_path):
     with pytest.raises(ValueError, match="init-from"):
         T.train(tiny_config(tmp_path / "c", max_steps=1, init_from=str(ckpt), model_overrides=other),
                 SyntheticDataset(8))
+
+
+def test_init_from_a_one_goal_checkpoint_adds_the_next_goal_at_zero_weight(tmp_path):
+    """goal_points 1 -> 2: the goal embedding gains zero columns, so the run starts from the checkpoint's
+    exact waypoints whatever the goal after the target; 2 -> 1 would drop an input and is refused."""
+    ckpt = Path(T.train(tiny_config(tmp_path / "a", max_steps=1), SyntheticDataset(8))["out"]) / "model.pt"
+    one = load_pretrained(ckpt)
+    two = InterFuserLite(TINY.replace(goal_points=2))
+    T.init_weights(two, tiny_config(tmp_path / "b", init_from=str(ckpt)), torch.device("cpu"))
+    two.eval()
+    batch = torch.utils.data.default_collate([SyntheticDataset(4)[i] for i in range(4)])
+    batch["goal_next"] = torch.randn(4, 2) * 40
+    with torch.no_grad():
+        torch.testing.assert_close(two(batch)["waypoints"], one(batch)["waypoints"])
+    assert two.waypoint_head.goal_embedding.weight.shape == (TINY.gru_hidden, 4)
+    ckpt_two = tmp_path / "two.pt"
+    torch.save({"format": CHECKPOINT_FORMAT, "config": two.cfg.to_dict(), "model": two.state_dict()}, ckpt_two)
+    with pytest.raises(ValueError, match="more goal points: 2"):
+        T.init_weights(InterFuserLite(TINY), tiny_config(tmp_path / "c", init_from=str(ckpt_two)),
+                       torch.device("cpu"))
 
 
 def test_resume_without_checkpoint_and_bad_inputs_are_clear(tmp_path):

@@ -30,7 +30,7 @@ except ImportError:  # pragma: no cover - torch is in environment.txt
     torch = None
     Dataset, Sampler = object, object
 
-_ITEM_KEYS = ("front", "left", "right", "focus", "lidar_counts", "goal", "speed", "waypoints",
+_ITEM_KEYS = ("front", "left", "right", "focus", "lidar_counts", "goal", "goal_next", "speed", "waypoints",
               "density_map", "traffic")
 SCALE_RANGE = (0.9, 1.1)        # random scaling of the camera crops (docs/DESIGN.md section 5)
 BRIGHTNESS, CONTRAST, SATURATION = 0.2, 0.2, 0.2   # colour jitter: factors in [1 - x, 1 + x]
@@ -56,9 +56,9 @@ class MinitownDataset(Dataset):
     `ShardShuffleSampler` (shard by shard, shuffled) keeps a small LRU warm.
 
     Item: {"front": (3, 112, 112), "left", "right", "focus": (3, 64, 64) float32 ImageNet-
-    normalised, "lidar": (3, 112, 112) float32 BEV histogram, "goal": (2,) [m] ego,
-    "speed": () [m/s], "waypoints": (10, 2) [m] ego, "density": (20, 20, 7) normalised
-    (labels.normalize_density), "traffic": (3,) {0, 1}}.
+    normalised, "lidar": (3, 112, 112) float32 BEV histogram, "goal", "goal_next": (2,) [m]
+    ego (the target point and the goal after it), "speed": () [m/s], "waypoints": (10, 2) [m]
+    ego, "density": (20, 20, 7) normalised (labels.normalize_density), "traffic": (3,) {0, 1}}.
     """
 
     def __init__(self, root: str | Path, split: str = "train", augment: bool | None = None,
@@ -145,6 +145,7 @@ class MinitownDataset(Dataset):
         item = to_model_input(views)
         item["lidar"] = torch.from_numpy(counts_to_histogram(a["lidar_counts"][j], clip=self.clip))
         item["goal"] = torch.from_numpy(a["goal"][j].copy())
+        item["goal_next"] = torch.from_numpy(a["goal_next"][j].copy())
         item["speed"] = torch.tensor(float(a["speed"][j]), dtype=torch.float32)
         item["waypoints"] = torch.from_numpy(a["waypoints"][j].copy())
         item["density"] = torch.from_numpy(labels.normalize_density(a["density_map"][j]))

@@ -7,7 +7,7 @@ same seed gives the same bytes). N frames, per-frame arrays with a leading N:
     lidar_counts (N, 2, 112, 112) uint8  LiDAR points per BEV cell [below, above the
                                       split height], saturated at 255; the model's
                                       3-channel histogram is `bev.counts_to_histogram`
-    waypoints (N, 10, 2) float32 [m]  goal (N, 2) float32 [m]  speed (N,) float32 [m/s]
+    waypoints (N, 10, 2) float32 [m]  goal, goal_next (N, 2) float32 [m]  speed (N,) float32 [m/s]
     density_map (N, 20, 20, 7) float32 SI units     traffic (N, 3) float32 {0, 1}
     ego_pose (N, 3) float64 [x m, y m, yaw rad] world   t_s (N,) float64 [s]
     actors (A,) structured ACTOR_DTYPE: every actor of every frame (`frame` says which)
@@ -72,6 +72,7 @@ def frame_fields(preset: str = "lite") -> dict[str, tuple[tuple[int, ...], str]]
         "right": ((3, ss, ss), "uint8"), "focus": ((3, sc, sc), "uint8"),
         "lidar_counts": ((2, H, W), "uint8"),
         "waypoints": ((labels.NUM_WAYPOINTS, 2), "float32"), "goal": ((2,), "float32"),
+        "goal_next": ((2,), "float32"),
         "speed": ((), "float32"), "density_map": ((R, R, C), "float32"),
         "traffic": ((len(labels.TRAFFIC_NAMES),), "float32"),
         "ego_pose": ((3,), "float64"), "t_s": ((), "float64"),

@@ -160,7 +160,7 @@ def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
         counts = bev_counts(raw["lidar"], grid, cfg.split_height_m)
         frames["lidar_counts"].append(np.minimum(counts, COUNT_SATURATION).astype(np.uint8))
         lab = labels.make_labels(scene, cfg.goal_lookahead_m)
-        for k in ("waypoints", "goal", "speed", "density_map", "traffic"):
+        for k in ("waypoints", "goal", "goal_next", "speed", "density_map", "traffic"):
             frames[k].append(lab[k])
         frames["ego_pose"].append(np.array([scene.ego.x, scene.ego.y, scene.ego.yaw_rad]))
         frames["t_s"].append(scene.t_s)

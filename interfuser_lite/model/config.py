@@ -12,7 +12,8 @@ from dataclasses import asdict, dataclass, fields, replace
 # The five sensor inputs, in token order (docs/DESIGN.md section 2).
 CAMERA_VIEWS = ("front", "left", "right", "focus")
 ALL_SENSORS = CAMERA_VIEWS + ("lidar",)
-INPUT_KEYS = ALL_SENSORS + ("goal",)   # the batch entries forward() reads (a data set item has more)
+# The batch entries forward() may read (a data set item has more); goal_next only with goal_points = 2.
+INPUT_KEYS = ALL_SENSORS + ("goal", "goal_next")
 
 # Rows of the paper's sensor ablation (table 3): F front, LR left+right, Fc focus, Li LiDAR.
 SENSOR_SUBSETS: dict[str, tuple[str, ...]] = {
@@ -59,6 +60,7 @@ class ModelConfig:
     waypoint_spacing_m: float = 2.0  # label spacing along the path; the GRU head starts straight ahead at it
     goal_scale_m: float = 50.0  # goal / this before its embedding (goal points at most 50 m apart): h0 is O(1)
     goal_lookahead_m: float = 0.0  # the goal input skips goals nearer than this (labels.select_goal); 0 = paper
+    goal_points: int = 1  # goals the GRU's h0 embeds: the target (1, the paper) or also the one after it (2)
     n_traffic: int = 3  # [light not green, stop sign ahead, in junction]
     # --- ablation switches (paper tables 3 and 4)
     sensors: tuple[str, ...] = ALL_SENSORS  # which inputs feed the encoder (SENSOR_SUBSETS)
@@ -89,6 +91,9 @@ class ModelConfig:
         for name in ("camera_backbone", "lidar_backbone"):
             if getattr(self, name) not in BACKBONES:
                 raise ValueError(f"{name} must be one of {BACKBONES}, got {getattr(self, name)!r}")
+        if self.goal_points not in (1, 2):
+            raise ValueError(f"goal_points must be 1 (the paper's target point) or 2 (and the goal after it), "
+                             f"got {self.goal_points}")
         if len(self.lite_widths) != len(self.lite_blocks):
             raise ValueError("lite_widths and lite_blocks need one entry per stage")
         if self.d_model % self.n_heads or self.d_model % 4:

@@ -10,7 +10,8 @@ import torch.nn as nn
 
 
 class WaypointHead(nn.Module):
-    """One-layer GRU over the L waypoint queries; h0 = linear embedding of the goal point.
+    """One-layer GRU over the L waypoint queries; h0 = linear embedding of the goal point (or, with
+    goal_points = 2, of the goal and the one after it, which says where a junction leads).
 
     Step t reads query t and the hidden state of step t-1 and predicts the displacement
     from waypoint t-1 to waypoint t (waypoint 0 is the ego origin); the waypoints are the
@@ -18,10 +19,11 @@ class WaypointHead(nn.Module):
     displacement and then recover the exact position by accumulation").
     """
 
-    def __init__(self, d: int, hidden: int = 64, initial_step_m: float = 2.0, goal_scale_m: float = 50.0):
+    def __init__(self, d: int, hidden: int = 64, initial_step_m: float = 2.0, goal_scale_m: float = 50.0,
+                 goal_points: int = 1):
         super().__init__()
         self.goal_scale_m = goal_scale_m  # goal [m] / this keeps h0 O(1): the GRU carries h0 unsquashed
-        self.goal_embedding = nn.Linear(2, hidden)  # the paper's 64-d GPS goal embedding
+        self.goal_embedding = nn.Linear(2 * goal_points, hidden)  # the paper's 64-d GPS goal embedding
         self.gru = nn.GRU(d, hidden, num_layers=1, batch_first=True)
         self.to_displacement = nn.Linear(hidden, 2)
         # Start from "straight ahead, one waypoint spacing per step": the labels are 2 m
@@ -32,7 +34,7 @@ class WaypointHead(nn.Module):
             self.to_displacement.bias.copy_(torch.tensor([initial_step_m, 0.0]))
 
     def displacements(self, queries: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """queries: (B, L, D); goal: (B, 2) [m] ego frame. Returns (B, L, 2) [m] step displacements."""
+        """queries: (B, L, D); goal: (B, 2 * goal_points) [m] ego frame. Returns (B, L, 2) [m] step displacements."""
         h0 = self.goal_embedding(goal / self.goal_scale_m).unsqueeze(0)  # (1, B, hidden): one layer
         out, _ = self.gru(queries, h0)  # (B, L, hidden)
         return self.to_displacement(out)  # (B, L, 2)

@@ -90,7 +90,7 @@ class InterFuserLite(nn.Module):
         layer_args = (D, cfg.n_heads, cfg.ffn_dim, cfg.dropout, cfg.attention_dropout)
         self.encoder = Encoder(cfg.n_encoder_layers, *layer_args)
         self.decoder = Decoder(cfg.n_decoder_layers, *layer_args)
-        self.waypoint_head = WaypointHead(D, cfg.gru_hidden, cfg.waypoint_spacing_m, cfg.goal_scale_m)
+        self.waypoint_head = WaypointHead(D, cfg.gru_hidden, cfg.waypoint_spacing_m, cfg.goal_scale_m, cfg.goal_points)
         self.density_head = DensityHead(D, cfg.density_hidden, cfg.density_channels)
         self.traffic_head = TrafficHead(D, cfg.n_traffic)
 
@@ -99,6 +99,8 @@ class InterFuserLite(nn.Module):
         """The batch keys this config reads and their shapes ("B" = any batch size)."""
         shapes = {s: ("B", 3, self.cfg.input_size(s), self.cfg.input_size(s)) for s in self.cfg.sensors}
         shapes["goal"] = ("B", 2)
+        if self.cfg.goal_points == 2:
+            shapes["goal_next"] = ("B", 2)
         return shapes
 
     def check_inputs(self, batch: dict) -> int:
@@ -185,7 +187,8 @@ class InterFuserLite(nn.Module):
         return x + self.token_is_global[:, None] * self.global_embedding
 
     def forward(self, batch: dict, return_attention: bool = False) -> dict:
-        """batch: the inputs of `expected_inputs()` (normalised images, BEV, goal (B, 2) [m] ego).
+        """batch: the inputs of `expected_inputs()` (normalised images, BEV, goal (B, 2) [m] ego, and
+        goal_next (B, 2) [m] ego with goal_points = 2).
 
         Returns {"waypoints": (B, 10, 2) [m] ego frame, "density": (B, 20, 20, 7) [prob in
         (0, 1), meta normalised], "traffic": (B, 3) logits}; with return_attention also
@@ -201,8 +204,9 @@ class InterFuserLite(nn.Module):
         q = q.expand(B, -1, -1) if dropout else q[None]  # (B or 1, Q, D)
         q, attention = self.decoder(q, memory, need_weights=return_attention)  # (B, Q, D)
         L, R = self.cfg.n_waypoints, self.cfg.density_size
+        goal = batch["goal"] if self.cfg.goal_points == 1 else torch.cat([batch["goal"], batch["goal_next"]], dim=1)
         out = {
-            "waypoints": self.waypoint_head(q[:, :L], batch["goal"]),  # (B, L, 2)
+            "waypoints": self.waypoint_head(q[:, :L], goal),  # (B, L, 2)
             "density": self.density_head(q[:, L : L + R * R], R),  # (B, R, R, 7)
             "traffic": self.traffic_head(q[:, L + R * R]),  # (B, 3)
         }
