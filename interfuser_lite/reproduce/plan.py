@@ -47,7 +47,7 @@ FULL = Recipe(
     val_data=dict(towns=["town05"], weathers=["test"], frames=2000, seed=1),
     train_root="datasets/minitown-lapse", val_root="datasets/minitown-val",
     # From scratch, a fixed step count (not a time budget: steps make the rows reproducible), with the
-    # shipped checkpoint's loss and augmentation switches (v11's night augmentation included).
+    # shipped checkpoint's loss and augmentation switches (its night augmentation, lamps kept lit, included).
     train=dict(preset="lite", epochs=10, batch_size=32, lr=1e-3, max_steps=3000, workers=0, threads=1, device="cpu",
                val_every=1000, seed=0, balance_traffic=True, turn_weight=2.0, map_object_power=0.5,
                map_negative_weight=3.0, night_augment=0.3, log_every=50),
