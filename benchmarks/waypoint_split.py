@@ -32,6 +32,7 @@ from interfuser_lite import atomic
 from interfuser_lite.data import MinitownDataset
 from interfuser_lite.model import INPUT_KEYS, load_pretrained
 
+# Looser than the trainer's TURN_LATERAL_M (4 m, train_sampling): this counts gentle turns as turning too.
 TURN_M = 2.0             # [m] the 20 m waypoint further aside than this: the plan turns
 GOAL_AHEAD_RAD = 0.2     # [rad] (about 11 deg) the goal's bearing within this: straight ahead
 KINDS = ("straight", "turning, goal shows it", "turning, goal straight ahead")

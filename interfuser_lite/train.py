@@ -331,7 +331,8 @@ def init_weights(model: InterFuserLite, cfg: TrainConfig, device: torch.device) 
     state = init.state_dict()
     key = "waypoint_head.goal_embedding.weight"
     extra = model.state_dict()[key].shape[1] - state[key].shape[1]
-    state[key] = torch.cat([state[key], state[key].new_zeros(state[key].shape[0], extra)], dim=1)
+    if extra:   # goal_points 1 -> 2
+        state[key] = torch.cat([state[key], state[key].new_zeros(state[key].shape[0], extra)], dim=1)
     model.load_state_dict(state)
 
 

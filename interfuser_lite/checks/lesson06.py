@@ -45,15 +45,16 @@ def tiny_batch(seed: int = 0, B: int = 2) -> dict[str, torch.Tensor]:
             i, j = int(torch.randint(0, 18, (1,), generator=g)), int(torch.randint(0, 17, (1,), generator=g))
             density[b, i:i + 2, j:j + 3, 0] = 0.5 + 0.5 * torch.rand(2, 3, generator=g)
             density[b, i:i + 2, j:j + 3, 1:] = torch.randn(6, generator=g) * 0.5
-    return {
+    batch = {
         "front": torch.randn(B, 3, 112, 112, generator=g), "left": torch.randn(B, 3, 64, 64, generator=g),
         "right": torch.randn(B, 3, 64, 64, generator=g), "focus": torch.randn(B, 3, 64, 64, generator=g),
         "lidar": torch.rand(B, 3, 112, 112, generator=g), "goal": torch.randn(B, 2, generator=g) * 20,
-        "goal_next": torch.randn(B, 2, generator=g) * 40,
         "speed": torch.rand(B, generator=g) * 5,
         "waypoints": torch.cumsum(torch.rand(B, 10, 2, generator=g) * torch.tensor([2.0, 0.2]), dim=1),
         "density": density, "traffic": (torch.rand(B, 3, generator=g) > 0.5).float(),
     }
+    batch["goal_next"] = batch["goal"] * 2   # an INPUT_KEYS entry; derived, so the draws above stay as they were
+    return batch
 
 
 # ---------------------------------------------------------------- task 3
