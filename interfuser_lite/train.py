@@ -138,6 +138,10 @@ class TrainConfig:
                                     "held-out night); 0 is the paper's", group=RECIPE)
     init_from: str | None = opt(None, "start from this checkpoint's weights (a fresh optimizer and schedule; not "
                                       "with --resume); default: random init", group=RECIPE)
+    train_only: str | None = opt(None, "train only these modules of the model (comma-separated top-level names, "
+                                       "e.g. waypoint_head) from --init-from's weights: the rest keeps them exactly, "
+                                       "its BatchNorm statistics and dropout in eval mode; default: the whole model",
+                                 group=RECIPE)
 
 
 # CLI flags that fill TrainConfig.model_overrides: (group, flag, add_argument keywords, value -> overrides).
@@ -265,10 +269,11 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
     try:
         seed_everything(cfg)
         train_set, val_set, mcfg = open_inputs(cfg, train_set, val_set, world)
+        model = InterFuserLite(mcfg).to(device)
+        freeze_all_but(model, cfg)   # before the optimizer: its groups hold the trained parameters only
         out = Path(cfg.out)
         if rank == 0:   # only once the inputs are known good: a failed start leaves no empty run folder
             out.mkdir(parents=True, exist_ok=True)
-        model = InterFuserLite(mcfg).to(device)
         optimizer = torch.optim.AdamW(parameter_groups(model, cfg.lr, cfg.backbone_lr_ratio, cfg.weight_decay))
         state = TrainState(cfg, model, optimizer)
         if cfg.resume:
@@ -336,6 +341,42 @@ def init_weights(model: InterFuserLite, cfg: TrainConfig, device: torch.device) 
     model.load_state_dict(state)
 
 
+def trained_modules(model: InterFuserLite, cfg: TrainConfig) -> list[str] | None:
+    """The top-level modules --train-only names (None: the whole model trains), checked against the model's."""
+    if not cfg.train_only:
+        return None
+    names = [n.strip() for n in cfg.train_only.split(",") if n.strip()]
+    known = [n for n, _ in model.named_children()]
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        raise ValueError(f"--train-only {cfg.train_only!r}: {unknown or 'no module'} is not a module of the model; "
+                         f"name some of {known}")
+    if not (cfg.init_from or cfg.resume):
+        raise ValueError("--train-only trains part of a model and keeps the rest as it is: start it from a "
+                         "trained checkpoint with --init-from")
+    return names
+
+
+def freeze_all_but(model: InterFuserLite, cfg: TrainConfig) -> None:
+    """--train-only: every parameter outside the named modules stops requiring gradients (so no optimizer
+    group holds it and no backward pass reaches it)."""
+    names = trained_modules(model, cfg)
+    if names is not None:
+        for name, p in model.named_parameters():
+            p.requires_grad_(name.split(".", 1)[0] in names)
+
+
+def set_train_mode(model: InterFuserLite, cfg: TrainConfig) -> None:
+    """model.train(), except that the modules --train-only freezes stay in eval mode: their BatchNorm
+    running statistics stay the checkpoint's and no dropout perturbs the features the trained part reads."""
+    model.train()
+    names = trained_modules(model, cfg)
+    if names is not None:
+        for name, module in model.named_children():
+            if name not in names:
+                module.eval()
+
+
 def start_run(cfg: TrainConfig, state: TrainState, train_set, val_set, out: Path, rank: int, world: int,
               local_rank: int, device: torch.device) -> Run:
     """Wrap the model for DDP, build the sampler and loaders, fix the step counts; rank 0 writes
@@ -366,12 +407,15 @@ def start_run(cfg: TrainConfig, state: TrainState, train_set, val_set, out: Path
     run = Run(cfg, out, device, rank, world, model, sampler, loader, val_loader, total_steps, warmup_steps,
               pos_weight, prefetch)
     if run.main_process:
-        n_params = count_parameters(state.model)
+        n_params = sum(p.numel() for p in state.model.parameters())
+        n_trained = count_parameters(state.model)   # fewer with --train-only
         atomic.write_text(out / "config.json", json.dumps(
             {"train": asdict(cfg), "model": state.model.cfg.to_dict(), "parameters": n_params,
+             "trained_parameters": n_trained,
              "world_size": world, "device": str(device), "threads": torch.get_num_threads()}, indent=2))
         log(out, f"{'resume at step ' + str(state.step) if cfg.resume else 'start'}: preset {cfg.preset}, "
-                 f"{n_params:,} parameters, {len(train_set)} training frames, "
+                 f"{n_params:,} parameters{f' ({n_trained:,} trained)' if n_trained < n_params else ''}, "
+                 f"{len(train_set)} training frames, "
                  f"{run.steps_per_epoch} steps/epoch x {cfg.epochs} epochs -> {total_steps} steps "
                  + (f"(warm-up {warmup_steps}), " if not cfg.time_budget_min else
                     f"or {cfg.time_budget_min:g} min, whichever ends first (the schedule follows the "
@@ -408,6 +452,8 @@ def recipe_weights(cfg: TrainConfig, train_set, device: torch.device, log_to: Pa
         said.append(f"the goal is the first goal point at least {mcfg.goal_lookahead_m:g} m away")
     if mcfg.goal_points == 2:
         said.append("the waypoint GRU also reads the goal after the target")
+    if cfg.train_only:
+        said.append(f"only {cfg.train_only} trained, the rest frozen at --init-from's weights")
     if log_to is not None and said:
         log(log_to, "not in the paper: " + "; ".join(said))
     return pos_weight, weights
@@ -422,7 +468,8 @@ def run_epoch(state: TrainState, run: Run) -> None:
     run.sampler.set_epoch(state.epoch, skip_batches=state.batches_done)
     if hasattr(run.loader.dataset, "set_epoch"):  # MinitownDataset seeds augmentation by (seed, epoch, index)
         run.loader.dataset.set_epoch(state.epoch)
-    run.model.train()
+    run.model.train()   # the DDP wrapper's flag; the raw model's modules as --train-only wants them
+    set_train_mode(state.model, cfg)
     acc: dict[str, float] = {}
     n_acc = 0
     batches = prefetched(run.loader) if run.prefetch else run.loader
@@ -453,6 +500,7 @@ def run_epoch(state: TrainState, run: Run) -> None:
         if cfg.val_every and state.step % cfg.val_every == 0:
             validate_and_checkpoint(state, run, plot=state.step % (4 * cfg.val_every) == 0)
             run.model.train()
+            set_train_mode(state.model, cfg)
     bar.close()
     if state.batches_done == run.steps_per_epoch:
         state.epoch, state.batches_done = state.epoch + 1, 0

@@ -408,6 +408,29 @@ def test_init_from_a_one_goal_checkpoint_adds_the_next_goal_at_zero_weight(tmp_p
                        torch.device("cpu"))
 
 
+def test_train_only_the_waypoint_head_keeps_every_other_weight_and_statistic(tmp_path):
+    """--train-only waypoint_head: the perception and the other heads stay the checkpoint's, byte for byte -
+    BatchNorm running statistics included, which train mode would move without a single gradient."""
+    ckpt = Path(T.train(tiny_config(tmp_path / "a", max_steps=2), SyntheticDataset(8))["out"]) / "model.pt"
+    T.train(tiny_config(tmp_path / "b", max_steps=3, init_from=str(ckpt), train_only="waypoint_head", seed=4),
+            SyntheticDataset(8))
+    start = load_pretrained(ckpt).state_dict()
+    after = load_pretrained(tmp_path / "b" / "run" / "model.pt").state_dict()
+    kept = [k for k in start if not k.startswith("waypoint_head.")]
+    assert any("running_mean" in k for k in kept)
+    assert all(torch.equal(start[k], after[k]) for k in kept)
+    assert not all(torch.equal(start[k], after[k]) for k in start if k.startswith("waypoint_head."))
+    assert "only waypoint_head trained" in (tmp_path / "b" / "run" / "log.txt").read_text()
+    saved = json.loads((tmp_path / "b" / "run" / "config.json").read_text())
+    head = sum(v.numel() for k, v in start.items() if k.startswith("waypoint_head."))
+    assert saved["trained_parameters"] == head < saved["parameters"]
+    with pytest.raises(ValueError, match=r"'waypoints'.*waypoint_head"):
+        T.train(tiny_config(tmp_path / "c", init_from=str(ckpt), train_only="waypoints"), SyntheticDataset(8))
+    with pytest.raises(ValueError, match="--init-from"):
+        T.train(tiny_config(tmp_path / "d", train_only="waypoint_head"), SyntheticDataset(8))
+    assert not (tmp_path / "c").exists() and not (tmp_path / "d").exists()
+
+
 def test_resume_without_checkpoint_and_bad_inputs_are_clear(tmp_path):
     with pytest.raises(FileNotFoundError, match="last.pt"):
         T.train(tiny_config(tmp_path, resume=True), SyntheticDataset(8))
