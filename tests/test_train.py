@@ -615,10 +615,11 @@ def test_time_budget_ends_the_run_on_time(tmp_path):
 
 
 def test_committed_pretrained_checkpoint_loads():
-    """datasets/pretrained/interfuser_lite.pt: small, weights_only, the lite preset, with its metrics."""
+    """datasets/pretrained/interfuser_lite.pt: small, weights_only, the lite preset (its waypoint head also
+    reading the goal after the target), with its metrics."""
     assert PRETRAINED_PATH.stat().st_size <= 20 * 2**20
     model = load_pretrained()
-    assert not model.training and model.cfg == PRESETS["lite"]
+    assert not model.training and model.cfg == PRESETS["lite"].replace(goal_points=2)
     assert model.metrics["frames"] == 2000 and 0 < model.metrics["waypoint_l1_m"] < 2
     batch = {k: v[None] for k, v in SyntheticDataset(1)[0].items()}
     with torch.no_grad():

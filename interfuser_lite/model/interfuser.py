@@ -125,6 +125,12 @@ class InterFuserLite(nn.Module):
                 raise ValueError(f"'{key}': expected shape {shape} with B={B}, got {got}")
         return B
 
+    def goal_input(self, batch: dict) -> torch.Tensor:
+        """What the waypoint head embeds: goal (B, 2) [m] ego, or with goal_points = 2 [goal, goal_next] (B, 4)."""
+        if self.cfg.goal_points == 1:
+            return batch["goal"]
+        return torch.cat([batch["goal"], batch["goal_next"]], dim=1)
+
     # ------------------------------------------------------------------ layout
     def token_layout(self) -> dict[str, dict]:
         """Where each view's tokens sit in the encoder sequence (and so in the attention's last axis).
@@ -204,9 +210,8 @@ class InterFuserLite(nn.Module):
         q = q.expand(B, -1, -1) if dropout else q[None]  # (B or 1, Q, D)
         q, attention = self.decoder(q, memory, need_weights=return_attention)  # (B, Q, D)
         L, R = self.cfg.n_waypoints, self.cfg.density_size
-        goal = batch["goal"] if self.cfg.goal_points == 1 else torch.cat([batch["goal"], batch["goal_next"]], dim=1)
         out = {
-            "waypoints": self.waypoint_head(q[:, :L], goal),  # (B, L, 2)
+            "waypoints": self.waypoint_head(q[:, :L], self.goal_input(batch)),  # (B, L, 2)
             "density": self.density_head(q[:, L : L + R * R], R),  # (B, R, R, 7)
             "traffic": self.traffic_head(q[:, L + R * R]),  # (B, 3)
         }
