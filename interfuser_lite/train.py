@@ -366,15 +366,14 @@ def freeze_all_but(model: InterFuserLite, cfg: TrainConfig) -> None:
             p.requires_grad_(name.split(".", 1)[0] in names)
 
 
-def set_train_mode(model: InterFuserLite, cfg: TrainConfig) -> None:
-    """model.train(), except that the modules --train-only freezes stay in eval mode: their BatchNorm
-    running statistics stay the checkpoint's and no dropout perturbs the features the trained part reads."""
-    model.train()
-    names = trained_modules(model, cfg)
-    if names is not None:
-        for name, module in model.named_children():
-            if name not in names:
-                module.eval()
+def keep_frozen_in_eval(model: nn.Module) -> None:
+    """After model.train(): the modules --train-only froze (parameters, none requiring grad) back in eval
+    mode, so their BatchNorm running statistics stay the checkpoint's and no dropout perturbs the
+    features the trained part reads. Derived from the parameters, so a resumed run needs no flag parsing."""
+    for module in model.children():
+        params = list(module.parameters())
+        if params and not any(p.requires_grad for p in params):
+            module.eval()
 
 
 def start_run(cfg: TrainConfig, state: TrainState, train_set, val_set, out: Path, rank: int, world: int,
@@ -468,8 +467,8 @@ def run_epoch(state: TrainState, run: Run) -> None:
     run.sampler.set_epoch(state.epoch, skip_batches=state.batches_done)
     if hasattr(run.loader.dataset, "set_epoch"):  # MinitownDataset seeds augmentation by (seed, epoch, index)
         run.loader.dataset.set_epoch(state.epoch)
-    run.model.train()   # the DDP wrapper's flag; the raw model's modules as --train-only wants them
-    set_train_mode(state.model, cfg)
+    run.model.train()
+    keep_frozen_in_eval(state.model)   # the raw model's children, not the DDP wrapper's
     acc: dict[str, float] = {}
     n_acc = 0
     batches = prefetched(run.loader) if run.prefetch else run.loader
@@ -500,7 +499,7 @@ def run_epoch(state: TrainState, run: Run) -> None:
         if cfg.val_every and state.step % cfg.val_every == 0:
             validate_and_checkpoint(state, run, plot=state.step % (4 * cfg.val_every) == 0)
             run.model.train()
-            set_train_mode(state.model, cfg)
+            keep_frozen_in_eval(state.model)
     bar.close()
     if state.batches_done == run.steps_per_epoch:
         state.epoch, state.batches_done = state.epoch + 1, 0
