@@ -73,3 +73,51 @@ def save_torch(path: str | Path, obj) -> Path:
     with atomic_path(path) as tmp:
         torch.save(obj, tmp)
     return Path(path)
+
+
+LOCK_FILE = ".interfuser.lock"
+
+
+class FolderBusy(ValueError):
+    """Another process of this project is writing the folder (the message names it and its pid)."""
+
+
+@contextmanager
+def folder_lock(folder: str | Path, command: str) -> Iterator[Path]:
+    """Hold the one lock every writer of `folder` takes (generate, sample, train, reproduce).
+
+    An exclusive `flock` on `folder/.interfuser.lock`, released by the OS if the process
+    dies, so a killed run never leaves the folder locked. A second writer fails at once
+    with FolderBusy naming the command and pid that hold it. `folder` must exist.
+    """
+    import fcntl
+
+    path = Path(folder) / LOCK_FILE
+    while True:
+        f = open(path, "a+")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "another command"
+            f.close()
+            raise FolderBusy(f"{holder} is writing to {folder}; wait for it to finish or stop it, "
+                             f"then run again") from None
+        # The holder before us may have removed the file between our open and our lock:
+        # then we hold a lock on a name nobody else sees, so start again on the new file.
+        try:
+            same = os.fstat(f.fileno()).st_ino == os.stat(path).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        f.close()
+    f.seek(0)
+    f.truncate()
+    f.write(f"`{command}` (pid {os.getpid()})")
+    f.flush()
+    try:
+        yield path
+    finally:
+        path.unlink(missing_ok=True)
+        f.close()
