@@ -37,7 +37,7 @@ commands, in the order of the data flow (COMMAND --help shows every option, its 
              seeds (Dask: local processes, or --scheduler for a cluster); resumable
              python -m interfuser_lite reproduce --plan
   course     the notebooks: `course build` (solutions/ -> lessons/), `course workspace` (your copy in
-             work/), `course run` (execute notebooks)
+             work/), `course run` (execute notebooks), `course progress` (your exercises passed, from work/)
              python -m interfuser_lite course build
 """
 

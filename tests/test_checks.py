@@ -103,8 +103,8 @@ def test_hints_are_numbered_and_bounded(capsys):
     assert "Hint 1 of 2 for double: multiply by two" in capsys.readouterr().out
     hint.double(2)
     assert "Hint 2 of 2" in capsys.readouterr().out
-    with pytest.raises(ValueError, match="hints 1 to 2"):
-        hint.double(3)
+    hint.double(3)   # out of range: one line, no traceback (tests/test_help.py: 0, negatives, non-integers)
+    assert capsys.readouterr().out == "double has hints 1 to 2; you asked for hint 3: try hint.double(1)\n"
     with pytest.raises(AttributeError, match="its exercises are: double"):
         hint.triple()
 

@@ -23,14 +23,17 @@ notebook globals.
 """
 from __future__ import annotations
 
+import contextlib
 import html
 import inspect
+import numbers
+import re
 import sysconfig
 import threading
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -199,6 +202,26 @@ def _diagnose(got: Any, diagnoses: Sequence[Diagnosis]) -> str:
     return ""
 
 
+@contextlib.contextmanager
+def crash_diagnoses(*rules: tuple[str, str]) -> Iterator[None]:
+    """Name the likely mistake behind a crash: inside the block, a `crashed` CheckFailure whose
+    message (the learner's frames and the error line) matches the regex of a rule (regex, message)
+    gets "Likely mistake: message" appended; the first rule that matches wins.
+
+    Some mistakes never return a value to compare: a forgotten transpose that breaks a broadcast,
+    an index past the grid, a `.view` of a transposed tensor.
+    """
+    try:
+        yield
+    except CheckFailure as failure:
+        if failure.outcome != "crashed" or "\nLikely mistake: " in failure.message:
+            raise
+        for pattern, message in rules:
+            if re.search(pattern, failure.message):
+                raise CheckFailure("crashed", f"{failure.message}\nLikely mistake: {message}") from None
+        raise
+
+
 _TYPE_NAMES = {"ndarray": "numpy array", "int": "integer", "float": "float", "bool": "bool", "NoneType": "None"}
 
 
@@ -255,7 +278,8 @@ def expect_array(got: Any, expected: np.ndarray, what: str, *, atol: float, rtol
         else:
             ok, want = got.dtype == np.dtype(dtype), f"dtype {np.dtype(dtype)}"
         if not ok:
-            raise CheckFailure("wrong_dtype", f"{what} should have {want}, got {got.dtype}.")
+            raise CheckFailure("wrong_dtype", f"{what} should have {want}, got {got.dtype}."
+                               + _diagnose(got, diagnoses))
     if got.dtype.kind not in "biuf":
         raise CheckFailure("wrong_dtype", f"{what} should hold numbers, got dtype {got.dtype}.")
     g = got.astype(np.float64)
@@ -283,6 +307,20 @@ def expect(condition: bool, outcome: str, message: str) -> None:
 
 
 # ---------------------------------------------------------------- lessons and their namespaces
+def _record_progress(lesson: int, exercise: str, outcome: str) -> None:
+    """Append the outcome to the learner's progress file when the kernel runs in their workspace.
+
+    Never raises: a broken progress file, a full disk or a read-only folder must not cost the
+    learner their check result (interfuser_lite.course.progress.record says where and what).
+    """
+    try:
+        from interfuser_lite.course import progress
+
+        progress.record(lesson, exercise, outcome)
+    except Exception:  # noqa: BLE001 - progress is a convenience; the check's answer is what matters
+        pass
+
+
 @dataclass
 class Exercise:
     name: str
@@ -294,6 +332,12 @@ class Exercise:
     reference: Callable | None = None
 
     def run(self, fn: Any) -> CheckResult:
+        """Check the learner's fn; in the learner's workspace, also record the outcome (course/progress.py)."""
+        result = self._judge(fn)
+        _record_progress(self.lesson, self.name, result.outcome)
+        return result
+
+    def _judge(self, fn: Any) -> CheckResult:
         if not callable(fn):
             return CheckResult(self.name, "wrong_type",
                                f"check.{self.name} wants your function itself, e.g. check.{self.name}({self.name}) "
@@ -307,6 +351,19 @@ class Exercise:
                                f"checking your answer failed (is it the right kind of value?):\n"
                                f"{''.join(traceback.format_exception_only(type(err), err)).strip()}")
         return CheckResult(self.name, "correct", self.success + (f" {extra}" if extra else ""))
+
+    def show_hint(self, n: Any = 1) -> None:
+        """Print hint n (1-based). Any other n prints one line saying which hints exist, never a traceback."""
+        count = len(self.hints)
+        # bool is an int to Python, but hint.X(True) is a slip, not a hint number.
+        whole = isinstance(n, numbers.Integral) and not isinstance(n, bool)
+        if not whole or not 1 <= n <= count:
+            asked = int(n) if whole else repr(n)
+            print(f"{self.name} has hints 1 to {count}; you asked for hint {asked}: try hint.{self.name}(1)")
+            return
+        n = int(n)
+        last = f" (the last one; solution.{self.name}() shows the solved cell)" if n == count else ""
+        print(f"Hint {n} of {count} for {self.name}{last}: {self.hints[n - 1]}")
 
     def solution_source(self) -> str:
         """The solved cell from solutions/NN_*.ipynb (markers removed), else the reference's source."""
@@ -340,11 +397,7 @@ class _Namespace:
         if self._kind == "check":
             return ex.run
         if self._kind == "hint":
-            def show_hint(n: int = 1) -> None:
-                if not 1 <= n <= len(ex.hints):
-                    raise ValueError(f"{name} has hints 1 to {len(ex.hints)}; you asked for hint {n}")
-                print(f"Hint {n} of {len(ex.hints)} for {name}: {ex.hints[n - 1]}")
-            return show_hint
+            return ex.show_hint
 
         def show_solution() -> None:
             print(ex.solution_source())
@@ -383,4 +436,4 @@ class Lesson:
 
 
 __all__ = ["OUTCOMES", "CheckResult", "CheckFailure", "Diagnosis", "Lesson", "Exercise",
-           "call", "expect", "expect_array", "expect_type", "short_traceback"]
+           "call", "crash_diagnoses", "expect", "expect_array", "expect_type", "short_traceback"]

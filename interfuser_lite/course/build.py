@@ -299,8 +299,10 @@ def add_commands(subparsers) -> None:
                    help="also overwrite lessons edited by hand, keeping a NAME.ipynb.bak copy of each")
     b.set_defaults(func=_cmd_build)
     from interfuser_lite.course.execute import add_run_command
+    from interfuser_lite.course.progress import add_progress_command
     from interfuser_lite.course.workspace import add_workspace_command
 
     add_run_command(course_sub)
     add_workspace_command(course_sub)
+    add_progress_command(course_sub)
     course.set_defaults(func=lambda args: (course.print_help(), 2)[1])
