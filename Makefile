@@ -26,10 +26,12 @@ setup: $(STAMP) $(SAMPLE)
 LAB_FLAGS := $(if $(filter 0,$(shell id -u)),--allow-root)
 
 # Your work lives in work/ (ignored by git): each start copies new lessons there and never
-# overwrites a notebook you changed (interfuser_lite/course/workspace.py). No update check
-# or news pop-up: the course runs offline.
+# overwrites a notebook you changed (interfuser_lite/course/workspace.py). The course runs
+# offline: the flags stop the update check and the news feed, and the overrides file that
+# course/lab.py writes into .venv/share/jupyter/lab/settings stops the page asking about news.
 lab: setup
 	$(PY) -m interfuser_lite course workspace
+	$(PY) -m interfuser_lite.course.lab
 	$(VENV)/bin/jupyter lab --notebook-dir=work $(LAB_FLAGS) \
 	    --LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate --LabApp.news_url=
 

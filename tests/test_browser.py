@@ -8,12 +8,18 @@ cell's output area changed (screenshots before and after).
 Skips, with the reason, when Chromium or Playwright is missing, unless
 INTERFUSER_REQUIRE_BROWSER=1 (set by .ci/run), in which case it fails.
 
+Besides the redraw, every widget test checks what a learner would see (`_assert_learner_sees_no_flaw`):
+no slider label cut off, no cell that printed an error or a warning, and no JupyterLab toast (the news
+question is switched off by the overrides that `make lab` writes, interfuser_lite/course/lab.py; the
+fixture starts JupyterLab with the same overrides and flags).
+
 The fixture and the shared steps (_browser_page, _open_lesson, _click_run_all_cells, _widget_cell,
 _move_slider_and_capture, ...) are imported by the other lessons' browser tests (test_browser_lessonNN.py).
 """
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import secrets
 import shutil
@@ -25,6 +31,8 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+
+from interfuser_lite.course import lab
 
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM = Path("/usr/bin/chromium")
@@ -73,14 +81,17 @@ def jupyter_lab(tmp_path):
     port, token = _free_port(), secrets.token_hex(16)
     jupyter = Path(sys.executable).with_name("jupyter")
     state = tmp_path / "jupyter"
+    # The overrides as `make lab` writes them (the same command), into this server's own settings folder.
+    subprocess.run([sys.executable, "-m", "interfuser_lite.course.lab", f"--settings-dir={state / 'app_settings'}"],
+                   check=True, capture_output=True)
     env = dict(os.environ, INTERFUSER_FAST="1", JUPYTER_CONFIG_DIR=str(state / "config"),
                JUPYTER_RUNTIME_DIR=str(state / "runtime"), JUPYTERLAB_WORKSPACES_DIR=str(state / "workspaces"))
     log = open(tmp_path / "jupyter.log", "w")
     proc = subprocess.Popen(
         [str(jupyter), "lab", "--no-browser", f"--port={port}", f"--IdentityProvider.token={token}",
          "--ServerApp.ip=127.0.0.1", f"--notebook-dir={notebooks}", "--ServerApp.open_browser=False",
-         "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate",
-         "--LabApp.news_url=", f"--LabApp.workspaces_dir={state / 'workspaces'}",
+         *lab.SERVER_FLAGS, f"--LabApp.app_settings_dir={state / 'app_settings'}",
+         f"--LabApp.workspaces_dir={state / 'workspaces'}",
          f"--LabApp.user_settings_dir={state / 'settings'}", "--LabApp.extension_manager=readonly",
          *(["--allow-root"] if hasattr(os, "geteuid") and os.geteuid() == 0 else [])],
         stdout=log, stderr=subprocess.STDOUT, env=env, cwd=notebooks)
@@ -216,6 +227,41 @@ def _move_slider_and_capture(page, slider, figure, tmp_path: Path, budget: _Budg
     return before, after, latency_s
 
 
+# Labels cut off by their box: ipywidgets clips a description wider than its 80 px with an ellipsis.
+_TRUNCATED_LABELS_JS = """(cell) => [...cell.querySelectorAll('.widget-label')]
+    .filter(l => l.offsetParent !== null && l.scrollWidth > l.clientWidth)
+    .map(l => `${l.textContent.trim()} (${l.scrollWidth} px in ${l.clientWidth} px)`)"""
+# Every output of the page that is an error or went to stderr (warnings, tracebacks), with its cell's first line.
+_ERROR_OUTPUTS_JS = """() => [...document.querySelectorAll(
+        '[data-mime-type="application/vnd.jupyter.stderr"], [data-mime-type="application/vnd.jupyter.error"]')]
+    .map(o => { const cell = o.closest('.jp-Cell');
+                const src = cell ? (cell.querySelector('.jp-InputArea-editor') || cell).textContent : '';
+                return `cell "${src.trim().split('\\n')[0].slice(0, 60)}": ${o.textContent.trim().slice(0, 300)}`; })"""
+_TOASTS_JS = "() => [...document.querySelectorAll('.Toastify__toast')].map(t => t.textContent.trim())"
+# Run All has finished: no cell waits or runs ([*]) and the kernel is idle.
+_RUN_ALL_DONE_JS = """() => document.querySelector(".jp-Notebook-ExecutionIndicator[data-status='idle']") !== null
+    && ![...document.querySelectorAll('.jp-InputPrompt')].some(p => p.textContent.includes('*'))"""
+
+
+def _wait_for_run_all_to_finish(page, budget: _Budget, limit_s: float) -> None:
+    """Wait until no cell of the notebook is queued or running (the whole of Run All has run)."""
+    time.sleep(1.0)   # the last cell's prompt turns from [*] to its number a moment after the kernel is idle
+    page.wait_for_function(_RUN_ALL_DONE_JS, polling=250, timeout=budget.ms(limit_s))
+
+
+def _assert_learner_sees_no_flaw(page, cell, tmp_path: Path) -> None:
+    """What a learner sees, after Run All has finished: every label of the widget cell `cell` is shown in
+    full, no cell printed an error or a warning, and no toast (the news question) covers the page.
+    Saves the page as learner_view.png in tmp_path first."""
+    page.screenshot(path=str(tmp_path / "learner_view.png"), full_page=False)
+    truncated = cell.evaluate(_TRUNCATED_LABELS_JS)
+    assert not truncated, f"slider labels cut off: {truncated} (screenshot {tmp_path / 'learner_view.png'})"
+    errors = page.evaluate(_ERROR_OUTPUTS_JS)
+    assert not errors, "cells printed an error or a warning:\n" + "\n".join(errors)
+    toasts = page.evaluate(_TOASTS_JS)
+    assert not toasts, f"JupyterLab shows a toast over the lesson: {toasts}"
+
+
 def test_lesson01_slider_redraws_the_bev_in_jupyterlab(jupyter_lab, tmp_path):
     budget = _Budget(TOTAL_S - SERVER_START_S)
     with _browser_page(budget.ms(RUN_ALL_S)) as page:
@@ -224,6 +270,9 @@ def test_lesson01_slider_redraws_the_bev_in_jupyterlab(jupyter_lab, tmp_path):
         _, slider, figure = _widget_cell(page, budget, RUN_ALL_S, tmp_path / "no_slider.png")
         before, after, _ = _move_slider_and_capture(page, slider, figure, tmp_path, budget, REDRAW_S)
         assert after != before, f"the figure did not change after moving the slider (screenshots in {tmp_path})"
+        _wait_for_run_all_to_finish(page, budget, RUN_ALL_S)
+        _assert_learner_sees_no_flaw(page, page.locator(".jp-CodeCell", has=page.locator(".widget-slider")).first,
+                                     tmp_path)
 
 
 def test_missing_browser_skips_unless_required(monkeypatch, tmp_path):
@@ -236,3 +285,33 @@ def test_missing_browser_skips_unless_required(monkeypatch, tmp_path):
     monkeypatch.setenv("INTERFUSER_REQUIRE_BROWSER", "1")
     with pytest.raises(_pytest.outcomes.Failed, match="INTERFUSER_REQUIRE_BROWSER=1"):
         _require_or_skip()
+
+
+def test_make_lab_switches_the_news_and_update_checks_off():
+    """The Makefile's lab target writes the overrides and passes the server flags that the fixture uses,
+    and the overrides are valid settings of the installed JupyterLab's notification plugin."""
+    import jsonschema
+
+    recipe = (REPO / "Makefile").read_text().split("\nlab:", 1)[1].split("\n\n", 1)[0]
+    assert "-m interfuser_lite.course.lab" in recipe, "make lab no longer writes JupyterLab's overrides"
+    for flag in lab.SERVER_FLAGS:
+        assert flag in recipe, f"make lab lost the flag {flag}"
+    plugin, _, name = lab.NOTIFICATION_PLUGIN.partition(":")
+    schema_file = Path(sys.prefix, "share/jupyter/lab/schemas", plugin, f"{name}.json")
+    schema = json.loads(schema_file.read_text())
+    jsonschema.validate(lab.OVERRIDES[lab.NOTIFICATION_PLUGIN], schema)
+    assert schema["properties"]["fetchNews"]["default"] == "none", "JupyterLab no longer asks by default: recheck"
+
+
+def test_lab_overrides_keep_other_settings(tmp_path):
+    (tmp_path / "overrides.json").write_text(json.dumps({
+        "@jupyterlab/apputils-extension:themes": {"theme": "JupyterLab Dark"},
+        lab.NOTIFICATION_PLUGIN: {"doNotDisturbMode": True, "fetchNews": "true"}}))
+    written = json.loads(lab.write_overrides(tmp_path).read_text())
+    assert written["@jupyterlab/apputils-extension:themes"] == {"theme": "JupyterLab Dark"}
+    assert written[lab.NOTIFICATION_PLUGIN] == {"doNotDisturbMode": True, "fetchNews": "false",
+                                                "checkForUpdates": False}
+    assert lab.settings_dir("/x") == Path("/x/share/jupyter/lab/settings")
+    (tmp_path / "overrides.json").write_text("{not json")
+    with pytest.raises(ValueError, match="not valid JSON.*fix or delete"):
+        lab.write_overrides(tmp_path)
