@@ -5,10 +5,21 @@
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 from interfuser_lite import safety, safety_lp
-from interfuser_lite.checks._core import CheckFailure, Diagnosis, Lesson, call, expect, expect_array, expect_type
+from interfuser_lite.checks._core import (
+    CheckFailure,
+    Diagnosis,
+    Lesson,
+    _diagnose,
+    call,
+    expect,
+    expect_array,
+    expect_type,
+)
 from interfuser_lite.safety_lp import LPParams
 
 lesson = Lesson(9)
@@ -134,36 +145,63 @@ def _check_safe_distances(fn):
 
 # ---------------------------------------------------------------- instances of the LP
 def _instances(n: int = 60, seed: int = 9) -> np.ndarray:
-    """(n, 3) [v0, s1, s2]: a mix of feasible and infeasible instances, with zeros (blocked)."""
+    """(n + 3, 3) [v0, s1, s2]: a mix of feasible and infeasible instances, with zeros (blocked), and three
+    where an object forecast for 1 s is nearer than the one for 0.5 s (s2 < s1) and the car is slow, so that
+    v2 >= 0 is what limits v1 (a programme without v2's bounds differs only there)."""
     rng = np.random.default_rng(seed)
     v0 = rng.uniform(0.0, 8.0, n)
     s1 = rng.uniform(0.0, 12.0, n) * (rng.random(n) > 0.1)
     s2 = s1 + rng.uniform(0.0, 14.0, n) * (rng.random(n) > 0.1)
     v0[:4] = 0.0
-    return np.column_stack([v0, s1, s2])
+    crossing = np.array([[0.0, 10.0, 1.0], [0.5, 6.0, 1.5], [1.0, 8.0, 2.5]])
+    return np.concatenate([np.column_stack([v0, s1, s2]), crossing])
 
 
 PARAM_SETS = (LPParams(), LPParams(a_max=0.6, v_max=5.0))
 
 
-def _linprog_v1(v0, s1, s2, p: LPParams, *, drop_first: bool = False, drop_dv1: bool = False,
-                drop_dist1: bool = False) -> tuple[float, bool]:
-    """v1* of a variant of the paper LP (variables [v1, v2]) by scipy's HiGHS: for diagnoses only."""
+def _where(inst: np.ndarray, i: int) -> str:
+    """Instance i said with its units."""
+    v0, s1, s2 = inst[i]
+    return f"v0 = {v0:.2f} m/s, s1 = {s1:.2f} m, s2 = {s2:.2f} m"
+
+
+def _same_answers(got_v1: np.ndarray, got_feasible: np.ndarray, v1: np.ndarray, feasible: np.ndarray,
+                  atol: float) -> bool:
+    """Whether an answer is a variant's: the same feasibility everywhere and the same v1 where feasible."""
+    return bool(np.array_equal(got_feasible, feasible)
+                and np.allclose(got_v1[feasible], v1[feasible], atol=atol, rtol=0))
+
+
+def _mistakes(got_feasible: np.ndarray, variants: dict[str, Callable[[], tuple]], messages: dict[str, str],
+              atol: float) -> list[Diagnosis]:
+    """One Diagnosis per known mistake: the learner's v1 (and got_feasible) are that variant's answers.
+    variants: kind -> a function giving the variant's (v1, feasible), called only when a diagnosis is sought."""
+    return [Diagnosis(messages[k], predicate=lambda g, f=f: _same_answers(np.asarray(g, float), got_feasible, *f(),
+                                                                          atol=atol))
+            for k, f in variants.items()]
+
+
+def _linprog_v1(v0, s1, s2, p: LPParams, kind: str = "ok") -> tuple[float, bool]:
+    """v1 of the paper LP (variables [v1, v2]), or of a known mistake of it, by scipy's HiGHS: for diagnoses only."""
     from scipy.optimize import linprog
 
-    T, D = p.T, p.a_max / p.T
+    T = p.T
+    D = p.a_max if kind == "D_is_a_max" else p.a_max / T
+    c = 0.5 if kind == "halved" else 1.0                                      # the distances' factor
     rows = []  # (coefficients of [v1, v2], bound): one row of A_ub and of b_ub each
-    if not drop_dist1:
-        rows.append(([T, 0.0], s1 - v0 * T))                                  # (v0 + v1) T <= s1
-    if drop_first:
+    if kind != "drop_dist1":
+        rows.append(([c * T, 0.0], s1 - c * v0 * T))                          # (v0 + v1) T <= s1
+    if kind == "drop_first":
         rows.append(([T, T], s2))                                             # (v1 + v2) T <= s2
     else:
-        rows.append(([2 * T, T], s2 - v0 * T))                                # (v0 + 2 v1 + v2) T <= s2
-    if not drop_dv1:
+        rows.append(([2 * c * T, c * T], s2 - c * v0 * T))                    # (v0 + 2 v1 + v2) T <= s2
+    if kind != "drop_dv1":
         rows += [([1.0, 0.0], v0 + D), ([-1.0, 0.0], D - v0)]                 # |v1 - v0| <= D
     rows += [([-1.0, 1.0], D), ([1.0, -1.0], D)]                              # |v2 - v1| <= D
     A, b = zip(*rows)
-    res = linprog([-1.0, 0.0], A_ub=np.array(A), b_ub=np.array(b), bounds=[(0, p.v_max), (0, p.v_max)],
+    v2_bounds = (None, None) if kind == "no_v2_bounds" else (0, p.v_max)
+    res = linprog([-1.0, 0.0], A_ub=np.array(A), b_ub=np.array(b), bounds=[(0, p.v_max), v2_bounds],
                   method="highs")
     return (float(res.x[0]), True) if res.status == 0 else (0.0, False)
 
@@ -174,6 +212,21 @@ def _reference_v1(inst: np.ndarray, p: LPParams) -> tuple[np.ndarray, np.ndarray
 
 
 # ---------------------------------------------------------------- task 2
+LP_MISTAKES = {  # kind -> what the learner's programme got wrong (for _linprog_v1's variants)
+    "drop_first": "the second distance constraint has lost its first step: the car covers (v0 + v1) T in the "
+                  "first step and (v1 + v2) T in the second, and both count against s2.",
+    "drop_dv1": "the speed-change limit of the first step, |v1 - v0| T <= a_max, is missing: without it the car "
+                "may jump from v0 to any speed (or stop) in 0.5 s.",
+    "drop_dist1": "the first distance constraint (v0 + v1) T <= s1 is missing.",
+    "D_is_a_max": "the speed-change constraints lost their T: the appendix writes |v1 - v0| T <= a_max, a bound in "
+                  "metres, so the speed may change by a_max / T per step, not by a_max.",
+    "halved": "your distance constraints are halved, (v0 + v1) T / 2 <= s1: that is the trapezoid of the section "
+              "'What the units say' below; the appendix's programme (the one to build here) writes (v0 + v1) T <= s1.",
+    "no_v2_bounds": "v2 has no bounds: 0 <= v2 <= v_max holds for the second step too (a negative v2 would let "
+                    "the car 'reverse' its way into s2).",
+}
+
+
 @lesson.exercise(
     "build_lp", task=2,
     hints=[
@@ -207,16 +260,17 @@ def _check_build_lp(fn):
                f"{what}: the third item should be the two cp.Variable objects (v1, v2).")
         expect(problem.is_dpp(), "wrong_values",
                f"{what} is not DPP (problem.is_dpp() is False), so cvxpy would canonicalise it again at every "
-               f"solve: multiply parameters only by constants, never by each other or by variables.")
+               f"solve.\nLikely mistake: a parameter multiplied by another parameter or by a variable; multiply "
+               f"parameters only by constants (T, a_max).")
         v1_var, v2_var = variables
-        sense = "maximise" if isinstance(problem.objective, cp.Maximize) else "minimise"
         objective_vars = {id(x) for x in problem.objective.expr.variables()}
-        if sense == "minimise":
-            raise CheckFailure("wrong_values", f"{what} minimises: the paper maximises the desired speed v1 "
-                                               f"(cp.Maximize(v1)).")
+        if not isinstance(problem.objective, cp.Maximize):
+            raise CheckFailure("wrong_values", f"{what} minimises its objective.\nLikely mistake: cp.Minimize; the "
+                                               f"paper maximises the desired speed v1 (cp.Maximize(v1)).")
         if objective_vars != {id(v1_var)}:
-            raise CheckFailure("wrong_values", f"{what} maximises something other than v1 (v2, or v1 + v2?): the "
-                                               f"paper maximises v1 only and leaves v2 free - it only has to exist.")
+            raise CheckFailure("wrong_values", f"{what} maximises something other than v1.\nLikely mistake: "
+                                               f"maximising v2, or v1 + v2; the paper maximises v1 only and leaves "
+                                               f"v2 free - it only has to exist.")
         inst = _instances()
         want_v1, want_feasible = _reference_v1(inst, p)
         got_v1, got_feasible = np.zeros(len(inst)), np.zeros(len(inst), bool)
@@ -225,61 +279,73 @@ def _check_build_lp(fn):
             try:
                 problem.solve(solver="CLARABEL")
             except cp.error.SolverError as err:
-                raise CheckFailure("crashed", f"{what}: the solver failed on v0={v0:.2f}, s1={s1:.2f}, "
-                                              f"s2={s2:.2f}: {err}") from None
+                raise CheckFailure("crashed", f"{what}: the solver failed on {_where(inst, i)}: {err}") from None
             if problem.status in ("optimal", "optimal_inaccurate"):
                 got_v1[i], got_feasible[i] = float(v1_var.value), True
             elif problem.status not in ("infeasible", "infeasible_inaccurate"):
-                raise CheckFailure("wrong_values", f"{what}: status {problem.status!r} on v0={v0:.2f}, s1={s1:.2f}, "
-                                                   f"s2={s2:.2f}; every instance is either optimal or infeasible.")
-        variant = {k: np.array([_linprog_v1(*row, p, **{k: True})[0] for row in inst])
-                   for k in ("drop_first", "drop_dv1", "drop_dist1")}
-        feas = {k: np.array([_linprog_v1(*row, p, **{k: True})[1] for row in inst])
-                for k in ("drop_first", "drop_dv1")}
-        name = f"v1 of {what} over {len(inst)} instances (v0, s1, s2)"
-        diagnoses = [
-            Diagnosis("the second distance constraint has lost its first step: the car covers (v0 + v1) T in the "
-                      "first step and (v1 + v2) T in the second, and both count against s2.",
-                      variant=variant["drop_first"], atol=1e-4),
-            Diagnosis("the speed-change limit of the first step, |v1 - v0| T <= a_max, is missing: without it the "
-                      "car may jump from v0 to any speed (or stop) in 0.5 s.", variant=variant["drop_dv1"], atol=1e-4),
-            Diagnosis("the first distance constraint (v0 + v1) T <= s1 is missing.", variant=variant["drop_dist1"],
-                      atol=1e-4),
-        ]
+                raise CheckFailure("wrong_values", f"{what}: status {problem.status!r} on {_where(inst, i)}; every "
+                                                   f"instance is either optimal or infeasible.")
+        got_v1 = np.where(got_feasible, got_v1, 0.0)
+        variants = {k: (lambda k=k: tuple(np.array(a) for a in zip(*(_linprog_v1(*row, p, k) for row in inst))))
+                    for k in LP_MISTAKES}       # 60 linprogs each, solved only for a wrong answer
+        diagnoses = _mistakes(got_feasible, variants, LP_MISTAKES, atol=1e-4)
         if not np.array_equal(got_feasible, want_feasible):
-            bad = int(np.argmax(got_feasible != want_feasible))
-            v0, s1, s2 = inst[bad]
-            msg = (f"{what}: feasibility differs on {int((got_feasible != want_feasible).sum())} of {len(inst)} "
-                   f"instances, first at v0={v0:.2f}, s1={s1:.2f}, s2={s2:.2f} (yours: "
-                   f"{'feasible' if got_feasible[bad] else 'infeasible'}).")
-            for k, text in (("drop_dv1", diagnoses[1].message), ("drop_first", diagnoses[0].message)):
-                if np.array_equal(got_feasible, feas[k]):
-                    msg += f"\nLikely mistake: {text}"
-                    break
-            raise CheckFailure("wrong_values", msg)
-        expect_array(np.where(got_feasible, got_v1, 0.0), want_v1, name, atol=1e-5, axes=("instance",),
-                     diagnoses=diagnoses)
+            bad, n_bad = int(np.argmax(got_feasible != want_feasible)), int((got_feasible != want_feasible).sum())
+            raise CheckFailure("wrong_values", f"{what}: feasibility differs on {n_bad} of {len(inst)} instances, "
+                                               f"first at {_where(inst, bad)} (yours: "
+                                               f"{'feasible' if got_feasible[bad] else 'infeasible'})."
+                                               + _diagnose(got_v1, diagnoses))
+        expect_array(got_v1, want_v1, f"v1 [m/s] of {what} over {len(inst)} instances (v0, s1, s2)", atol=1e-5,
+                     axes=("instance",), diagnoses=diagnoses)
 
 
 # ---------------------------------------------------------------- task 3
+CLOSED_FORM_MISTAKES = {  # kind -> what a closed form with that mistake got wrong, said in units
+    "no_T": "your distances are not divided by T: S1 - v0 then subtracts a speed [m/s] from a distance [m]. "
+            "Divide first: S1 = s1 / T and S2 = s2 / T [m / s] are the distances in units of speed.",
+    "D_is_a_max_T": "D = a_max * T: in the paper's form |v1 - v0| T <= a_max bounds a distance [m], so the "
+                    "largest speed change per step is D = a_max / T [m/s] (2 m/s with T = 0.5 s, a_max = 1), not "
+                    "a_max * T (that is the consistent form's D, for an a_max in m/s^2).",
+    "D_is_a_max": "D = a_max: a_max is not a speed change. In the paper's form |v1 - v0| T <= a_max is in metres, "
+                  "so the speed may change by D = a_max / T [m/s] per step.",
+    "second_plus_v0": "a sign error in the second distance constraint: (v0 + 2 v1 + v2) T <= s2 moves v0 [m/s] to "
+                      "the right-hand side with a minus - v1 <= (S2 - v0) / 2 and v1 <= (S2 - v0 + D) / 3.",
+    "half_plus_v0": "a sign error in the second distance constraint: with v2 >= 0, v0 + 2 v1 + v2 <= S2 gives "
+                    "v1 <= (S2 - v0) / 2 - the current speed v0 [m/s] is subtracted from S2, not added.",
+    "third_minus_D": "a sign error in the second distance constraint: the slowest second step is v2 = v1 - D, so "
+                     "v0 + 2 v1 + (v1 - D) <= S2 gives v1 <= (S2 - v0 + D) / 3 - D [m/s] enters with a plus.",
+    "never_infeasible": "your closed form never says infeasible: when even slowing down as fast as allowed, to "
+                        "v0 - D [m/s], is above the upper bound, no speed keeps the car within s1 and s2 [m] - "
+                        "return (0.0, False) when lower > upper, with lower = max(0, v0 - D).",
+    "no_lower": "the lower bound max(0, v0 - D) [m/s] is missing from the feasibility test: a car too fast to slow "
+                "down within s1, s2 has no feasible v1 at all (brake).",
+    "no_third": "the (S2 - v0 + D) / 3 term is missing, or never the smallest (with + v0 it never is): it is "
+                "what keeps some v2 within D of v1 while the two steps fit in s2; v0 [m/s] enters with a minus.",
+    "no_half": "the (S2 - v0) / 2 term is missing: with v2 >= 0, the two steps (v0 + 2 v1 + v2) T fit in s2 only "
+               "if v1 <= (S2 - v0) / 2.",
+    "S1_without_v0": "the first distance constraint (v0 + v1) T <= s1 gives v1 <= S1 - v0: the current speed v0 "
+                     "[m/s] covers part of s1 too.",
+    "no_up": "the term v0 + D [m/s] is missing: the speed may rise by at most D per step.",
+    "no_vmax": "the term v_max [m/s] is missing: v1 may not exceed the speed limit.",
+}
+
+
 def _closed_variant(inst: np.ndarray, p: LPParams, kind: str) -> tuple[np.ndarray, np.ndarray]:
-    """The closed form with one known mistake (for diagnoses only)."""
+    """The closed form with one known mistake (for diagnoses only): (v1, feasible), v1 = 0 where infeasible."""
     v0, s1, s2 = inst[:, 0], inst[:, 1], inst[:, 2]
-    D = p.a_max if kind == "D_is_a_max" else p.a_max / p.T
-    S1, S2 = s1 / p.T, s2 / p.T
-    terms = {"S1": S1 - v0, "up": v0 + D, "vmax": np.full_like(v0, p.v_max), "half": 0.5 * (S2 - v0),
-             "third": (S2 - v0 + D) / 3.0}
-    if kind == "no_third":
-        del terms["third"]
-    if kind == "no_half":
-        del terms["half"]
+    D = {"D_is_a_max": p.a_max, "D_is_a_max_T": p.a_max * p.T}.get(kind, p.a_max / p.T)
+    S1, S2 = (s1, s2) if kind == "no_T" else (s1 / p.T, s2 / p.T)
+    sign = {"second_plus_v0": (1, 1), "half_plus_v0": (1, -1)}.get(kind, (-1, -1))
+    terms = {"S1": S1 if kind == "S1_without_v0" else S1 - v0, "up": v0 + D, "vmax": np.full_like(v0, p.v_max),
+             "half": 0.5 * (S2 + sign[0] * v0),
+             "third": (S2 + sign[1] * v0 + (-D if kind == "third_minus_D" else D)) / 3.0}
+    for drop in ("third", "half", "up", "vmax"):
+        if kind == f"no_{drop}":
+            del terms[drop]
     upper = np.minimum.reduce(list(terms.values()))
-    lower = np.maximum(0.0, v0 - D)
-    feasible = lower <= upper + 1e-9
-    if kind == "no_lower":
-        feasible = upper >= 0
-        return np.where(feasible, np.maximum(upper, 0.0), 0.0), feasible
-    return np.where(feasible, upper, 0.0), feasible
+    lower = np.zeros_like(v0) if kind == "no_lower" else np.maximum(0.0, v0 - D)
+    feasible = np.ones(len(v0), bool) if kind == "never_infeasible" else lower <= upper + 1e-9
+    return np.where(feasible, np.maximum(upper, lower), 0.0), feasible
 
 
 @lesson.exercise(
@@ -291,8 +357,8 @@ def _closed_variant(inst: np.ndarray, p: LPParams, kind: str) -> tuple[np.ndarra
         "two come from asking that SOME v2 exists for this v1.",
         "If lower > upper (allow 1e-9 of round-off) return (0.0, False): brake. Otherwise return (upper, True).",
     ],
-    success="Five comparisons replace an interior-point solver: the same v1 on every instance, about a thousand "
-            "times faster - cheap enough to run at every 20 Hz control step.",
+    success="Five comparisons replace an interior-point solver and give the same v1 on every instance - cheap "
+            "enough to run at every 20 Hz control step.",
     reference=safety_lp.desired_speed,
 )
 def _check_closed_form(fn):
@@ -306,30 +372,16 @@ def _check_closed_form(fn):
             expect(len(out) == 2, "wrong_shape", f"{what} should return (v1, feasible), got {len(out)} items.")
             got_v1[i], got_feasible[i] = float(out[0]), bool(out[1])
         want_v1, want_feasible = _reference_v1(inst, p)
-        variants = {k: _closed_variant(inst, p, k) for k in ("no_third", "no_half", "D_is_a_max", "no_lower")}
-        messages = {
-            "no_third": "the (S2 - v0 + D) / 3 term is missing: it is what keeps some v2 within D of v1 while the two "
-                        "steps fit in s2.",
-            "no_half": "the (S2 - v0) / 2 term is missing: with v2 >= 0, the two steps (v0 + 2 v1 + v2) T fit in s2 "
-                       "only if v1 <= (S2 - v0) / 2.",
-            "D_is_a_max": "D = a_max / T: in the paper's form a_max bounds |dv| T (metres), so the speed may change "
-                          "by a_max / T per step.",
-            "no_lower": "the lower bound max(0, v0 - D) is missing from the feasibility test: a car too fast to slow "
-                        "down within s1, s2 has no feasible v1 at all (brake).",
-        }
+        variants = {k: (lambda k=k: _closed_variant(inst, p, k)) for k in CLOSED_FORM_MISTAKES}
+        diagnoses = _mistakes(got_feasible, variants, CLOSED_FORM_MISTAKES, atol=1e-9)
         if not np.array_equal(got_feasible, want_feasible):
-            n_bad = int((got_feasible != want_feasible).sum())
-            bad = int(np.argmax(got_feasible != want_feasible))
-            v0, s1, s2 = inst[bad]
-            msg = (f"{what}: feasible differs on {n_bad} of {len(inst)} instances, first at v0={v0:.2f}, "
-                   f"s1={s1:.2f}, s2={s2:.2f} (yours: {bool(got_feasible[bad])}).")
-            for k in ("no_lower", "D_is_a_max", "no_third", "no_half"):
-                if np.array_equal(got_feasible, variants[k][1]):
-                    msg += f"\nLikely mistake: {messages[k]}"
-                    break
-            raise CheckFailure("wrong_values", msg)
-        diagnoses = [Diagnosis(messages[k], variant=variants[k][0]) for k in ("no_third", "no_half", "D_is_a_max")]
-        diagnoses.append(Diagnosis("an infeasible instance must give v1 = 0 (the car brakes).",
+            bad, n_bad = int(np.argmax(got_feasible != want_feasible)), int((got_feasible != want_feasible).sum())
+            mistake = _diagnose(got_v1, diagnoses)
+            if not mistake and got_feasible.all():    # never infeasible, whatever its v1
+                mistake = f"\nLikely mistake: {CLOSED_FORM_MISTAKES['never_infeasible']}"
+            raise CheckFailure("wrong_values", f"{what}: feasible differs on {n_bad} of {len(inst)} instances, first "
+                                               f"at {_where(inst, bad)} (yours: {bool(got_feasible[bad])}).{mistake}")
+        diagnoses.append(Diagnosis("an infeasible instance must give v1 = 0 m/s (the car brakes).",
                                    predicate=lambda g: np.any(np.abs(g[~want_feasible]) > 1e-9)))
-        expect_array(got_v1, want_v1, f"v1 of {what} over {len(inst)} instances",
+        expect_array(got_v1, want_v1, f"v1 [m/s] of {what} over {len(inst)} instances",
                      atol=1e-9, axes=("instance",), diagnoses=diagnoses)
