@@ -13,7 +13,7 @@ from interfuser_lite.checks import lesson07
 
 
 # ---------------------------------------------------------------- local maxima
-def _maxima(neighbours=8, before=">", after=">=", wrap=False, skip=None):
+def _maxima(neighbours=8, before=">", after=">=", wrap=False, skip=None, outside=-np.inf):
     offsets = [(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if (di, dj) != (0, 0)]
     if neighbours == 4:
         offsets = [(-1, 0), (1, 0), (0, -1), (0, 1)]
@@ -22,7 +22,7 @@ def _maxima(neighbours=8, before=">", after=">=", wrap=False, skip=None):
 
     def local_maxima(prob):
         H, W = prob.shape
-        padded = np.pad(prob, 1, constant_values=-np.inf)
+        padded = np.pad(prob, 1, constant_values=outside)
         out = np.ones_like(prob, dtype=bool)
         for di, dj in offsets:
             nb = np.roll(prob, (-di, -dj), axis=(0, 1)) if wrap else padded[1 + di:1 + di + H, 1 + dj:1 + dj + W]
@@ -49,6 +49,10 @@ def _object_cells(kind):
             return (prob > threshold2) & is_max
         if kind == "defaults":   # ignores the thresholds passed in
             return (prob > 0.9) | ((prob > 0.5) & is_max)
+        if kind == "no_threshold2":
+            return (prob > threshold1) | is_max
+        if kind == "only1":
+            return prob > threshold1
         raise AssertionError(kind)
     return object_cells
 
@@ -71,11 +75,17 @@ def _cell_boxes(kind):
     def cell_boxes(density_si, rows, cols):
         cells = density_si[rows, cols]
         ox, oy = (cells[:, 2], cells[:, 1]) if kind == "offsets_swapped" else (cells[:, 1], cells[:, 2])
-        x = 17.5 - rows + ox
-        y = (cols - 9.5 if kind == "y_right" else 9.5 - cols) + oy
+        if kind == "no_offsets":
+            ox, oy = 0.0, 0.0
+        r, c = (cols, rows) if kind == "rows_cols_swapped" else (rows, cols)
+        x0 = 18.0 if kind == "cell_edge" else 17.5
+        x = x0 - r + ox
+        y = (c - 9.5 if kind == "y_right" else 9.5 - c) + oy
         heading = -cells[:, 3] if kind == "heading_flipped" else cells[:, 3]
+        if kind == "degrees":
+            heading = np.deg2rad(heading)
         hl, hw = (cells[:, 4], cells[:, 5]) if kind == "no_abs" else (np.abs(cells[:, 4]), np.abs(cells[:, 5]))
-        small = 2 * np.abs(cells[:, 5]) < 1.2
+        small = (1 if kind == "half_width_rule" else 2) * np.abs(cells[:, 5]) < 1.2
         scales = {"no_enlarge": np.ones_like(hl), "enlarge_all": np.full_like(hl, 2.0)}
         scale = scales.get(kind, np.where(small, 2.0, 1.0))
         k = 1.0 if kind == "half" else 2.0
@@ -126,3 +136,120 @@ def test_library_decoder_agrees_with_the_exercises():
     r, c = np.nonzero(hit)
     det = decode.decode_density(m)
     np.testing.assert_allclose(det.boxes(), _cell_boxes_reference(m, r, c), atol=1e-9)
+
+
+def _likely(result, outcome, phrase):
+    """The check failed with `outcome`, and its "Likely mistake" line names the mistake (contains `phrase`)."""
+    assert result.outcome == outcome, str(result)
+    assert "Likely mistake: " in result.message, str(result)
+    assert phrase in result.message.split("Likely mistake: ", 1)[1], str(result)
+
+
+# ---------------------------------------------------------------- local_maxima: each diagnosed mistake
+def test_local_maxima_four_neighbours():
+    _likely(lesson07.check.local_maxima(_maxima(neighbours=4)), "wrong_values", "include the diagonals")
+
+
+def test_local_maxima_ties_both_maxima():
+    _likely(lesson07.check.local_maxima(_maxima(before=">=", after=">=")), "wrong_values", "BOTH maxima")
+
+
+def test_local_maxima_ties_neither_maximum():
+    _likely(lesson07.check.local_maxima(_maxima(before=">", after=">")), "wrong_values", "NEITHER a maximum")
+
+
+def test_local_maxima_ties_keep_the_last():
+    _likely(lesson07.check.local_maxima(_maxima(before=">=", after=">")), "wrong_values", "keeps the LAST")
+
+
+def test_local_maxima_wraps_around_the_edges():
+    _likely(lesson07.check.local_maxima(_maxima(wrap=True)), "wrong_values", "wraps around")
+
+
+def test_local_maxima_seven_neighbours():
+    for skip in ((1, 1), (-1, 1), (0, -1)):
+        _likely(lesson07.check.local_maxima(_maxima(skip=skip)), "wrong_values", "checks 7")
+
+
+def test_local_maxima_padded_with_zero():
+    _likely(lesson07.check.local_maxima(_maxima(outside=0.0)), "wrong_values", "padded with 0")
+
+
+# ---------------------------------------------------------------- object_cells: each diagnosed mistake
+def test_object_cells_criteria_joined_with_and():
+    _likely(lesson07.check.object_cells(_object_cells("and")), "wrong_values", "joined the two criteria with AND")
+
+
+def test_object_cells_comparisons_not_strict():
+    _likely(lesson07.check.object_cells(_object_cells("ge")), "wrong_values", "strict (`>`)")
+    _likely(lesson07.check.object_cells(_object_cells("ge2")), "wrong_values", "criterion 2 is strict")
+
+
+def test_object_cells_thresholds_swapped():
+    _likely(lesson07.check.object_cells(_object_cells("swapped")), "wrong_values", "thresholds swapped")
+
+
+def test_object_cells_local_maximum_forgotten():
+    _likely(lesson07.check.object_cells(_object_cells("no_max")), "wrong_values", "local maximum as well")
+
+
+def test_object_cells_criterion_1_missing():
+    _likely(lesson07.check.object_cells(_object_cells("only2")), "wrong_values", "criterion 1 is missing")
+
+
+def test_object_cells_threshold2_forgotten():
+    _likely(lesson07.check.object_cells(_object_cells("no_threshold2")), "wrong_values", "lost its threshold")
+
+
+def test_object_cells_criterion_2_missing():
+    _likely(lesson07.check.object_cells(_object_cells("only1")), "wrong_values", "criterion 2 is missing")
+
+
+def test_object_cells_default_thresholds():
+    _likely(lesson07.check.object_cells(_object_cells("defaults")), "wrong_values", "default thresholds")
+
+
+# ---------------------------------------------------------------- cell_boxes: each diagnosed mistake
+def test_cell_boxes_offsets_swapped():
+    _likely(lesson07.check.cell_boxes(_cell_boxes("offsets_swapped")), "wrong_values", "wrong axes")
+
+
+def test_cell_boxes_heading_flipped():
+    _likely(lesson07.check.cell_boxes(_cell_boxes("heading_flipped")), "wrong_values", "heading has the wrong sign")
+
+
+def test_cell_boxes_y_points_right():
+    _likely(lesson07.check.cell_boxes(_cell_boxes("y_right")), "wrong_values", "your y points right")
+
+
+def test_cell_boxes_rows_and_columns_swapped():
+    _likely(lesson07.check.cell_boxes(_cell_boxes("rows_cols_swapped")), "wrong_values", "rows and columns are swapped")
+
+
+def test_cell_boxes_half_extents():
+    _likely(lesson07.check.cell_boxes(_cell_boxes("half")), "wrong_values", "HALF the length")
+
+
+def test_cell_boxes_small_objects_not_enlarged():
+    _likely(lesson07.check.cell_boxes(_cell_boxes("no_enlarge")), "wrong_values", "enlarged x2")
+
+
+def test_cell_boxes_cars_enlarged():
+    _likely(lesson07.check.cell_boxes(_cell_boxes("enlarge_all")), "wrong_values", "cars are enlarged too")
+    _likely(lesson07.check.cell_boxes(_cell_boxes("half_width_rule")), "wrong_values", "FULL width")
+
+
+def test_cell_boxes_negative_extents():
+    _likely(lesson07.check.cell_boxes(_cell_boxes("no_abs")), "wrong_values", "np.abs")
+
+
+def test_cell_boxes_heading_as_degrees():
+    _likely(lesson07.check.cell_boxes(_cell_boxes("degrees")), "wrong_values", "already in radians")
+
+
+def test_cell_boxes_offsets_forgotten():
+    _likely(lesson07.check.cell_boxes(_cell_boxes("no_offsets")), "wrong_values", "add the offsets")
+
+
+def test_cell_boxes_cell_edge_not_centre():
+    _likely(lesson07.check.cell_boxes(_cell_boxes("cell_edge")), "wrong_values", "half a cell (0.5 m) off")

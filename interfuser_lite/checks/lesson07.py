@@ -39,7 +39,7 @@ def _plateau_map() -> np.ndarray:
 
 
 def _maxima_with(prob: np.ndarray, neighbours, strict_before: bool = True, strict_after: bool = False,
-                 wrap: bool = False) -> np.ndarray:
+                 wrap: bool = False, outside: float = -np.inf) -> np.ndarray:
     """Local maxima as a known variant computes them (for diagnoses only)."""
     H, W = prob.shape
     out = np.ones((H, W), dtype=bool)
@@ -47,7 +47,7 @@ def _maxima_with(prob: np.ndarray, neighbours, strict_before: bool = True, stric
         if wrap:
             nb = np.roll(prob, (-di, -dj), axis=(0, 1))
         else:
-            padded = np.full((H + 2, W + 2), -np.inf)
+            padded = np.full((H + 2, W + 2), outside)
             padded[1:-1, 1:-1] = prob
             nb = padded[1 + di:1 + di + H, 1 + dj:1 + dj + W]
         earlier = di < 0 or (di == 0 and dj < 0)
@@ -99,6 +99,10 @@ def _check_local_maxima(fn):
                       "7). Loop over all 8 offsets.",
                       predicate=lambda g: any(np.array_equal(np.asarray(g, bool), _maxima_with(
                           prob, [o for o in NEIGHBOURS_8 if o != skip])) for skip in NEIGHBOURS_8)),
+            Diagnosis("a cell on the edge of the map loses to the outside: you padded with 0 (np.pad's default), so "
+                      "an edge cell of probability 0 ties with the padding and is no maximum. Outside the map "
+                      "there is nothing: pad with -inf (np.pad(prob, 1, constant_values=-np.inf)).",
+                      variant=_maxima_with(prob, NEIGHBOURS_8, outside=0.0)),
         ]
         expect_array(got, want, what, atol=0, dtype="b", axes=("row", "column"), diagnoses=diagnoses)
 
@@ -153,6 +157,15 @@ def _check_object_cells(fn):
                           variant=(prob > t1) | (prob > t2)),
                 Diagnosis("criterion 1 is missing: a cell above threshold1 is an object even when a neighbour is "
                           "higher.", variant=(prob > t2) & is_max),
+                Diagnosis("criterion 2 has lost its threshold: every local maximum passes in your answer, even one "
+                          "of probability 0. Criterion 2 is (prob > threshold2) & is_max.",
+                          variant=(prob > t1) | is_max),
+                Diagnosis("criterion 2 is missing: only cells above threshold1 pass in your answer, so a soft blob "
+                          "below it yields no object. Add (prob > threshold2) & is_max with `|`.",
+                          variant=prob > t1),
+                Diagnosis(f"your answer uses the default thresholds 0.9 and 0.5, not the ones passed in "
+                          f"(threshold1={t1}, threshold2={t2}): compare with the arguments.",
+                          variant=(prob > decode.THRESHOLD1) | ((prob > decode.THRESHOLD2) & is_max)),
             ]
             expect_array(got, want, what, atol=0, dtype="b", axes=("row", "column"), diagnoses=diagnoses)
 
@@ -175,19 +188,32 @@ def _box_map(seed: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _boxes_with(m, rows, cols, *, swap_offsets=False, heading_sign=1.0, y_right=False, enlarge=True,
-                enlarge_all=False, half=False, rows_cols_swapped=False, no_abs=False) -> np.ndarray:
+                enlarge_all=False, half=False, rows_cols_swapped=False, no_abs=False, heading_scale=1.0,
+                no_offsets=False) -> np.ndarray:
     """Boxes as a known variant computes them (for diagnoses only)."""
     cells = m[rows, cols]
     r, c = (cols, rows) if rows_cols_swapped else (rows, cols)
     x0 = decode.ROW0_X_M - r * decode.CELL_M
     y0 = (c * decode.CELL_M - decode.COL0_Y_M) if y_right else (decode.COL0_Y_M - c * decode.CELL_M)
     ox, oy = (cells[:, 2], cells[:, 1]) if swap_offsets else (cells[:, 1], cells[:, 2])
+    if no_offsets:
+        ox, oy = 0.0 * ox, 0.0 * oy
     hl = cells[:, 4] if no_abs else np.abs(cells[:, 4])
     hw = cells[:, 5] if no_abs else np.abs(cells[:, 5])
     small = decode.classify(np.abs(cells[:, 4]), np.abs(cells[:, 5])) != decode.KIND_VEHICLE
     scale = np.where(small | enlarge_all, decode.SMALL_ENLARGE, 1.0) if enlarge else 1.0
     k = 1.0 if half else 2.0
-    return np.stack([x0 + ox, y0 + oy, heading_sign * cells[:, 3], k * hl * scale, k * hw * scale], axis=1)
+    heading = heading_sign * heading_scale * cells[:, 3]
+    return np.stack([x0 + ox, y0 + oy, heading, k * hl * scale, k * hw * scale], axis=1)
+
+
+def _half_cell_off(got: np.ndarray, want: np.ndarray) -> bool:
+    """Whether x or y (or both) are off by exactly half a cell everywhere, the rest right."""
+    dx, dy = got[:, 0] - want[:, 0], got[:, 1] - want[:, 1]
+    shifts = {0.0, 0.5, -0.5}
+    off = [next((d for d in shifts if np.allclose(v, d, atol=1e-6)), None) for v in (dx, dy)]
+    return (None not in off and off != [0.0, 0.0]
+            and np.allclose(got[:, 2:], want[:, 2:], atol=1e-6))
 
 
 @lesson.exercise(
@@ -227,9 +253,19 @@ def _check_cell_boxes(fn):
                       variant=_boxes_with(m, rows, cols, half=True)),
             Diagnosis("pedestrians and bicycles (full width < 1.2 m) must be enlarged x2 for safety; yours keep "
                       "their decoded size.", variant=_boxes_with(m, rows, cols, enlarge=False)),
-            Diagnosis("only small objects (full width < 1.2 m) are enlarged; your cars are enlarged too.",
+            Diagnosis("only small objects (full width < 1.2 m) are enlarged; your cars are enlarged too (compare "
+                      "the FULL width 2 |half_width| with 1.2 m, not the half width).",
                       variant=_boxes_with(m, rows, cols, enlarge_all=True)),
             Diagnosis("some of your lengths are negative: take np.abs of the half-extents first (an undertrained "
                       "model can output a negative one).", predicate=lambda g: np.asarray(g)[:, 3:].min() < 0),
+            Diagnosis("the heading is already in radians (channel 3): you converted it as if it were degrees.",
+                      variant=_boxes_with(m, rows, cols, heading_scale=np.pi / 180)),
+            Diagnosis("the heading is already in radians (channel 3): you converted it to degrees.",
+                      variant=_boxes_with(m, rows, cols, heading_scale=180 / np.pi)),
+            Diagnosis("your positions are the cell centres: add the offsets (channels 1 and 2) - they place the "
+                      "object inside its cell.", variant=_boxes_with(m, rows, cols, no_offsets=True)),
+            Diagnosis("your positions are half a cell (0.5 m) off: cell (i, j) has its CENTRE at x = 17.5 - i, "
+                      "y = 9.5 - j (row 0 spans 18 to 17 m ahead), not its edge.",
+                      predicate=lambda g: _half_cell_off(np.asarray(g, float), want)),
         ]
         expect_array(got, want, what, atol=1e-5, dtype="f", axes=("object", "field"), diagnoses=diagnoses)
