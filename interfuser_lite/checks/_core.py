@@ -19,7 +19,9 @@ per exercise:
 
 A body raises `CheckFailure` (the helpers below do) or returns; the runner turns that
 into a `CheckResult`. Checks only see what the learner passes in: they never read
-notebook globals.
+notebook globals. Run in the learner's workspace, a check also appends its outcome to
+work/progress.jsonl (interfuser_lite.course.progress); `hint.X(n)` with an n it does not
+have prints one line saying which hints exist (tests/test_help.py takes the learner's path).
 """
 from __future__ import annotations
 
