@@ -14,7 +14,8 @@ PKG = Path(__file__).resolve().parents[1] / "interfuser_lite"
 FLOW = ("world", "sensors", "bev", "preprocess", "labels", "data", "model", "losses", "decode", "val_metrics",
         "train", "tracker", "safety", "safety_lp", "control", "agent", "time_budget", "evaluate",
         "reproduce")
-PART_OF = {"train_state": "train", "train_sampling": "train", "distributed": "train"}   # the trainer's modules
+PART_OF = {"train_state": "train", "train_sampling": "train", "distributed": "train",   # the trainer's modules
+           "viz_lessons": "viz"}                                                    # the lessons' figures
 FREE = ("viz", "checks", "course", "__main__", "__init__", "atomic")   # outside the chain
 
 

@@ -1,0 +1,192 @@
+"""The figures of the lessons' demonstrations and widgets (lessons 04, 07, 09, 10).
+
+Each function draws one figure a lesson shows, from arrays the lesson computed, so that the
+lesson's cell shows what is taught and not how it is plotted. They follow the rules the
+course's figures keep: every label in full, legends beside the data (never over it), one
+quantity per axis, and each line of a figure inside its axes. Part of `viz` (it stands beside
+the import chain, docs/ARCHITECTURE.md): like viz it imports the rest of the package only
+inside the functions that need it.
+"""
+from __future__ import annotations
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+# ipywidgets' style that shows a control's description in full (the default box is 80 px wide).
+FULL_LABEL = {"description_width": "initial"}
+
+
+# ---------------------------------------------------------------------------------------------
+# Lesson 09: the LP's feasible region and the pedestrian scene
+# ---------------------------------------------------------------------------------------------
+def lp_region(ax: plt.Axes, v0: float, s1: float, s2: float, params, lp, t_s: float) -> None:
+    """The paper-form LP of one step in the (v1, v2) plane [m/s]: the feasible set (blue), each
+    constraint's line, and the optimum (star). v0 [m/s], s1, s2 [m] after the margin; params: a
+    `safety_lp.LPParams`; lp: its `LPResult`; t_s: the step's time [s], for the title.
+
+    The window holds every constraint line; a line that would need a window more than twice the
+    largest reachable speed (it cannot bind) is shown as an arrow at the edge, its value in the legend.
+    The legend goes below the axes.
+    """
+    T, (_, D), v_max = params.T, params.coefficients("paper"), params.v_max
+    s1_edge = s1 / T - v0                 # first step within s1: v1 <= s1 / T - v0
+    c2 = s2 / T - v0                      # two steps within s2: 2 v1 + v2 <= s2 / T - v0; meets v2 = v1 at c2 / 3
+    cap = 2.0 * max(v_max, v0 + D)
+    lo = min(0.0, v0 - D, s1_edge, c2 / 3) - 1.0
+    hi = max(v_max, v0 + D, *(x for x in (s1_edge, c2 / 3) if x <= cap)) + 1.0
+    g = np.linspace(lo, hi, 401)
+    V1, V2 = np.meshgrid(g, g)
+    ok = ((v0 + V1) * T <= s1) & ((v0 + 2 * V1 + V2) * T <= s2) & (np.abs(V1 - v0) <= D) \
+        & (np.abs(V2 - V1) <= D) & (V1 >= 0) & (V2 >= 0) & (V1 <= v_max) & (V2 <= v_max)
+    if ok.any():
+        ax.contourf(V1, V2, ok, levels=[0.5, 1.5], colors=["tab:blue"], alpha=0.45)
+        ax.fill([], [], color="tab:blue", alpha=0.45, label="feasible (v1, v2)")
+    mid = 0.5 * (lo + hi)
+    if c2 / 3 <= hi:
+        ax.plot(g, c2 - 2 * g, "tab:red", lw=1.2, label="two steps within s2")
+    else:
+        ax.annotate("", (hi - 0.2, hi - 0.2), (hi - 1.2, hi - 1.2), arrowprops={"arrowstyle": "->", "color": "tab:red"})
+        ax.plot([], [], "tab:red", label=f"two steps within s2: 2 v1 + v2 <= {c2:.1f} (beyond the plot)")
+    if s1_edge <= hi:
+        ax.axvline(s1_edge, color="tab:orange", lw=1.2, label="first step within s1")
+    else:
+        ax.plot([hi - 0.3], [mid], ">", color="tab:orange", ms=9,
+                label=f"first step within s1: v1 <= {s1_edge:.1f} (beyond the plot)")
+    for k, edge in enumerate((v0 - D, v0 + D)):
+        ax.axvline(edge, color="tab:green", lw=1, ls="--", label="|v1 - v0| <= D" if k == 0 else None)
+    for k, sign in enumerate((1, -1)):
+        ax.plot(g, g + sign * D, "tab:purple", lw=1, ls="--", label="|v2 - v1| <= D" if k == 0 else None)
+    ax.axhline(v_max, color="0.4", ls=":", lw=1.2, label="v_max")
+    ax.axvline(v_max, color="0.4", ls=":", lw=1.2)
+    ax.axhline(0, color="k", lw=0.6)
+    ax.axvline(0, color="k", lw=0.6)
+    if lp.feasible:
+        ax.plot(lp.v1, lp.v2, "k*", ms=14, label=f"optimum v1 = {lp.v1:.2f}")
+    ax.set(xlim=(lo, hi), ylim=(lo, hi), aspect="equal", xlabel="v1 [m/s]", ylabel="v2 [m/s]")
+    ax.set_title(f"LP at t = {t_s:.1f} s: v0 = {v0:.2f} m/s, s1 = {s1:.1f} m, s2 = {s2:.1f} m\n"
+                 + (f"optimum v1 = {lp.v1:.2f} m/s" if lp.feasible else "INFEASIBLE: brake"), fontsize=10)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize=8, frameon=False)
+
+
+def speed_and_gap(ax_speed: plt.Axes, ax_gap: plt.Axes, t: np.ndarray, speed: np.ndarray, v_desired: np.ndarray,
+                  feasible: np.ndarray, gap: np.ndarray, t_mark: float, title: str) -> None:
+    """A drive's speed (m/s, top) and a gap (m, below) on their own axes, sharing the time axis.
+
+    t, speed, v_desired, feasible, gap: (K,) per control step [s, m/s, m/s, bool, m; NaN where there
+    is no gap to show]. t_mark: a dotted line at that time [s] on both. Legends right of the axes.
+    """
+    ax_speed.plot(t, speed, lw=2, label="speed")
+    ax_speed.plot(t, v_desired, "k--", lw=1, label="desired speed v_d")
+    ax_speed.fill_between(t, 0, 1, where=np.asarray(feasible) < 0.5, transform=ax_speed.get_xaxis_transform(),
+                          color="tab:red", alpha=0.15, step="post", label="LP infeasible")
+    top = max(float(np.nanmax(speed)), float(np.nanmax(v_desired)), 1.0)
+    ax_speed.set(ylabel="speed [m/s]", ylim=(0, 1.15 * top))
+    ax_speed.set_title(title, fontsize=10)
+    ax_gap.plot(t, gap, color="tab:gray", lw=2, label="car front to pedestrian,\nwhile it is in the lane")
+    if not np.isfinite(gap).any():
+        ax_gap.text(0.5, 0.5, "the pedestrian never stood in the car's way", transform=ax_gap.transAxes,
+                    ha="center", va="center", fontsize=9)
+    ax_gap.set(xlabel="t [s]", ylabel="gap [m]", ylim=(0, max(float(np.nanmax(gap, initial=0.0)), 1.0) * 1.15))
+    for ax in (ax_speed, ax_gap):
+        ax.axvline(t_mark, color="k", lw=0.8, ls=":", label="the LP step on the left")
+        ax.set_xlim(t[0], t[-1])
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8)
+
+
+def controller_figure(block: tuple, params, log: dict, title: str) -> plt.Figure:
+    """Lesson 09's widget: the LP at the step `block` = (t_s, v0, s1, s2, lp) on the left (`lp_region`),
+    the drive's speed and gap on the right (`speed_and_gap`; log: its keyword arrays t, speed, v_desired,
+    feasible, gap)."""
+    fig = plt.figure(figsize=(13, 5.6), layout="constrained")
+    grid = fig.add_gridspec(2, 2, width_ratios=[1, 1.45])
+    t_s, v0, s1, s2, lp = block
+    lp_region(fig.add_subplot(grid[:, 0]), v0, s1, s2, params, lp, t_s)
+    ax_speed = fig.add_subplot(grid[0, 1])
+    speed_and_gap(ax_speed, fig.add_subplot(grid[1, 1], sharex=ax_speed), t_mark=t_s, title=title, **log)
+    return fig
+
+
+# ---------------------------------------------------------------------------------------------
+# Lesson 04: where the encoder's tokens and the decoder's queries look
+# ---------------------------------------------------------------------------------------------
+def encoder_attention_figure(first_layer: np.ndarray, shares: list, layout: dict, title: str) -> plt.Figure:
+    """The encoder's self-attention of one sample: first_layer (N, N) weights of layer 1 (square root,
+    view boundaries in cyan), then per layer the (V, V) share of each view's attention that goes to each
+    view (`shares`, rows sum to 1). layout: the model's `token_layout()`."""
+    views = list(layout)
+    fig, axes = plt.subplots(1, 1 + len(shares), figsize=(5 + 3.6 * len(shares), 4.2), constrained_layout=True)
+    axes[0].imshow(np.asarray(first_layer) ** 0.5, cmap="magma")      # sqrt: the small weights become visible
+    for s in layout.values():
+        axes[0].axhline(s["stop"] - 0.5, color="c", lw=0.7)
+        axes[0].axvline(s["stop"] - 0.5, color="c", lw=0.7)
+    mids = [(s["start"] + s["stop"]) / 2 for s in layout.values()]
+    axes[0].set(xticks=mids, xticklabels=views, yticks=mids, yticklabels=views, xlabel="key token",
+                ylabel="query token", title=f"{title}: layer 1 (sqrt of the weight)")
+    for k, (ax, m) in enumerate(zip(axes[1:], shares)):
+        m = np.asarray(m)
+        ax.imshow(m, cmap="viridis", vmin=0, vmax=1)
+        for i in range(len(views)):
+            for j in range(len(views)):
+                ax.text(j, i, f"{m[i, j]:.0%}", ha="center", va="center", color="w" if m[i, j] < 0.6 else "k",
+                        fontsize=8)
+        ax.set(xticks=range(len(views)), xticklabels=views, yticks=range(len(views)), yticklabels=views,
+               title=f"layer {k + 1}: attention share per view")
+    return fig
+
+
+def _view_picture(batch: dict, view: str) -> np.ndarray:
+    """(H, W, 3) in [0, 1] of one view of a batch of one: the camera image, or the LiDAR BEV (red: above
+    the split, green: below)."""
+    from interfuser_lite import preprocess
+
+    if view == "lidar":
+        bev = np.asarray(batch["lidar"][0])
+        return np.clip(np.stack([bev[1], bev[0], np.zeros_like(bev[0])], -1), 0, 1)
+    return preprocess.denormalize_image(batch[view][0]).transpose(1, 2, 0)
+
+
+def attention_viewer_figure(weights: np.ndarray, layout: dict, batch: dict, density_prob: np.ndarray,
+                            waypoints: np.ndarray, actors: np.ndarray, title: str, cell: tuple | None = None,
+                            waypoint: int | None = None,
+                            views: tuple = ("left", "front", "right", "focus", "lidar")) -> plt.Figure:
+    """One decoder query's cross-attention on the views, and the query on the density map.
+
+    weights: (N,) the query's weights over the N tokens (they sum to 1). Each view's overlay is on its own
+    scale - brightest and most opaque at that view's highest cell - because one view (the LiDAR) takes most
+    of the weight and would leave the others blank on a shared scale; each title gives the view's share
+    of the total, its global token's, and its highest cell's weight, which compare across views.
+    batch: the model's batch of one (the pictures); density_prob: (R, R) predicted probability; waypoints:
+    (L, 2) [m] ego frame; actors: the frame's true actors (data.ACTOR_DTYPE). cell = (row, col) or
+    waypoint = k marks the query in the last panel.
+    """
+    from interfuser_lite.course.samples import draw_actor_boxes
+
+    w = np.asarray(weights, dtype=np.float64)
+    fig, axes = plt.subplots(2, 3, figsize=(13, 8.4), constrained_layout=True)
+    for ax, view in zip(axes.flat, views):
+        s = layout[view]
+        picture = _view_picture(batch, view)
+        ax.imshow(picture)
+        cells = w[s["start"]:s["global"]].reshape(s["grid"])
+        heat = cells / max(float(cells.max()), 1e-12)                     # (h, w) in [0, 1], this view's scale
+        overlay = plt.cm.inferno(heat)                                    # (h, w, 4) RGBA
+        overlay[..., 3] = 0.85 * heat                                     # opaque where the query looks
+        height, width = picture.shape[:2]
+        ax.imshow(overlay, extent=(-0.5, width - 0.5, height - 0.5, -0.5), interpolation="nearest")
+        ax.set(xticks=[], yticks=[])
+        ax.set_title(f"{view}: {w[s['start']:s['stop']].sum():.0%} of the weight (global {w[s['global']]:.0%})\n"
+                     f"brightest cell {cells.max():.1%}", fontsize=10)
+    ax = axes.flat[5]
+    ax.imshow(density_prob, cmap="gray", vmin=0, vmax=1, extent=(-10, 10, -2, 18))
+    draw_actor_boxes(ax, actors, ahead_m=18.0, half_width_m=10.0, behind_m=2.0, label=False)
+    ax.plot(-waypoints[:, 1], waypoints[:, 0], "o", color="#4488ff", ms=4)
+    ax.plot(0, 0, "s", color="gold", ms=8)
+    if cell is not None:
+        row, col = cell
+        ax.add_patch(plt.Rectangle((col - 10, 17 - row), 1, 1, fill=False, color="red", lw=2))
+    if waypoint is not None:
+        ax.plot(-waypoints[waypoint, 1], waypoints[waypoint, 0], "o", color="red", ms=10, mfc="none", mew=2)
+    ax.set(title=title, xlabel="metres to the right", ylabel="metres ahead")
+    fig.suptitle("each view on its own colour scale: brightest = that view's highest cell (its weight in the title)",
+                 fontsize=10)
+    return fig
