@@ -442,16 +442,18 @@ def test_summarize(synthetic_set):
 
 
 def test_second_generate_on_the_same_folder_is_refused(tmp_path):
+    from interfuser_lite import atomic
+
     out = tmp_path / "ds"
     out.mkdir()
-    lock = data._lock_folder(out)
-    try:
-        with pytest.raises(ValueError, match=r"another `generate` \(pid \d+\) is writing"):
+    with atomic.folder_lock(out, "train --out ds"):   # the one lock every writer of a folder takes
+        with pytest.raises(atomic.FolderBusy, match=r"`train --out ds` \(pid \d+\) is writing"):
             data.generate(cfg(), out, driver=synthetic_driver, progress=False)
-    finally:
-        lock.close()
+        with pytest.raises(atomic.FolderBusy, match="is writing"):
+            data.make_sample(out, driver=synthetic_driver, progress=False)
+    assert sorted(p.name for p in out.iterdir()) == []                  # nothing written while refused
     data.generate(cfg(), out, driver=synthetic_driver, progress=False)   # free again
-    assert not (out / data.LOCK_FILE).exists()
+    assert not (out / atomic.LOCK_FILE).exists()
 
 
 def test_resume_refuses_shards_of_other_code(tmp_path, monkeypatch):
@@ -465,7 +467,7 @@ def test_resume_refuses_shards_of_other_code(tmp_path, monkeypatch):
 
 # ----------------------------------------------------------------------------- the committed sample
 SAMPLE = Path(__file__).resolve().parents[1] / "datasets" / "sample"
-REGENERATE = "rm -rf datasets/sample && python -m interfuser_lite sample --out datasets/sample"
+REGENERATE = "python -m interfuser_lite sample --out datasets/sample"
 
 
 def test_committed_sample_was_made_by_this_code():
@@ -496,13 +498,13 @@ def test_committed_sample_first_shard_regenerates(tmp_path):
     # functions, AVX2 or AVX-512) may round a last bit otherwise - one pose 1e-14 m apart on an
     # AMD EPYC - so the images, point counts and labels must be the same and every float equal
     # to round-off.
+    # The shard's `config` member records the whole set's frame count (100, here 25): compared apart.
     first = data.load_manifest(SAMPLE)["shards"][0]
     m = data.generate(replace(data.sample_config(), frames=first["frames"]), tmp_path / "s", workers=1, progress=False)
-    if m["shards"][0]["sha256"] == first["sha256"]:
-        return
     with np.load(SAMPLE / first["file"]) as want, np.load(tmp_path / "s" / m["shards"][0]["file"]) as got:
         assert sorted(want.files) == sorted(got.files), f"datasets/sample does not regenerate: {REGENERATE}"
-        for key in want.files:
+        assert json.loads(str(want["config"])) == {**json.loads(str(got["config"])), "frames": data.SAMPLE_FRAMES}
+        for key in set(want.files) - {"config"}:
             a, b = want[key], got[key]
             assert a.shape == b.shape and a.dtype == b.dtype, f"{key}: {a.shape} {a.dtype} != {b.shape} {b.dtype}"
             if a.dtype.kind == "f":

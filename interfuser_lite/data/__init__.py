@@ -1,7 +1,7 @@
 """The minitown data set, a package: the shard format, generation, the torch Dataset, the CLI.
 
 docs/DESIGN.md section 3; the data card is `datasets/README.md`. Modules: `format.py` (shards,
-manifest, their checks), `generation.py` (chunks, worker processes, the folder lock, resume;
+manifest, their checks), `generation.py` (chunks, worker processes, the folder lock, resume, `make_sample`;
 `CODE_MODULES`, the code fingerprint), `dataset.py` (`MinitownDataset`, augmentation, the
 sampler, single frames), `cli.py` (`generate`, `sample`). Every name is importable from
 `interfuser_lite.data`; the contact sheet is drawn by `viz.contact_sheet` (also here).
@@ -62,29 +62,33 @@ from interfuser_lite.data.format import (  # noqa: F401
     raw_fields,
     read_shard,
     sha256_file,
+    shard_config,
     truncate_frames,
     write_manifest,
     write_shard,
 )
 from interfuser_lite.data.generation import (  # noqa: F401
+    CLI_OPTIONS,
     CODE_MODULES,
-    LOCK_FILE,
     SAMPLE_CHUNK_FRAMES,
     SAMPLE_FRAMES,
     SAMPLE_RAW_EVERY,
     Chunk,
     GenerateConfig,
     _generate_locked,
-    _lock_folder,
     _new_manifest,
     _round_robin,
     _run_chunk,
+    check_config,
     chunk_plan,
     chunk_seed,
     code_fingerprint,
     drive_chunk,
     generate,
+    is_sample_config,
+    make_sample,
     recover_shards,
+    repair_command,
     route_list,
     sample_config,
 )

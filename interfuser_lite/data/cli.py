@@ -4,20 +4,16 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import asdict, replace
 from pathlib import Path
 
 from interfuser_lite import fast_mode
-from interfuser_lite.data.format import (
-    MANIFEST,
-    load_manifest,
-)
 from interfuser_lite.data.generation import (
+    SAMPLE_FRAMES,
     GenerateConfig,
-    code_fingerprint,
     generate,
-    sample_config,
+    make_sample,
 )
+from interfuser_lite.preprocess import PRESETS
 from interfuser_lite.world.expert import NOISE_MODES
 from interfuser_lite.world.weather import WEATHER_SPLITS, WEATHERS
 
@@ -47,7 +43,7 @@ def parse_weathers(text: str) -> list[str]:
 
 def _cmd_generate(args: argparse.Namespace) -> int:
     cfg = GenerateConfig(towns=parse_towns(args.towns), weathers=parse_weathers(args.weathers),
-                         frames=args.frames, seed=args.seed, raw=args.raw,
+                         frames=args.frames, seed=args.seed, raw=args.raw, preset=args.preset,
                          recovery_noise_hz=args.recovery_noise_hz, recovery_noise_mode=args.recovery_noise_mode,
                          goal_lookahead_m=args.goal_lookahead_m)
     if fast_mode():
@@ -65,17 +61,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 def _cmd_sample(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    cfg = replace(sample_config(), code=code_fingerprint())
-    try:
-        old_config = load_manifest(out)["config"] if (out / MANIFEST).is_file() else asdict(cfg)
-    except ValueError:
-        old_config = asdict(cfg)   # an unreadable manifest: `generate --resume` rebuilds it from the shards
-    if old_config != asdict(cfg):
-        # Made by other code or options: `sample` means "make it for this code", so start over.
-        print(f"{out} was made by another version of the code: regenerating it")
-        for f in [out / MANIFEST, *out.glob("shard-*.npz")]:
-            f.unlink()
-    m = generate(cfg, out, workers=args.workers, resume=(out / MANIFEST).exists())
+    m = make_sample(out, workers=args.workers)
     size = sum((out / s["file"]).stat().st_size for s in m["shards"])
     print(json.dumps({"out": str(out), "frames": m["total_frames"], "megabytes": round(size / 1e6, 2)}))
     return 0
@@ -87,6 +73,9 @@ def add_commands(subparsers) -> None:
     g = subparsers.add_parser("generate", help="drive the expert and write a data set of shards", formatter_class=fmt,
                               description="Drive the expert over the towns' routes and save every 10th step "
                               "(2 Hz) as shards plus manifest.json (datasets/README.md is the data card). "
+                              "--out must be a new or empty folder, or this data set with --resume: nothing "
+                              "else in a folder is overwritten or removed, and a killed run continues with "
+                              "the same command and --resume. "
                               "Example: python -m interfuser_lite generate --towns town01,town02 --frames 2000 "
                               "--out datasets/small --workers 2")
     g.add_argument("--towns", default="town01,town02,town03,town04", help="comma list of towns")
@@ -96,7 +85,11 @@ def add_commands(subparsers) -> None:
     g.add_argument("--seed", type=int, default=0, help="base seed (chunk k uses SeedSequence([seed, k]))")
     g.add_argument("--workers", type=int, default=2, help="worker processes (does not change the bytes)")
     g.add_argument("--resume", action="store_true", help="continue a killed run in --out")
-    g.add_argument("--raw", action="store_true", help="also keep raw 400x300 images and point clouds")
+    g.add_argument("--raw", action="store_true", help="also keep raw camera images and point clouds")
+    g.add_argument("--preset", choices=tuple(PRESETS), default="lite",
+                   help="input geometry (preprocess.PRESETS): lite renders 400x300 cameras, 112/64 px crops "
+                        "and a 112x112 LiDAR grid; paper 800x600, 224/128 px and 224x224 (the paper's; "
+                        "about 4x the time and disk a frame), for train --preset paper")
     g.add_argument("--recovery-noise-hz", type=float, default=0.0,
                    help="recovery data: steering perturbations of the expert per second (0: the clean "
                         "expert, as in the paper; the shipped checkpoint's training set uses 0.5)")
@@ -107,8 +100,14 @@ def add_commands(subparsers) -> None:
                    help="the goal label is the first goal point at least this far away (0: the next goal, "
                         "as in the paper); must match the model's goal_lookahead_m")
     g.set_defaults(func=_cmd_generate)
-    s = subparsers.add_parser("sample", help="make the small committed sample (100 frames, raw sensors)",
-                              formatter_class=fmt)
+    s = subparsers.add_parser(
+        "sample", help="(re)make the small committed sample (100 frames, raw sensors)", formatter_class=fmt,
+        description=f"Make the committed sample the lessons read: {SAMPLE_FRAMES} frames over the four "
+        "training towns, with raw camera images and point clouds of one frame in four (about 7 MB; "
+        "data.sample_config). Same seed, same bytes. A sample of this code is verified and finished; one "
+        "made by an older version of the code is regenerated in place (the files removed are named); any "
+        "other data set in --out is refused and left as it is. "
+        "Example: python -m interfuser_lite sample --out datasets/sample")
     s.add_argument("--out", default="datasets/sample", help="output folder")
     s.add_argument("--workers", type=int, default=2, help="worker processes (does not change the bytes)")
     s.set_defaults(func=_cmd_sample)

@@ -22,6 +22,7 @@ from interfuser_lite.data.format import (
     open_shard,
     read_shard,
 )
+from interfuser_lite.data.generation import repair_command
 
 try:
     import torch
@@ -49,7 +50,8 @@ class MinitownDataset(Dataset):
     overrides. Augmentation is seeded by (seed, epoch, index): call `set_epoch`. `night` (not in
     the paper, default 0): the share of augmented frames whose views are all darkened by one factor
     in NIGHT_FACTOR, the lit lamps kept (`night_view`).
-    Shards are opened lazily and kept in an LRU of `max_open_shards`; each shard's sha256,
+    A set whose manifest is not `complete` (its `generate` was stopped) is refused with the
+    command that finishes it. Shards are opened lazily and kept in an LRU of `max_open_shards`; each shard's sha256,
     shapes and dtypes are checked when it is first opened. Uncompressed shards (the
     default of `generate`) are memory-mapped, so any sampler is fast; for compressed
     ones (the sample) an open shard is decompressed into memory, and
@@ -65,6 +67,13 @@ class MinitownDataset(Dataset):
                  seed: int = 0, max_open_shards: int = 64, clip: float | None = None, night: float = 0.0) -> None:
         self.root = Path(root)
         self.manifest = load_manifest(self.root)
+        if not self.manifest.get("complete"):
+            # A killed `generate` leaves whole shards and a manifest that says so; training on the
+            # first part of a set would silently drop towns, weathers and routes that come later.
+            config = self.manifest.get("config") or {}
+            raise ValueError(f"{self.root} is incomplete ({self.manifest.get('total_frames', 0)} of "
+                             f"{config.get('frames', '?')} frames: its generation was stopped); finish it with: "
+                             f"{repair_command(self.root, config or None)}")
         self.shards = [s for s in self.manifest["shards"] if s["frames"] > 0]
         if not self.shards:
             raise ValueError(f"{self.root} has no frames; {_fix_hint(self.root, self.manifest.get('config'))}")

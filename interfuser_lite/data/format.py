@@ -12,6 +12,9 @@ same seed gives the same bytes). N frames, per-frame arrays with a leading N:
     ego_pose (N, 3) float64 [x m, y m, yaw rad] world   t_s (N,) float64 [s]
     actors (A,) structured ACTOR_DTYPE: every actor of every frame (`frame` says which)
     town, route, weather: () str     chunk, seed: () int64
+    config: () str, the generation config (JSON, `shard_config`): every option that decides
+                                      the bytes, so a shard proves which data set it belongs to
+                                      when the manifest is lost (generation.recover_shards)
   with --raw also, for the R frames listed in raw_frame (R,) int32 (every frame, or every
   `raw_every`-th: the committed sample keeps one in four to stay under 10 MB):
     rgb_front, rgb_left, rgb_right (R, 300, 400, 3) uint8
@@ -19,6 +22,9 @@ same seed gives the same bytes). N frames, per-frame arrays with a leading N:
     lidar_offsets[r]:lidar_offsets[r+1] of lidar_offsets (R + 1,) int64
 
 `manifest.json` records the generation config, the per-frame fields' shapes and dtypes,
+every shard with its sha256 and frame count, and `complete` (false until `generate` has
+written the last shard: the readers refuse a half-made set). It holds plain JSON only
+(no NaN or infinity: the options are checked before generation starts).
 """
 from __future__ import annotations
 
@@ -55,7 +61,7 @@ ACTOR_DTYPE = np.dtype([
     ("x_ego", "<f4"), ("y_ego", "<f4"), ("yaw_ego", "<f4"),  # ego frame [m, rad]
     ("speed", "<f4"), ("length", "<f4"), ("width", "<f4"), ("height", "<f4"),  # [m/s, m]
 ])
-SHARD_SCALARS = ("town", "route", "weather", "chunk", "seed")
+SHARD_SCALARS = ("town", "route", "weather", "chunk", "seed", "config")
 RAW_IMAGE_KEYS = ("rgb_front", "rgb_left", "rgb_right")
 
 
@@ -89,6 +95,13 @@ def raw_fields(preset: str = "lite") -> dict[str, tuple[tuple[int, ...], str]]:
 
 
 # ----------------------------------------------------------------------------- shard files
+def shard_config(config: dict) -> str:
+    """The `config` member of every shard: the manifest's config as sorted JSON, without the
+    code fingerprint (it changes with every edit of the simulator or labels, and the committed
+    sample's shards should not; the manifest keeps it)."""
+    return json.dumps({k: v for k, v in config.items() if k != "code"}, sort_keys=True, allow_nan=False)
+
+
 def sha256_file(path: str | Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -209,39 +222,38 @@ def actor_records(scene: Scene, frame: int) -> np.ndarray:
 # ----------------------------------------------------------------------------- manifest
 def write_manifest(path: str | Path, manifest: dict) -> None:
     """`manifest.json` atomically, in the stable layout (sorted keys, one-space indent)."""
-    atomic.write_text(path, json.dumps(manifest, indent=1, sort_keys=True) + "\n")
+    # allow_nan=False: a NaN would be written as `NaN`, which is not JSON (the options are checked
+    # before generation; this keeps a manifest that would be unreadable from being written at all).
+    atomic.write_text(path, json.dumps(manifest, indent=1, sort_keys=True, allow_nan=False) + "\n")
 
 
 def _fix_hint(root: Path, config: dict | None = None) -> str:
-    if config:
-        cmd = (f"python -m interfuser_lite generate --towns {','.join(config['towns'])} "
-               f"--weathers {','.join(config['weathers'])} --frames {config['frames']} "
-               f"--seed {config['seed']}{' --raw' if config.get('raw') else ''} --out {root} --resume")
-    else:
-        cmd = f"python -m interfuser_lite generate ... --out {root}"
-    if root.name == "sample":
-        cmd = f"python -m interfuser_lite sample --out {root}"
-    return f"regenerate it with: {cmd}"
+    """How to repair or finish data set `root`: the command that made it (every option), with --resume."""
+    from interfuser_lite.data.generation import repair_command
+
+    return f"repair it (shards that verify are kept) with: {repair_command(root, config)}"
 
 
 def _rebuild_hint(root: Path) -> str:
-    if root.name == "sample":
-        return f"rebuild it, keeping the shards that verify, with: python -m interfuser_lite sample --out {root}"
+    from interfuser_lite.data.generation import repair_command
+
     return ("rebuild it, keeping the shards that verify, by running the command that made the data set again "
-            f"with --resume (e.g. `make data`, or python -m interfuser_lite generate ... --out {root} --resume)")
+            f"with --resume (e.g. `make data`, or {repair_command(root, None)})")
 
 
 def load_manifest(root: str | Path) -> dict:
     """The manifest of data set `root`, checked for format and fields."""
+    from interfuser_lite.data.generation import repair_command
+
     root = Path(root)
     path = root / MANIFEST
     if not path.is_file():
         raise FileNotFoundError(
             f"no {MANIFEST} in {root}: not a generated data set (or generation never finished a "
-            f"shard); {_fix_hint(root)}")
+            f"shard); make it with: {repair_command(root, None, resume=False)}")
     try:
         manifest = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise ValueError(f"{path} is not valid JSON ({err}); {_rebuild_hint(root)}") from None
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT or manifest.get("version") != FORMAT_VERSION:
         got = (manifest.get("format"), manifest.get("version")) if isinstance(manifest, dict) else (None, None)

@@ -7,14 +7,24 @@ town/route/weather chosen by cycling and its seed derived from (seed, k) only, s
 bytes of a data set do not depend on the number of worker processes. Chunks are taken in
 order until `frames` are saved (the last shard is cut to make the total exact).
 
-Processes: chunks run in forked workers; a lock file keeps two runs out of one folder; a
-killed run resumes from its verified shards (`recover_shards` rebuilds an unreadable manifest).
+Processes: chunks run in forked workers; the folder lock (`atomic.folder_lock`, which every
+writer of a folder takes) keeps two runs out of one folder; a killed run resumes from its
+verified shards (`recover_shards` rebuilds an unreadable or lost manifest from the shards that
+prove, by the config each one carries, that they belong to this very data set).
+
+Nothing a user made is deleted: `generate` writes only into a new or empty folder or its own
+data set (with --resume), and removes only its own partial files; `make_sample` regenerates
+in place only a sample made by an older version of the code.
 """
 from __future__ import annotations
 
 import hashlib
+import json
+import math
 import multiprocessing
 import os
+import re
+import shlex
 import zipfile
 from dataclasses import asdict, dataclass, field, replace
 from itertools import count
@@ -22,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from interfuser_lite import labels
+from interfuser_lite import atomic, labels
 from interfuser_lite.bev import SPLIT_HEIGHT_M
 from interfuser_lite.data.format import (
     ACTOR_DTYPE,
@@ -43,6 +53,7 @@ from interfuser_lite.data.format import (
     raw_fields,
     read_shard,
     sha256_file,
+    shard_config,
     truncate_frames,
     write_manifest,
     write_shard,
@@ -143,8 +154,9 @@ def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
     from interfuser_lite.world import runner
     from interfuser_lite.world.expert import ExpertAgent, NoisyExpert
 
-    grid = get_preset(cfg.preset).bev_grid
-    rig = SensorRig(seed=chunk.seed)
+    preset = get_preset(cfg.preset)
+    grid = preset.bev_grid
+    rig = SensorRig(seed=chunk.seed, width=preset.camera_hw[1], height=preset.camera_hw[0])
     frames: dict[str, list] = {k: [] for k in frame_fields(cfg.preset)}
     images: dict[str, list] = {k: [] for k in RAW_IMAGE_KEYS}
     actors, points, raw_frame = [], [], []
@@ -198,6 +210,7 @@ def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
 def _run_chunk(cfg: GenerateConfig, chunk: Chunk, out_dir: str, driver=None) -> tuple[int, str, int]:
     """Worker: drive one chunk, write it to a tmp file; (index, tmp path, frames)."""
     arrays = (driver or drive_chunk)(cfg, chunk)
+    arrays["config"] = np.array(shard_config(asdict(cfg)))   # the shard's proof of which data set it is
     tmp = Path(out_dir) / (SHARD_PATTERN.format(chunk.index) + ".part")
     write_shard(tmp, arrays, cfg.compress_level)
     return chunk.index, str(tmp), int(len(arrays["t_s"]))
@@ -211,6 +224,40 @@ def _new_manifest(cfg: GenerateConfig) -> dict:
             "complete": False}
 
 
+def check_config(cfg: GenerateConfig) -> None:
+    """Raise ValueError naming the option when `cfg` cannot make a data set; called before any
+    folder is touched, so a bad option (a NaN included: the manifest must stay plain JSON) costs nothing."""
+    from interfuser_lite.preprocess import PRESETS
+    from interfuser_lite.world.expert import NOISE_MODES
+    from interfuser_lite.world.towns import TOWNS
+
+    if not cfg.towns:
+        raise ValueError(f"--towns names no town; choose from {', '.join(TOWNS)}")
+    for t in cfg.towns:
+        if t not in TOWNS:
+            raise ValueError(f"unknown town {t!r}; choose from {', '.join(TOWNS)}")
+    if not cfg.weathers:
+        raise ValueError("--weathers names no weather; choose train, test, all or a comma list of presets")
+    for w in cfg.weathers:
+        if w not in WEATHERS:
+            raise ValueError(f"unknown weather {w!r}; choose from {', '.join(WEATHERS)} or train/test/all")
+    if cfg.frames < 1:
+        raise ValueError(f"--frames must be >= 1, got {cfg.frames}")
+    for option, value in (("--recovery-noise-hz", cfg.recovery_noise_hz), ("--goal-lookahead-m", cfg.goal_lookahead_m)):
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{option} must be a finite number >= 0 (0: as in the paper), got {value}")
+    if not math.isfinite(cfg.split_height_m):
+        raise ValueError(f"split_height_m must be a finite number [m], got {cfg.split_height_m}")
+    if cfg.recovery_noise_mode not in NOISE_MODES:
+        raise ValueError(f"--recovery-noise-mode must be one of {', '.join(NOISE_MODES)}, "
+                         f"got {cfg.recovery_noise_mode!r}")
+    if cfg.preset not in PRESETS:
+        raise ValueError(f"--preset must be one of {', '.join(PRESETS)}, got {cfg.preset!r}")
+    for name in ("raw_every", "max_chunk_frames", "save_every_steps"):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"{name} must be >= 1, got {getattr(cfg, name)}")
+
+
 def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, resume: bool = False,
              progress: bool = True, driver=None, stats: dict | None = None) -> dict:
     """Generate (or, with resume, finish) the data set `out`; returns its manifest.
@@ -220,70 +267,125 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, resume: boo
     and renamed when accepted; the manifest is rewritten (atomically) after every shard,
     so a killed run leaves whole shards only, and `resume` verifies their sha256 and
     carries on (a shard that fails verification is generated again).
+    `out` must be new, empty, or this data set (with resume): a folder holding other files or
+    another data set is refused (ValueError) before anything in it changes. The folder lock
+    (`atomic.folder_lock`) is held throughout; the manifest records the code fingerprint.
     `driver(cfg, chunk) -> arrays` replaces `drive_chunk` (tests; a module-level function).
     stats: if given, receives {"frames_generated": frames driven by this call} (a resumed run
     counts only what it had to make again, repaired shards included).
     """
-    from interfuser_lite.world.expert import NOISE_MODES
-    from interfuser_lite.world.towns import TOWNS
-
-    for t in cfg.towns:
-        if t not in TOWNS:
-            raise ValueError(f"unknown town {t!r}; choose from {', '.join(TOWNS)}")
-    for w in cfg.weathers:
-        if w not in WEATHERS:
-            raise ValueError(f"unknown weather {w!r}; choose from {', '.join(WEATHERS)} or train/test/all")
-    if cfg.frames < 1:
-        raise ValueError(f"--frames must be >= 1, got {cfg.frames}")
-    if cfg.recovery_noise_mode not in NOISE_MODES:
-        raise ValueError(f"--recovery-noise-mode must be one of {', '.join(NOISE_MODES)}, "
-                         f"got {cfg.recovery_noise_mode!r}")
-    if not cfg.code:
-        cfg = replace(cfg, code=code_fingerprint())
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    lock = _lock_folder(out)
-    try:
+    check_config(cfg)
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    cfg = replace(cfg, code=code_fingerprint())
+    out = _make_folder(out)
+    with atomic.folder_lock(out, f"generate --out {out}"):
         return _generate_locked(cfg, out, workers, resume, progress, driver, {} if stats is None else stats)
-    finally:
-        (out / LOCK_FILE).unlink(missing_ok=True)
-        lock.close()
 
 
-LOCK_FILE = ".generate.lock"
-
-
-def _lock_folder(out: Path):
-    """An exclusive lock on `out` for this process (released by the OS if it dies), so two
-    `generate` runs never write the same folder."""
-    import fcntl
-
-    f = open(out / LOCK_FILE, "a+")
+def _make_folder(out: str | Path) -> Path:
+    """`out` as a folder, created when new; ValueError (one line) when it is a file or cannot be made."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a folder; choose a folder name (a new folder is created)")
     try:
-        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        f.seek(0)
-        pid = f.read().strip() or "?"
-        f.close()
-        raise ValueError(f"another `generate` (pid {pid}) is writing to {out}; wait for it to finish "
-                         f"or stop it, then run again with --resume") from None
-    f.seek(0)
-    f.truncate()
-    f.write(str(os.getpid()))
-    f.flush()
-    return f
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"--out {out} cannot be created ({err.strerror}); choose a folder you can write") from None
+    return out
+
+
+# What `generate` writes in its folder: shards, their partial files, the manifest, its backups, the lock.
+_OWN_FILE = re.compile(r"shard-\d{5}\.npz(\.part)?(\.tmp)?|manifest\.json(\.tmp|\.damaged(-\d+)?)?|"
+                       + re.escape(atomic.LOCK_FILE))
+# ... and of those, the leftovers of a killed run, never part of the data set.
+_PARTIAL_FILE = re.compile(r"shard-\d{5}\.npz(\.part(\.tmp)?|\.tmp)|manifest\.json\.tmp")
+
+
+def _remove_partial_files(out: Path) -> None:
+    for path in out.iterdir():
+        if _PARTIAL_FILE.fullmatch(path.name):
+            path.unlink()
+
+
+def _free_name(path: Path) -> Path:
+    """`path`, or `path-1`, `path-2`, ... : the first that does not exist (a backup never overwrites one)."""
+    candidate = path
+    for i in count(1):
+        if not candidate.exists():
+            return candidate
+        candidate = path.with_name(f"{path.name}-{i}")
+    raise AssertionError("unreachable")
+
+
+# Options `generate` takes on the command line, by config field; the others keep their defaults there.
+CLI_OPTIONS = {"towns": "--towns", "weathers": "--weathers", "frames": "--frames", "seed": "--seed",
+               "raw": "--raw", "preset": "--preset", "recovery_noise_hz": "--recovery-noise-hz",
+               "recovery_noise_mode": "--recovery-noise-mode", "goal_lookahead_m": "--goal-lookahead-m"}
+_NOT_OPTIONS = ("code", "format", "version")   # recorded by generate itself
+
+
+def is_sample_config(config: dict) -> bool:
+    """True when `config` is the committed sample's (`sample_config`), made by this or an older
+    version of the code: every option it records that the sample config still has is the sample's,
+    the code fingerprint and format version aside (an older code may have recorded fewer options)."""
+    want = asdict(sample_config())
+    shared = [k for k in config if k in want and k not in _NOT_OPTIONS]
+    return {"towns", "weathers", "frames", "seed", "raw"} <= set(shared) and all(config[k] == want[k] for k in shared)
+
+
+def repair_command(root: str | Path, config: dict | None, resume: bool = True) -> str:
+    """The command that makes data set `root` as `config` (a manifest's) describes it, every option
+    spelled out, so that following it repairs or finishes that very set: `sample` for the committed
+    sample, `generate ... --resume` otherwise, or a Python call when the set used options the command
+    line does not offer. config None (the manifest is lost): `generate ... --out root`."""
+    root = Path(root)
+    out = shlex.quote(str(root))
+    if config is None:
+        if root.name == "sample":
+            return f"python -m interfuser_lite sample --out {out}"
+        return f"python -m interfuser_lite generate ... --out {out}" + (" --resume" if resume else "")
+    if is_sample_config(config):
+        return f"python -m interfuser_lite sample --out {out}"
+    defaults = asdict(GenerateConfig(towns=[], weathers=[], frames=1))
+    fields = {k: v for k, v in config.items() if k not in _NOT_OPTIONS}
+    if any(v != defaults.get(k) for k, v in fields.items() if k not in CLI_OPTIONS):
+        return (f'python -c "from interfuser_lite.data import GenerateConfig, generate; '
+                f'generate(GenerateConfig(**{fields!r}), {str(root)!r}, resume={resume})"')
+    parts = ["python -m interfuser_lite generate"]
+    for key, flag in CLI_OPTIONS.items():
+        value = fields.get(key, defaults[key])
+        if key == "raw":
+            parts += [flag] if value else []
+        else:
+            parts.append(f"{flag} {shlex.quote(','.join(value) if isinstance(value, list) else str(value))}")
+    parts.append(f"--out {out}")
+    return " ".join(parts + (["--resume"] if resume else []))
+
+
+def _other_config(out: Path, what: str, old: dict, new: dict) -> str:
+    """The one-line refusal for `what` (a data set or a shard) made with config `old`, not `new`."""
+    diff = {k: (old.get(k), new.get(k)) for k in sorted(set(old) | set(new))
+            if k != "code" and old.get(k) != new.get(k)}
+    return (f"--resume: {what} was generated with another config (old, new): {diff}; to continue it use "
+            f"its own options: {repair_command(out, old)}, or choose another --out")
 
 
 def recover_shards(cfg: GenerateConfig, out: Path, routes: list[tuple[str, str]]) -> dict[int, dict]:
     """Manifest entries {chunk: entry} of the shards in `out` that verify without a manifest.
 
-    A shard verifies when its zip members pass their CRC checks, it holds every per-frame
-    field with this config's shapes and dtypes, and its town, route, weather, chunk and seed
-    are those `chunk_plan(cfg, k)` gives for its file name: what this command would write
-    there. (A shard made by another version of the code with the same plan cannot be told
-    apart this way: the code fingerprint lived in the lost manifest.)
+    A shard verifies when its zip members pass their CRC checks, its `config` member is this
+    config (`format.shard_config`: every option that decides the bytes), it holds every per-frame
+    field with this config's shapes and dtypes, and its town, route, weather, chunk and seed are
+    those `chunk_plan(cfg, k)` gives for its file name: what this command would write there. A
+    shard that cannot be read is left to be generated again. A readable shard of another config,
+    or one that records none (made before shards carried their config), raises ValueError and
+    nothing is changed: generating it again would destroy a shard of another data set. (The code
+    fingerprint is in the manifest only, so a shard made by another version of the code with this
+    config cannot be told apart.)
     """
     fields = {k: {"shape": list(sh), "dtype": d} for k, (sh, d) in frame_fields(cfg.preset).items()}
+    want = shard_config(asdict(cfg))
     found: dict[int, dict] = {}
     for path in sorted(out.glob("shard-*.npz")):
         try:
@@ -291,18 +393,28 @@ def recover_shards(cfg: GenerateConfig, out: Path, routes: list[tuple[str, str]]
             with zipfile.ZipFile(path) as z:
                 if z.testzip() is not None:
                     continue
-            c = chunk_plan(cfg, k, routes)
             with np.load(path, allow_pickle=False) as f:
                 arrays = {name: f[name] for name in f.files}
-            ident = (str(arrays["town"]), str(arrays["route"]), str(arrays["weather"]), int(arrays["chunk"]),
-                     int(arrays["seed"]))
-            if ident != (c.town, c.route, c.weather, c.index, c.seed):
-                continue
-            entry = {"file": path.name, "chunk": k, "sha256": sha256_file(path), "frames": int(len(arrays["t_s"])),
-                     "town": c.town, "route": c.route, "weather": c.weather, "seed": c.seed,
-                     "bytes": path.stat().st_size}
-            check_fields(out, entry, fields, arrays, None)
+            theirs = json.loads(str(arrays["config"])) if "config" in arrays else None
         except (ValueError, KeyError, OSError, zipfile.BadZipFile, EOFError, IndexError):
+            continue
+        if theirs is None:
+            raise ValueError(f"{path} records no config (made by an older version of the code), so it cannot be "
+                             f"proven to belong to this data set; move the shards out of {out} or delete them, "
+                             f"then generate again")
+        if shard_config(theirs) != want:
+            raise ValueError(_other_config(out, f"shard {path}", theirs, asdict(cfg)))
+        c = chunk_plan(cfg, k, routes)
+        ident = (str(arrays["town"]), str(arrays["route"]), str(arrays["weather"]), int(arrays["chunk"]),
+                 int(arrays["seed"]))
+        if ident != (c.town, c.route, c.weather, c.index, c.seed):
+            continue
+        entry = {"file": path.name, "chunk": k, "sha256": sha256_file(path), "frames": int(len(arrays["t_s"])),
+                 "town": c.town, "route": c.route, "weather": c.weather, "seed": c.seed,
+                 "bytes": path.stat().st_size}
+        try:
+            check_fields(out, entry, fields, arrays, None)
+        except ValueError:
             continue
         found[k] = entry
     return found
@@ -310,39 +422,49 @@ def recover_shards(cfg: GenerateConfig, out: Path, routes: list[tuple[str, str]]
 
 def _shards_to_keep(cfg: GenerateConfig, out: Path, resume: bool, manifest: dict) -> dict[int, dict]:
     """{chunk: manifest entry} of the shards already in `out` that this run keeps (verified, same
-    config and code); refuses a folder of another data set, or of another config or code."""
-    done: dict[int, dict] = {}
-    if (out / MANIFEST).exists():
+    config and code); refuses, changing nothing, a folder of other files or another data set, of
+    another config or code, and one of this data set without --resume."""
+    path = out / MANIFEST
+    if not path.exists():
+        foreign = sorted(p.name for p in out.iterdir() if not _OWN_FILE.fullmatch(p.name))
+        if foreign:
+            raise ValueError(f"--out {out} is not empty and holds no data set ({', '.join(foreign[:3])}"
+                             f"{', ...' if len(foreign) > 3 else ''}); choose a new or empty folder")
+        shards = sorted(out.glob("shard-*.npz"))
+        if not shards:
+            return {}
         if not resume:
-            raise ValueError(f"{out} already holds a data set; pass --resume to continue it, or "
-                             f"choose another --out / delete the folder to start over")
+            raise ValueError(f"{out} holds {len(shards)} shard(s) but no {MANIFEST}; pass --resume to rebuild it "
+                             f"from the shards made with these options, or choose another --out")
+        done = recover_shards(cfg, out, route_list(cfg))
+        print(f"{path} was missing: rebuilt from the {len(done)} shard(s) made with this config; the others "
+              f"are generated again", flush=True)
+        return done
+    if not resume:
+        raise ValueError(f"{out} already holds a data set; pass --resume to continue it, or "
+                         f"choose another --out / delete the folder to start over")
+    try:
+        old = load_manifest(out)
+    except ValueError:   # truncated, not JSON, or another format: rebuild it from the shards
+        done = recover_shards(cfg, out, route_list(cfg))   # refuses shards of another data set
+        damaged = _free_name(out / (MANIFEST + ".damaged"))
+        os.replace(path, damaged)
+        print(f"{path} was unreadable (kept as {damaged.name}): rebuilt from the {len(done)} shard(s) made "
+              f"with this config; the others are generated again", flush=True)
+        return done
+    if old["config"].get("code") != cfg.code and {**old["config"], "code": cfg.code} == manifest["config"]:
+        raise ValueError(f"--resume: {out} was generated by another version of the code ({CODE_MODULES} "
+                         f"changed since); its shards would not match new ones. Delete {out} to "
+                         f"regenerate it, or use it as it is")
+    if old["config"] != manifest["config"]:
+        raise ValueError(_other_config(out, str(out), old["config"], manifest["config"]))
+    done: dict[int, dict] = {}
+    for entry in old["shards"]:
         try:
-            old = load_manifest(out)
-        except ValueError:   # truncated, not JSON, or another format: rebuild it from the shards
-            done = recover_shards(cfg, out, route_list(cfg))
-            damaged = out / (MANIFEST + ".damaged")
-            os.replace(out / MANIFEST, damaged)
-            print(f"{out / MANIFEST} was unreadable (kept as {damaged.name}): rebuilt from the {len(done)} "
-                  f"shard(s) that verify against this command's plan; the others are generated again",
-                  flush=True)
-            old = None
-    else:
-        old = None
-    if old is not None:
-        if old["config"].get("code") != cfg.code and {**old["config"], "code": cfg.code} == manifest["config"]:
-            raise ValueError(f"--resume: {out} was generated by another version of the code ({CODE_MODULES} "
-                             f"changed since); its shards would not match new ones. Delete {out} to "
-                             f"regenerate it, or use it as it is")
-        if old["config"] != manifest["config"]:
-            diff = {k: (old["config"].get(k), v) for k, v in manifest["config"].items() if old["config"].get(k) != v}
-            raise ValueError(f"--resume: {out} was generated with another config (old, new): {diff}; "
-                             f"use the same options or another --out")
-        for entry in old["shards"]:
-            try:
-                check_shard(out, entry, old)
-                done[entry["chunk"]] = entry
-            except (ValueError, FileNotFoundError):
-                pass   # missing or corrupt: generated again below
+            check_shard(out, entry, old)
+            done[entry["chunk"]] = entry
+        except (ValueError, FileNotFoundError):
+            pass   # missing or corrupt: generated again below
     return done
 
 
@@ -350,11 +472,9 @@ def _generate_locked(cfg: GenerateConfig, out: Path, workers: int, resume: bool,
                      driver, stats: dict) -> dict:
     from tqdm import tqdm
 
-    for stray in list(out.glob("*.part")) + list(out.glob("*.tmp")):
-        stray.unlink()   # leftovers of a killed run: never part of the data set
-
     manifest = _new_manifest(cfg)
     done = _shards_to_keep(cfg, out, resume, manifest)
+    _remove_partial_files(out)   # only once the folder is known to be this data set's
     routes = route_list(cfg)
     entries: list[dict] = []
     total = 0
@@ -414,8 +534,7 @@ def _generate_locked(cfg: GenerateConfig, out: Path, workers: int, resume: bool,
         if pool is not None:
             pool.terminate()
             pool.join()
-        for stray in list(out.glob("*.part")) + list(out.glob("*.part.tmp")):
-            stray.unlink()
+        _remove_partial_files(out)
     manifest["complete"] = True
     write_manifest(out / MANIFEST, manifest)
     return manifest
@@ -434,3 +553,34 @@ def sample_config() -> GenerateConfig:
                           frames=SAMPLE_FRAMES, seed=0, raw=True, raw_points_dtype="float16",
                           raw_every=SAMPLE_RAW_EVERY,
                           max_chunk_frames=SAMPLE_CHUNK_FRAMES, compress_level=9)
+
+
+def make_sample(out: str | Path, workers: int = 1, progress: bool = True, driver=None) -> dict:
+    """Make, finish or bring up to date the committed sample (`sample_config`) in `out`; its manifest.
+
+    The folder lock is taken before anything in `out` is read. A sample of this code is verified
+    and finished (as `generate --resume`); a sample made by an older version of the code
+    (`is_sample_config`) is regenerated in place, naming the files it removes (the sample's update
+    path: same seed, the frames of this code). Any other data set, or a folder of other files, is
+    refused with ValueError and left as it was.
+    """
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    cfg = replace(sample_config(), code=code_fingerprint())
+    out = _make_folder(out)
+    with atomic.folder_lock(out, f"sample --out {out}"):
+        try:
+            old = load_manifest(out)["config"] if (out / MANIFEST).is_file() else None
+        except ValueError:
+            old = None   # damaged: resumed below, adopting only the shards that prove they are this sample's
+        if old is not None and old != asdict(cfg):
+            if not is_sample_config(old):
+                raise ValueError(f"{out} holds another data set, not the sample (it was made by "
+                                 f"`{repair_command(out, old, resume=False)}`); choose another --out for the "
+                                 f"sample (the course reads datasets/sample)")
+            shards = sorted(out.glob("shard-*.npz"))
+            print(f"{out} is a sample made by another version of the code: regenerating it (removing {MANIFEST} "
+                  f"and {len(shards)} shard(s): {', '.join(p.name for p in shards)})", flush=True)
+            for path in [out / MANIFEST, *shards]:
+                path.unlink()
+        return _generate_locked(cfg, out, workers, True, progress, driver, {})
