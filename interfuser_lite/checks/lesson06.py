@@ -65,10 +65,12 @@ def _factor_with(step, total, warmup, kind):
         return step / warmup
     if kind == "no_warmup":
         warmup = 0
-    if step < warmup:
+    if step < warmup or (kind == "warmup_one_step_long" and step == warmup):
         return (step + 1) / warmup
     if kind == "progress_from_zero":
         progress = min(1.0, step / max(1, total))
+    elif kind == "progress_over_total":
+        progress = min(1.0, (step - warmup) / max(1, total))
     else:
         progress = min(1.0, (step - warmup) / max(1, total - warmup))
     if kind == "linear":
@@ -77,6 +79,8 @@ def _factor_with(step, total, warmup, kind):
         lo = 0.0
     if kind == "no_half":
         return lo + (1 - lo) * (1 + math.cos(math.pi * progress))
+    if kind == "degrees":
+        return lo + (1 - lo) * 0.5 * (1 + math.cos(180.0 * progress))
     return lo + (1 - lo) * 0.5 * (1 + math.cos(math.pi * progress))
 
 
@@ -106,7 +110,8 @@ def _check_lr_factor(fn):
         got = got.astype(np.float64)
         want = np.array([train.lr_factor(s, total, warmup) for s in steps])
         variant = {k: np.array([_factor_with(s, total, warmup, k) for s in steps])
-                   for k in ("warmup_from_zero", "no_warmup", "progress_from_zero", "linear", "no_floor", "no_half")}
+                   for k in ("warmup_from_zero", "no_warmup", "progress_from_zero", "linear", "no_floor", "no_half",
+                             "warmup_one_step_long", "progress_over_total", "degrees")}
         diagnoses = [
             Diagnosis("your warm-up starts at 0: the first step would not move the weights at all. Step 0 gets "
                       "1 / warmup_steps, the last warm-up step 1: (step + 1) / warmup_steps.",
@@ -123,6 +128,14 @@ def _check_lr_factor(fn):
                       variant=variant["no_floor"]),
             Diagnosis("your factor reaches 2: 1 + cos(pi * progress) runs from 2 to 0, so halve it.",
                       variant=variant["no_half"]),
+            Diagnosis("the warm-up lasts one step too long (step <= warmup_steps?): at step = warmup_steps the "
+                      "factor goes above 1. The warm-up is step < warmup_steps; the cosine starts at 1 right after.",
+                      variant=variant["warmup_one_step_long"]),
+            Diagnosis("your cosine divides by total_steps; its progress runs over the steps after the warm-up: "
+                      "(step - warmup_steps) / (total_steps - warmup_steps), so it reaches the floor at the last step.",
+                      variant=variant["progress_over_total"]),
+            Diagnosis("cos(180 * progress) reads 180 as radians: math.cos and np.cos take radians, so half a "
+                      "period is cos(pi * progress).", variant=variant["degrees"]),
             Diagnosis("past the last step the factor must stay at the floor (cap the progress at 1), not rise again.",
                       predicate=lambda g: np.allclose(g[:total], want[:total], atol=1e-9)),
         ]
@@ -130,6 +143,10 @@ def _check_lr_factor(fn):
 
 
 # ---------------------------------------------------------------- task 2
+ZERO_AFTER_BACKWARD = ("optimizer.zero_grad() comes after loss.backward(): it wipes the gradients before the step can "
+                       "use them. Zero first, then backward, clip and step.")
+
+
 def _flat(model) -> torch.Tensor:
     return torch.cat([p.detach().reshape(-1) for p in model.parameters()])
 
@@ -192,38 +209,46 @@ def _check_train_step(fn):
     ref_loss0 = ref_parts[0]["total"]
     expect(math.isclose(parts[0]["total"], ref_loss0, rel_tol=1e-4, abs_tol=1e-6), "wrong_values",
            f"{what}: the first call's loss is {parts[0]['total']:.5g}, not the total loss of the model's prediction on "
-           "this batch. Use losses.total_loss(pred, targets) - all three terms with the paper's weights.")
+           "this batch.\nLikely mistake: a term of the loss left out, or a sum of your own: use "
+           "losses.total_loss(pred, targets) - all three terms with the paper's weights.")
     moved = [float((params[k + 1] - params[k]).abs().max()) for k in range(STEPS)]
-    expect(max(moved) > 0, "wrong_values",
-           f"{what}: the weights never change. Did you forget optimizer.step()?")
+    if max(moved) == 0:
+        why = (ZERO_AFTER_BACKWARD if grads[-1] == 0 else
+               "optimizer.step() is missing: backward() only computes the gradients, the step applies them.")
+        raise CheckFailure("wrong_values", f"{what}: the weights never change.\nLikely mistake: {why}")
     if grads[0] > STEP_CLIP * 1.001:
         entries = max(float(p.grad.abs().max()) for p in model.parameters() if p.grad is not None)
-        if entries <= STEP_CLIP * 1.001:
-            raise CheckFailure("wrong_values", f"{what}: every gradient entry is at most grad_clip, but their norm is "
-                                               f"{grads[0]:.3g}: clip_grad_value_ clips entries, the recipe clips the "
-                                               "NORM (torch.nn.utils.clip_grad_norm_).")
+        why = ("clip_grad_value_ clips each entry at grad_clip; the recipe clips the NORM of all gradients together "
+               "(torch.nn.utils.clip_grad_norm_)." if entries <= STEP_CLIP * 1.001 else
+               "the gradients were not clipped: call torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip) "
+               "after backward().")
         raise CheckFailure("wrong_values", f"{what}: after your step the gradient norm is {grads[0]:.3g} > grad_clip "
-                                           f"= {STEP_CLIP}: the gradients were not clipped. Call "
-                                           "torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip) after "
-                                           "backward().")
+                                           f"= {STEP_CLIP}.\nLikely mistake: {why}")
     ref_norm0 = ref_parts[0]["grad_norm"]
+    expect(parts[0]["grad_norm"] != 0 or ref_norm0 == 0, "wrong_values",
+           f"{what}: parts['grad_norm'] is 0.\nLikely mistake: {ZERO_AFTER_BACKWARD}")
     if math.isclose(parts[0]["grad_norm"], min(ref_norm0, STEP_CLIP), rel_tol=1e-4) and ref_norm0 > STEP_CLIP * 1.01:
-        raise CheckFailure("wrong_values", f"{what}: parts['grad_norm'] is {parts[0]['grad_norm']:.4g}, the norm "
-                                           "AFTER clipping. Log the norm clip_grad_norm_ returns (the one before).")
+        raise CheckFailure("wrong_values", f"{what}: parts['grad_norm'] is {parts[0]['grad_norm']:.4g}, at most "
+                                           "grad_clip.\nLikely mistake: you log the norm AFTER clipping; log the norm "
+                                           "clip_grad_norm_ returns (the one before).")
     expect(math.isclose(parts[0]["grad_norm"], ref_norm0, rel_tol=1e-3), "wrong_values",
            f"{what}: parts['grad_norm'] of the first call is {parts[0]['grad_norm']:.4g}, not the gradient norm of "
            "this loss. Return what torch.nn.utils.clip_grad_norm_ returns, computed after loss.backward().")
     first = float((params[1] - ref_params[1]).abs().max())
+    if first > 1e-5 and grads[0] == 0:     # no gradient left, yet the update is wrong: zeroed before the step
+        raise CheckFailure("wrong_values", f"{what}: the first update differs from the recipe's (largest weight "
+                                           f"difference {first:.2g}).\nLikely mistake: {ZERO_AFTER_BACKWARD}")
     if first > 1e-5:
         raise CheckFailure("wrong_values", f"{what}: the gradients are clipped, but the first update differs from the "
-                                           f"recipe's (largest weight difference {first:.2g}). Clip BEFORE "
-                                           "optimizer.step(): clipping after it changes nothing the step used.")
+                                           f"recipe's (largest weight difference {first:.2g}).\nLikely mistake: "
+                                           "clipping after optimizer.step() changes nothing the step used: Clip "
+                                           "BEFORE optimizer.step().")
     later = float((params[-1] - ref_params[-1]).abs().max())
     if later > 1e-4:
         raise CheckFailure("wrong_values", f"{what}: the first update is right but later ones differ (largest weight "
-                                           f"difference after {STEPS} calls {later:.2g}). PyTorch adds each "
-                                           "backward's gradients to the old ones: call optimizer.zero_grad() before "
-                                           "loss.backward().")
+                                           f"difference after {STEPS} calls {later:.2g}).\nLikely mistake: no "
+                                           "optimizer.zero_grad(). PyTorch adds each backward's gradients to the old "
+                                           "ones: call optimizer.zero_grad() before loss.backward().")
     losses = [p["total"] for p in parts]
     expect(losses[-1] < losses[0], "wrong_values",
            f"{what}: the loss on one fixed batch did not go down over {STEPS} steps ({losses[0]:.4g} -> "
@@ -252,8 +277,12 @@ def _groups_by_param(groups, model, what: str) -> dict[str, tuple[float, float]]
                    f"{what}: parameter {name!r} is in two groups; AdamW needs each parameter in exactly one.")
             seen[name] = (float(g["lr"]), float(g["weight_decay"]))
     missing = [n for n in name_of.values() if n not in seen]
-    expect(not missing, "wrong_values", f"{what}: {len(missing)} parameter(s) are in no group, e.g. {missing[0]!r} - "
-                                        "AdamW would never train them." if missing else "")
+    if missing:
+        dims = {n: p.dim() for n, p in model.named_parameters()}
+        why = ("\nLikely mistake: the no-decay group (biases, norms, embeddings) is left out of the list you return."
+               if all(dims[n] < 2 or "embedding" in n or "query_position" in n for n in missing) else "")
+        raise CheckFailure("wrong_values", f"{what}: {len(missing)} parameter(s) are in no group, e.g. {missing[0]!r} "
+                                           f"- AdamW would never train them.{why}")
     return seen
 
 
@@ -287,35 +316,47 @@ def _check_parameter_groups(fn):
         wrong_lr = [n for n in names if not math.isclose(got[n][0], want[n][0], rel_tol=1e-9)]
         if wrong_lr:
             bad = set(wrong_lr)
-            if bad == set(names):
-                hint_ = ("the backbone and transformer rates are swapped: the backbones get lr * backbone_lr_ratio."
-                         if all(math.isclose(got[n][0], lr * (1.0 if n in backbone else ratio)) for n in names)
-                         else "every learning rate is off.")
+            if bad == set(names) and all(math.isclose(got[n][0], lr * (1.0 if n in backbone else ratio))
+                                         for n in names):
+                why = "\nLikely mistake: the backbone and transformer rates are swapped: the backbones get " \
+                      "lr * backbone_lr_ratio, the rest lr."
+            elif bad == set(names):
+                why = "; every learning rate is off."
+            elif bad == backbone and all(math.isclose(got[n][0], lr / ratio) for n in bad):
+                why = "\nLikely mistake: the backbones' rate is lr / backbone_lr_ratio; the ratio multiplies " \
+                      "(lr * 0.4: the backbones learn slower)."
             elif bad == backbone:
-                hint_ = ("the backbones (names starting 'camera_backbone.' or 'lidar_backbone.') should get "
-                         "lr * backbone_lr_ratio.")
+                why = "\nLikely mistake: the backbones (names starting 'camera_backbone.' or 'lidar_backbone.') " \
+                      "keep the transformer's rate; they should get lr * backbone_lr_ratio."
             elif bad <= backbone:
                 which = sorted({n.split(".")[0] for n in bad})
-                hint_ = f"the parameters of {', '.join(which)} are backbone parameters too: lr * backbone_lr_ratio."
+                why = f"\nLikely mistake: one backbone forgotten - the parameters of {', '.join(which)} are backbone " \
+                      f"parameters too: lr * backbone_lr_ratio."
             else:
-                hint_ = "only the backbones' parameters get lr * backbone_lr_ratio; the rest gets lr."
+                why = "; only the backbones' parameters get lr * backbone_lr_ratio, the rest gets lr."
             raise CheckFailure("wrong_values",
                                f"{what}: {len(bad)} of {len(names)} parameters have the wrong learning rate, "
-                               f"e.g. {wrong_lr[0]!r} ({got[wrong_lr[0]][0]:g}); {hint_}")
+                               f"e.g. {wrong_lr[0]!r} ({got[wrong_lr[0]][0]:g}){why}")
         wrong_wd = [n for n in names if not math.isclose(got[n][1], want[n][1], rel_tol=1e-9, abs_tol=1e-12)]
         if wrong_wd:
-            decays_all = all(math.isclose(got[n][1], wd) for n in names)
-            decays_none = all(got[n][1] == 0 for n in names)
-            if decays_all:
-                hint_ = "weight decay must skip biases, norm parameters and embeddings (1-D tensors, embeddings)."
-            elif decays_none:
-                hint_ = "the weight matrices and kernels (p.dim() >= 2) should be decayed with weight_decay."
-            elif all("embedding" in n or "query_position" in n for n in wrong_wd):
-                hint_ = "the learnable embeddings and query positions are not decayed, even when they are 2-D."
+            shape = {n: p.dim() for n, p in model.named_parameters()}
+            extra = [n for n in wrong_wd if got[n][1] > 0]            # decayed, but should not be
+            if all(math.isclose(got[n][1], wd) for n in names):
+                why = "\nLikely mistake: every parameter is decayed; weight decay must skip biases, norm " \
+                      "parameters and embeddings (1-D tensors, embeddings)."
+            elif all(got[n][1] == 0 for n in names):
+                why = "\nLikely mistake: nothing is decayed; the weight matrices and kernels (p.dim() >= 2) " \
+                      "should be decayed with weight_decay."
+            elif len(extra) == len(wrong_wd) and all("embedding" in n or "query_position" in n for n in extra):
+                why = "\nLikely mistake: the learnable embeddings and query positions are decayed; they are not, " \
+                      "even when they are 2-D."
+            elif len(extra) == len(wrong_wd) and any(shape[n] < 2 and not n.endswith("bias") for n in extra):
+                why = "\nLikely mistake: the norm layers' weights are decayed (a rule on 'bias' in the name?); " \
+                      "they are 1-D, and the test is p.dim() >= 2 and not an embedding."
             else:
-                hint_ = "decay exactly the parameters with p.dim() >= 2 that are not embeddings or query positions."
+                why = "; decay exactly the parameters with p.dim() >= 2 that are not embeddings or query positions."
             raise CheckFailure("wrong_values", f"{what}: {len(wrong_wd)} parameters have the wrong weight decay, e.g. "
-                                               f"{wrong_wd[0]!r} ({got[wrong_wd[0]][1]:g}); {hint_}")
+                                               f"{wrong_wd[0]!r} ({got[wrong_wd[0]][1]:g}){why}")
         try:
             torch.optim.AdamW(groups)
         except Exception as err:  # noqa: BLE001 - report what AdamW says
