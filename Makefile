@@ -59,8 +59,10 @@ paper: setup
 lessons: setup
 	$(PY) -m interfuser_lite course build
 
+# Every benchmark runs (one that needs a data set not made yet says so and is skipped); any failure fails the target.
 benchmarks: setup
-	for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b; done
+	@failed=""; for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || failed="$$failed $$b"; done; \
+	if [ -n "$$failed" ]; then echo "benchmarks failed:$$failed"; exit 1; fi
 
 clean-venv:
 	rm -rf $(VENV)

@@ -29,6 +29,7 @@ from interfuser_lite.data import MinitownDataset
 from interfuser_lite.model import INPUT_KEYS, load_pretrained
 
 OUTPUTS = ("light", "stop", "junction")  # the traffic head's three logits, in order
+DEFAULT_VAL = Path(__file__).resolve().parents[1] / "datasets" / "minitown-val"   # made by `make data`
 
 
 def roc_auc(score: np.ndarray, truth: np.ndarray) -> float:
@@ -84,13 +85,19 @@ def calibration(logits: np.ndarray, truth: np.ndarray, weather: np.ndarray) -> d
     return out
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", default=None, help="a checkpoint (default: the shipped one)")
-    parser.add_argument("--val", default="datasets/minitown-val", help="a data set, e.g. `make data`'s validation set")
+    parser.add_argument("--val", default=None, help="a data set (default: datasets/minitown-val, `make data`'s "
+                        "validation set; without it the benchmark is skipped)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", default=None, help="also write the JSON here")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    if args.val is None:   # `make benchmarks` on a fresh clone: say what is missing, fail nothing
+        if not (DEFAULT_VAL / "manifest.json").is_file():
+            print(f"skipped: needs the data set {DEFAULT_VAL} (make it with `make data`, or pass --val DIR)")
+            return
+        args.val = str(DEFAULT_VAL)
     torch.set_num_threads(args.threads)
     arrays = traffic_logits(args.checkpoint, args.val)
     result = {"checkpoint": args.checkpoint or "datasets/pretrained/interfuser_lite.pt", "val": args.val,

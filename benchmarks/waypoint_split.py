@@ -36,6 +36,7 @@ from interfuser_lite.model import INPUT_KEYS, load_pretrained
 TURN_M = 2.0             # [m] the 20 m waypoint further aside than this: the plan turns
 GOAL_AHEAD_RAD = 0.2     # [rad] (about 11 deg) the goal's bearing within this: straight ahead
 KINDS = ("straight", "turning, goal shows it", "turning, goal straight ahead")
+DEFAULT_VAL = Path(__file__).resolve().parents[1] / "datasets" / "minitown-val"   # made by `make data`
 
 
 def frame_kinds(waypoints: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -74,10 +75,16 @@ def split(l1: np.ndarray, kinds: np.ndarray) -> dict:
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", default=None, help="default: the shipped datasets/pretrained/interfuser_lite.pt")
-    p.add_argument("--val", default="datasets/minitown-val", help="a generated data set (make data)")
+    p.add_argument("--val", default=None, help="a generated data set (default: datasets/minitown-val, made by "
+                   "make data; without it the benchmark is skipped)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", default=None, help="also write the JSON here")
     args = p.parse_args(argv)
+    if args.val is None:   # `make benchmarks` on a fresh clone: say what is missing, fail nothing
+        if not (DEFAULT_VAL / "manifest.json").is_file():
+            print(f"skipped: needs the data set {DEFAULT_VAL} (make it with `make data`, or pass --val DIR)")
+            return {"skipped": str(DEFAULT_VAL)}
+        args.val = str(DEFAULT_VAL)
     torch.set_num_threads(args.threads)
     frames = per_frame_l1(args.checkpoint, args.val)
     result = {"checkpoint": args.checkpoint or "shipped", "val": args.val,

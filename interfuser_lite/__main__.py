@@ -42,10 +42,21 @@ commands, in the order of the data flow (COMMAND --help shows every option, its 
 """
 
 
+class _CommandParser(argparse.ArgumentParser):
+    """A command's parser: an option it does not know is reported with the command's usage (argparse
+    hands a subcommand's unknown options up to the top-level parser, whose usage lists no option)."""
+
+    def parse_known_args(self, args=None, namespace=None):
+        namespace, extra = super().parse_known_args(args, namespace)
+        if extra:
+            self.error(f"unrecognized arguments: {' '.join(extra)}")
+        return namespace, extra
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m interfuser_lite", description=USAGE,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_CommandParser)
     for name in _COMMAND_MODULES:
         if importlib.util.find_spec(name) is None:  # a module not written yet offers no command
             continue
@@ -62,8 +73,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, KeyError) as err:
-        # User errors (unknown town, missing checkpoint, corrupt shard) print one clear line.
+    except (ValueError, FileNotFoundError) as err:
+        # User errors (unknown town, missing checkpoint, corrupt shard, a folder another command holds:
+        # atomic.FolderBusy is a ValueError) print one clear line. Anything else (a KeyError, say) is a
+        # bug in this code and shows its traceback.
         print(f"error: {err}", file=sys.stderr)
         return 2
 

@@ -38,3 +38,16 @@ def is_distributed() -> bool:
     import torch.distributed as dist
 
     return dist.is_available() and dist.is_initialized()
+
+
+def all_agree(ok: bool, world: int, device: torch.device) -> bool:
+    """True when `ok` holds on every rank (a min over ranks; just `ok` without torchrun). Every rank
+    calls it at the same point, so a start that fails on one rank (rank 0 alone claims the run
+    folder) stops all of them instead of leaving the others waiting in DDP's first collective."""
+    if world == 1 or not is_distributed():
+        return ok
+    import torch.distributed as dist
+
+    flag = torch.tensor([int(ok)], device=device)
+    dist.all_reduce(flag, op=dist.ReduceOp.MIN)
+    return bool(flag.item())

@@ -33,14 +33,14 @@ in metrics.json).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import random
 import sys
 import time
-import typing
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -48,10 +48,12 @@ import torch
 import torch.nn as nn
 
 from interfuser_lite import atomic, fast_mode
-from interfuser_lite.distributed import is_distributed, setup_distributed
+from interfuser_lite.distributed import all_agree, is_distributed, setup_distributed
 from interfuser_lite.losses import TARGET_KEYS, total_loss
 from interfuser_lite.model import INPUT_KEYS, PRESETS, SENSOR_SUBSETS, InterFuserLite, ModelConfig, count_parameters
 from interfuser_lite.model.checkpoint import load_pretrained
+from interfuser_lite.options import add_options, cli_values, opt
+from interfuser_lite.run_folder import claim_run_folder, run_step
 from interfuser_lite.train_sampling import (
     EpochSampler,
     label_arrays,
@@ -60,24 +62,25 @@ from interfuser_lite.train_sampling import (
     traffic_pos_weight,
     turn_weights,
 )
-from interfuser_lite.train_state import Run, TrainState, fmt_value, log
+from interfuser_lite.train_state import (
+    NonFiniteLoss,
+    Run,
+    TrainingStopped,
+    TrainState,
+    fmt_value,
+    log,
+    non_finite,
+    stop_on_interrupt,
+    stopped,
+)
 from interfuser_lite.val_metrics import evaluate, to_device
 
 WARMUP_FRACTION = 5 / 35  # paper: 5 warm-up epochs of 35
 MIN_LR_FRACTION = 0.01  # the cosine decays to 1% of the initial learning rate
 
 
-def opt(default, help: str, flag: str | None = None, group: str | None = None, **argparse_kw):
-    """A TrainConfig field and its CLI flag, written once: `help` and `argparse_kw` go to
-    add_argument; the flag is `--field-name` unless `flag` names another; `flag=""`: no flag."""
-    meta = {"help": help, "flag": flag, "group": group, "argparse": argparse_kw}
-    if isinstance(default, (dict, list)):
-        return field(default_factory=lambda: type(default)(default), metadata=meta)
-    return field(default=default, metadata=meta)
-
-
 RECIPE = "recipe switches not in the paper (default: off, the paper's recipe)"
-ABLATIONS = "ablations (paper tables 3 and 4)"
+ABLATIONS = "ablations (paper Tables 2 and 3)"
 
 
 @dataclass
@@ -96,6 +99,8 @@ class TrainConfig:
     epochs: int = opt(4, "passes over the training set")
     out: str = opt("runs/lite", "run directory")
     resume: bool = opt(False, "continue from OUT/last.pt")
+    force: bool = opt(False, "start a new run in an --out that holds one: the old run is moved to OUT.bak-<time> "
+                             "first (without it, train refuses such an --out)")
     batch_size: int = opt(32, "per process")
     lr: float = opt(1e-3, "transformer learning rate (the backbones get backbone_lr_ratio of it)")
     backbone_lr_ratio: float = opt(0.4, "backbone learning rate / transformer learning rate (paper: 1e-4 / 2.5e-4)")
@@ -142,6 +147,33 @@ class TrainConfig:
                                        "e.g. waypoint_head) from --init-from's weights: the rest keeps them exactly, "
                                        "its BatchNorm statistics and dropout in eval mode; default: the whole model",
                                  group=RECIPE)
+
+    def __post_init__(self) -> None:
+        check_numbers(self)
+
+
+# Numeric fields and the values they allow (a NaN or an infinity never): refused when the config is made,
+# before any file is written. (field, lowest, the lowest itself allowed, highest or None).
+LIMITS = (("epochs", 1, True, None), ("batch_size", 1, True, None), ("max_steps", 1, True, None),
+          ("workers", 0, True, None), ("log_every", 1, True, None), ("val_every", 0, True, None),
+          ("threads", 1, True, None), ("lr", 0, False, None), ("backbone_lr_ratio", 0, True, None),
+          ("weight_decay", 0, True, None), ("grad_clip", 0, False, None), ("time_budget_min", 0, False, None),
+          ("turn_weight", 0, False, None), ("map_object_power", 0, True, None),
+          ("map_negative_weight", 0, True, None), ("night_augment", 0, True, 1))
+
+
+def check_numbers(cfg: TrainConfig) -> None:
+    """Raise ValueError naming the flag when a numeric option is NaN, infinite or out of its range (LIMITS)."""
+    values = [(f"--{name.replace('_', '-')}", getattr(cfg, name), low, low_ok, high)
+              for name, low, low_ok, high in LIMITS]
+    values.append(("--goal-lookahead-m", cfg.model_overrides.get("goal_lookahead_m"), 0, True, None))
+    for flag, value, low, low_ok, high in values:
+        if value is None:
+            continue
+        finite = math.isfinite(value)
+        if not (finite and (value >= low if low_ok else value > low) and (high is None or value <= high)):
+            span = f"between {low} and {high}" if high is not None else f"{'at least' if low_ok else 'more than'} {low}"
+            raise ValueError(f"{flag} {value}: must be {'a finite number, ' if not finite else ''}{span}")
 
 
 # CLI flags that fill TrainConfig.model_overrides: (group, flag, add_argument keywords, value -> overrides).
@@ -222,6 +254,10 @@ def train_step(model: nn.Module, batch: dict, optimizer: torch.optim.Optimizer, 
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     parts["grad_norm"] = float(torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip))
+    # Checked after backward, not before: under DDP the all-reduce spreads one rank's NaN to every
+    # rank's gradient norm, so all ranks stop together. The step is not taken: the weights stay good.
+    if not (math.isfinite(parts["total"]) and math.isfinite(parts["grad_norm"])):
+        raise NonFiniteLoss(f"the training loss is {parts['total']:.4g} (gradient norm {parts['grad_norm']:.4g})")
     optimizer.step()
     return parts
 
@@ -268,32 +304,52 @@ def train(cfg: TrainConfig, train_set=None, val_set=None) -> dict:
     rank, world, local_rank, device = setup_distributed(cfg.device)
     try:
         seed_everything(cfg)
-        train_set, val_set, mcfg = open_inputs(cfg, train_set, val_set, world)
-        model = InterFuserLite(mcfg).to(device)
-        freeze_all_but(model, cfg)   # before the optimizer: its groups hold the trained parameters only
         out = Path(cfg.out)
-        if rank == 0:   # only once the inputs are known good: a failed start leaves no empty run folder
-            out.mkdir(parents=True, exist_ok=True)
-        optimizer = torch.optim.AdamW(parameter_groups(model, cfg.lr, cfg.backbone_lr_ratio, cfg.weight_decay))
-        state = TrainState(cfg, model, optimizer)
-        if cfg.resume:
-            state.load(out / "last.pt", device)
-        elif cfg.init_from:
-            init_weights(model, cfg, device)
-        run = start_run(cfg, state, train_set, val_set, out, rank, world, local_rank, device)
-        last_entry = None
-        while state.epoch < cfg.epochs and state.step < run.total_steps and not run.out_of_time():
-            run_epoch(state, run)
-            last_entry = validate_and_checkpoint(state, run)
-        if run.main_process:
-            log(out, f"done: {state.step} steps in {time.time() - run.t_start:.0f} s; best at step "
-                     f"{state.best['step'] if state.best else None}; run directory {out}")
-        return {"best": state.best, "last": last_entry, "out": str(out), "steps": state.step}
+        with contextlib.ExitStack() as stack:
+            try:   # rank 0 claims the run folder (run_folder.py), then checks every input set, before any step
+                backup = stack.enter_context(claim_run_folder(out, cfg.resume, cfg.force)) if rank == 0 else None
+                train_set, val_set, mcfg = open_inputs(cfg, train_set, val_set, world, verify=rank == 0)
+            except BaseException:
+                all_agree(False, world, device)   # the other ranks stop too, instead of waiting for rank 0
+                raise
+            if not all_agree(True, world, device):
+                raise ValueError("another process of this torchrun could not start; its message says why")
+            return run_training(cfg, train_set, val_set, mcfg, out, backup, rank, world, local_rank, device)
     finally:
         if is_distributed():
             import torch.distributed as dist
 
             dist.destroy_process_group()
+
+
+def run_training(cfg: TrainConfig, train_set, val_set, mcfg: ModelConfig, out: Path, backup: Path | None,
+                 rank: int, world: int, local_rank: int, device: torch.device) -> dict:
+    """The run itself, once its folder is held and its inputs checked (`train`'s result)."""
+    model = InterFuserLite(mcfg).to(device)
+    freeze_all_but(model, cfg)   # before the optimizer: its groups hold the trained parameters only
+    optimizer = torch.optim.AdamW(parameter_groups(model, cfg.lr, cfg.backbone_lr_ratio, cfg.weight_decay))
+    state = TrainState(cfg, model, optimizer)
+    if cfg.resume:
+        state.load(out / "last.pt", device)
+    elif cfg.init_from:
+        init_weights(model, cfg, device)
+    run = start_run(cfg, state, train_set, val_set, out, rank, world, local_rank, device)
+    if backup is not None:
+        log(out, f"--force: the run that was in {out} is now in {backup}")
+    last_entry = None
+    with stop_on_interrupt(run.stop, enabled=world == 1):
+        try:
+            while state.epoch < cfg.epochs and state.step < run.total_steps and not run.out_of_time():
+                run_epoch(state, run)
+                if run.stop.requested and state.step < run.total_steps:
+                    raise stopped(state, run)
+                last_entry = validate_and_checkpoint(state, run)
+        except NonFiniteLoss as err:
+            raise non_finite(err, state, run) from None
+    if run.main_process:
+        log(out, f"done: {state.step} steps in {time.time() - run.t_start:.0f} s; best at step "
+                 f"{state.best['step'] if state.best else None}; run directory {out}")
+    return {"best": state.best, "last": last_entry, "out": str(out), "steps": state.step}
 
 
 def seed_everything(cfg: TrainConfig) -> None:
@@ -305,8 +361,9 @@ def seed_everything(cfg: TrainConfig) -> None:
     torch.manual_seed(cfg.seed)
 
 
-def open_inputs(cfg: TrainConfig, train_set, val_set, world: int):
-    """(train_set, val_set or None, ModelConfig), checked: the goal rule and at least one batch."""
+def open_inputs(cfg: TrainConfig, train_set, val_set, world: int, verify: bool = True):
+    """(train_set, val_set or None, ModelConfig), checked: the goal rule, at least one batch and, with
+    `verify`, every shard of both sets against its manifest (`verify_shards`)."""
     if train_set is None:
         if cfg.data is None:
             raise ValueError("no training data: pass --data DIR")
@@ -319,7 +376,29 @@ def open_inputs(cfg: TrainConfig, train_set, val_set, world: int):
     if len(train_set) < cfg.batch_size * world:
         raise ValueError(f"training set has {len(train_set)} frames, fewer than one batch "
                          f"({cfg.batch_size} x {world} processes); lower --batch-size")
+    if verify:
+        for name, ds in (("--data", train_set), ("--val", val_set)):
+            verify_shards(name, ds)
     return train_set, val_set, mcfg
+
+
+def verify_shards(name: str, dataset) -> None:
+    """Every shard of a generated set (a MinitownDataset) against its manifest's sha256, before the first
+    step: a corrupt validation shard then costs seconds, not the epoch of steps before the first validation.
+    The set's reader has already refused an unfinished one (`complete: false`). A progress bar shows after
+    3 s (about 1 GB of shards)."""
+    shards = getattr(dataset, "shards", None)
+    if shards is None:
+        return   # an in-memory set (a test's): no shards to check
+    from tqdm.auto import tqdm
+
+    from interfuser_lite.data.format import check_shard
+
+    for entry in tqdm(shards, desc=f"checking the {name} shards", unit="shard", delay=3.0, dynamic_ncols=True):
+        try:
+            check_shard(dataset.root, entry, dataset.manifest)
+        except (ValueError, FileNotFoundError) as err:
+            raise type(err)(f"{name} {dataset.root}: {err}") from None
 
 
 def init_weights(model: InterFuserLite, cfg: TrainConfig, device: torch.device) -> None:
@@ -494,7 +573,8 @@ def run_epoch(state: TrainState, run: Run) -> None:
             state.history["train"].append(row)
             bar.set_postfix(loss=f"{row['total']:.3f}", pt=f"{row['pt']:.3f}", map=f"{row['map']:.3f}")
             acc, n_acc = {}, 0
-        if state.step >= run.total_steps or state.batches_done == run.steps_per_epoch or run.out_of_time():
+        if (state.step >= run.total_steps or state.batches_done == run.steps_per_epoch or run.out_of_time()
+                or run.stop.requested):
             break
         if cfg.val_every and state.step % cfg.val_every == 0:
             validate_and_checkpoint(state, run, plot=state.step % (4 * cfg.val_every) == 0)
@@ -537,39 +617,36 @@ class _HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefa
     """The module docstring as written, and every option's default."""
 
 
-def _flag(f) -> str:
-    """The CLI flag of a TrainConfig field ("" for none)."""
-    flag = f.metadata["flag"]
-    return f"--{f.name.replace('_', '-')}" if flag is None else flag
-
-
 def add_commands(subparsers) -> None:
     """Register `train` on the package CLI: one option per TrainConfig field (its metadata) and MODEL_FLAGS."""
     p = subparsers.add_parser("train", help="train InterFuserLite (CPU, GPU or torchrun)",
                               description=__doc__, formatter_class=_HelpFormatter)
     groups = {None: p, RECIPE: p.add_argument_group(RECIPE), ABLATIONS: p.add_argument_group(ABLATIONS)}
-    hints = typing.get_type_hints(TrainConfig)
-    for f in fields(TrainConfig):
-        if not _flag(f):
-            continue
-        kw = {"dest": f.name, "help": f.metadata["help"], **f.metadata["argparse"]}
-        if hints[f.name] is bool:
-            kw["action"] = "store_false" if f.default else "store_true"
-        else:
-            kinds = [t for t in typing.get_args(hints[f.name]) if t is not type(None)] or [hints[f.name]]
-            kw.update(type=kinds[0], default=f.default)
-        groups[f.metadata["group"]].add_argument(_flag(f), **kw)
+    add_options(TrainConfig, groups)
     for group, flag, kw, _to_overrides in MODEL_FLAGS:
         groups[group].add_argument(flag, **kw)
     p.set_defaults(func=_run_cli)
     v = subparsers.add_parser("validate", help="a checkpoint's validation metrics on a data set (as training "
-                              "logs them)", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                              "logs them)", description=VALIDATE_HELP, formatter_class=_HelpFormatter)
     v.add_argument("--checkpoint", default=None, help="checkpoint file (None: the committed pretrained file)")
     v.add_argument("--data", default="datasets/minitown-val", help="labelled data set (manifest.json inside)")
     v.add_argument("--batch-size", type=int, default=50, help="frames per forward pass")
     v.add_argument("--threads", type=int, default=None, help="torch CPU threads (None: torch's default)")
     v.add_argument("--out", default=None, help="also write the metrics to this JSON file")
     v.set_defaults(func=_run_validate)
+
+
+VALIDATE_HELP = """\
+A checkpoint's validation metrics on a labelled data set, the numbers training writes to
+metrics.json: the loss terms, waypoint L1 [m], detection precision, recall and F1 (per object
+kind too), and the traffic-state accuracies (red light, stop sign, junction). Prints them as
+JSON; --out also writes them to a file (its folder must exist: it is checked before the work).
+
+examples:
+  python -m interfuser_lite validate                      # the committed checkpoint on make data's set
+  python -m interfuser_lite validate --checkpoint runs/lite/model.pt --data datasets/minitown-val
+  python -m interfuser_lite validate --data datasets/sample --out runs/sample-metrics.json
+"""
 
 
 def validate_checkpoint(checkpoint: str | None, data: str, batch_size: int = 50) -> dict[str, float]:
@@ -582,6 +659,15 @@ def validate_checkpoint(checkpoint: str | None, data: str, batch_size: int = 50)
 
 
 def _run_validate(args: argparse.Namespace) -> int:
+    if args.batch_size < 1 or (args.threads is not None and args.threads < 1):
+        raise ValueError(f"--batch-size {args.batch_size} and --threads {args.threads}: both must be at least 1")
+    if args.out:   # before the work, not after it: a missing folder would lose the whole validation
+        out = Path(args.out)
+        if out.is_dir():
+            raise ValueError(f"--out {out} is a folder; name a file, e.g. {out / 'metrics.json'}")
+        if not out.parent.is_dir():
+            raise FileNotFoundError(f"--out {out}: no folder {out.parent}; create it (mkdir -p {out.parent}) "
+                                    "or choose another --out")
     if args.threads:
         torch.set_num_threads(args.threads)
     metrics = validate_checkpoint(args.checkpoint, args.data, args.batch_size)
@@ -593,13 +679,22 @@ def _run_validate(args: argparse.Namespace) -> int:
 
 
 def _run_cli(args: argparse.Namespace) -> int:
-    values = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if _flag(f)}
+    values = cli_values(args, TrainConfig)
     overrides: dict = {}
     for _group, flag, _kw, to_overrides in MODEL_FLAGS:
         overrides.update(to_overrides(getattr(args, flag[2:].replace("-", "_"))))
     if fast_mode() and values["max_steps"] is None:
         values["max_steps"] = 5  # CI: a smoke run
-    result = train(TrainConfig(**values, model_overrides=overrides))
+    try:
+        result = train(TrainConfig(**values, model_overrides=overrides))
+    except TrainingStopped as stop:
+        print(stop, file=sys.stderr)
+        return 130   # the shell's code for a command ended by Ctrl-C (128 + SIGINT)
+    except KeyboardInterrupt:   # a second Ctrl-C, or one before the first step
+        out = Path(values["out"])
+        held = f"{out} holds {run_step(out)}" if (out / "last.pt").is_file() else "no checkpoint was written"
+        print(f"interrupted; {held}", file=sys.stderr)
+        return 130
     if result["best"] is not None and int(os.environ.get("RANK", 0)) == 0:
         keys = ("waypoint_l1_m", "detection_f1", "light_accuracy", "stop_accuracy", "junction_accuracy")
         print(json.dumps({k: result["best"][k] for k in keys if k in result["best"]}))

@@ -5,11 +5,20 @@ fixed setup (`Run`: what the loop reads), for `interfuser_lite.train`.
 epoch, step within it, best entry, history, torch's RNG state) and `load` continues from
 it; `save_weights` writes `model.pt`, the weights, config and metrics that
 `model.load_pretrained` reads.
+
+How a run stops early: Ctrl-C (`StopFlag`, installed by `stop_on_interrupt`) lets the step in
+progress finish, saves last.pt at that step and raises `TrainingStopped`; a loss or gradient
+that is not finite raises `NonFiniteLoss` before its step is taken, so the last checkpoint
+written stays the last good one.
 """
 from __future__ import annotations
 
 import json
+import signal
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -69,9 +78,52 @@ class TrainState:
         torch.set_rng_state(ckpt["torch_rng"])
 
 
+class NonFiniteLoss(ValueError):
+    """A training step's loss or gradient norm is NaN or infinite (the step was not taken)."""
+
+
+class TrainingStopped(Exception):
+    """Ctrl-C stopped the run after a whole step; `step` is the one last.pt now holds."""
+
+    def __init__(self, message: str, step: int) -> None:
+        super().__init__(message)
+        self.step = step
+
+
+@dataclass
+class StopFlag:
+    """Set by the first Ctrl-C; the loop reads it after every step."""
+
+    requested: bool = False
+
+
+@contextmanager
+def stop_on_interrupt(flag: StopFlag, enabled: bool = True) -> Iterator[StopFlag]:
+    """While inside, the first SIGINT (Ctrl-C) sets `flag.requested` instead of raising, so the step
+    in progress ends whole and can be saved; a second one raises KeyboardInterrupt at once. Only in
+    the main thread (signal handlers cannot be set elsewhere: a Dask worker's thread keeps the
+    default) and when `enabled` (not under torchrun, which stops its workers itself)."""
+    if not enabled or threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+
+    def handler(signum, frame):
+        if flag.requested:
+            raise KeyboardInterrupt
+        flag.requested = True
+        print("\nCtrl-C: stopping after this step and saving it (press again to stop at once)", flush=True)
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 @dataclass
 class Run:
-    """What a run fixes at its start: the loop reads it and never changes it."""
+    """What a run fixes at its start: the loop reads it and never changes it (but for `stop`, which
+    Ctrl-C sets)."""
 
     cfg: TrainConfig
     out: Path
@@ -87,6 +139,7 @@ class Run:
     pos_weight: torch.Tensor | None  # --balance-traffic
     prefetch: bool = False           # the next batch loads in a thread during this step
     t_start: float = 0.0             # wall clock [s] of step 0 (earlier than now on a resume)
+    stop: StopFlag = field(default_factory=StopFlag)
 
     @property
     def main_process(self) -> bool:
@@ -117,9 +170,35 @@ def fmt_value(v) -> str:
     return f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
-def log(out: Path, line: str) -> None:
-    """Print a line and append it to out/log.txt (the run's human-readable log)."""
+def log(out: Path, line: str, echo: bool = True) -> None:
+    """Print a line (unless not `echo`: the caller reports it) and append it to out/log.txt (the run's
+    human-readable log)."""
     line = time.strftime("%Y-%m-%d %H:%M:%S ") + line
-    print(line, flush=True)
+    if echo:
+        print(line, flush=True)
     with open(out / "log.txt", "a") as f:
         f.write(line + "\n")
+
+
+def stopped(state: TrainState, run: Run) -> TrainingStopped:
+    """Ctrl-C: last.pt saved at the step just finished, the log told; returns the exception to raise."""
+    if run.main_process:
+        state.save(run.out / "last.pt")
+        log(run.out, f"stopped by Ctrl-C at step {state.step}; last.pt saved", echo=False)
+    return TrainingStopped(f"stopped at step {state.step} ({run.out / 'last.pt'} saved); resume with --resume "
+                           "(the same command with --resume added)", state.step)
+
+
+def non_finite(err: NonFiniteLoss, state: TrainState, run: Run) -> ValueError:
+    """A loss that is not finite: the one line that says so, where the last good checkpoint is and what
+    to change (also in the log); returns the exception to raise."""
+    from interfuser_lite.run_folder import run_step
+
+    last = run.out / "last.pt"
+    kept = f"the last good checkpoint is {last} ({run_step(run.out)})" if last.is_file() else \
+        "no checkpoint was written yet"
+    line = (f"{err} at step {state.step + 1}: the run stopped; {kept}; lower --lr (now {run.cfg.lr:g}) or check "
+            "the data for NaN values, then train again (into another --out, or with --force)")
+    if run.main_process:
+        log(run.out, line, echo=False)
+    return ValueError(line)

@@ -1,13 +1,14 @@
-"""The paper's ablations (tables 3 and 4) and its safety-factor figure, reproduced in minitown.
+"""The paper's ablations (Tables 2 and 3) and its safety-factor figure (Fig. 4), reproduced in minitown.
 
     python -m interfuser_lite reproduce                      # the full plan, local engine, 2 workers
     python -m interfuser_lite reproduce --plan               # what would run, what is cached, the cost
-    python -m interfuser_lite reproduce --fast --out /tmp/r  # every stage tiny (the test in `make test`)
+    python -m interfuser_lite reproduce --fast               # every stage tiny (the test in `make test`);
+                                                             # its toy tables go to runs/reproduce-fast
     python -m interfuser_lite reproduce --scheduler tcp://host:8786   # the same plan on a Dask cluster
 
 The plan, in data-flow order:
 1. data: the training and validation sets of the recipe (`generate --resume`, deterministic);
-2. train: one model per ablation variant (paper tables 3 and 4), the same recipe and the
+2. train: one model per ablation variant (paper Tables 2 and 3), the same recipe and the
    same number of steps for every row, the full model's row included;
 3. evaluate: every (row, seed, route) in closed loop on the held-out town and weather, and
    every (perception, safety factor, seed, route) of the safety-factor sweep;
@@ -21,16 +22,21 @@ the code version of its stage (`code_version()`: the modules its jobs import), t
 and the job's own config (an evaluation's includes the trained model's); a killed run
 started again reuses every finished job and never mixes results of different code.
 On a cluster the cache and data folders must be on a filesystem the workers share.
+
+A run holds the project's folder lock (`atomic.folder_lock`) on its cache for the whole run and on
+its --out while it writes the tables, so a second `reproduce` on the same cache fails at once. The
+local engine's status page listens on 127.0.0.1 only (`--dashboard` names another address).
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
 
-from interfuser_lite import fast_mode
-from interfuser_lite.reproduce.engine import open_client, run_eval_job, run_plan, run_train_job
+from interfuser_lite import atomic, fast_mode
+from interfuser_lite.reproduce.engine import DASHBOARD, open_client, run_eval_job, run_plan, run_train_job
 from interfuser_lite.reproduce.paper import CLAIMS, PAPER, ROWS, SWEEP_PERCEPTIONS, VARIANTS, Row
 from interfuser_lite.reproduce.plan import (
     FAST,
@@ -48,13 +54,24 @@ from interfuser_lite.reproduce.plan import (
 )
 from interfuser_lite.reproduce.tables import FORMAT, ablations_md, claims_table, write_results
 
+FULL_OUT = "results"              # the full plan's tables: what lesson 11 and the README show
+FAST_OUT = "runs/reproduce-fast"  # the fast plan's toy numbers, kept out of results/
+
 
 # ----------------------------------------------------------------------------- CLI
-def reproduce(out: str | Path = "results", cache: str | Path = "runs/reproduce", fast: bool = False,
+
+
+def reproduce(out: str | Path | None = None, cache: str | Path = "runs/reproduce", fast: bool = False,
               workers: int = 2, scheduler: str | None = None, rows: list[str] | None = None, sweep: bool = True,
-              plan_only: bool = False, progress: bool = True, command: str = "python -m interfuser_lite reproduce"
-              ) -> dict:
-    """Run (or continue) the whole plan; returns {"plan": counts and cost, "written": paths}."""
+              plan_only: bool = False, progress: bool = True, command: str = "python -m interfuser_lite reproduce",
+              dashboard: str = DASHBOARD) -> dict:
+    """Run (or continue) the whole plan; returns {"plan": counts and cost, "written": paths}. `out`
+    None: FULL_OUT, or FAST_OUT for the fast plan."""
+    from interfuser_lite.run_folder import check_out_path
+
+    out, cache = Path(out if out is not None else FAST_OUT if fast else FULL_OUT), Path(cache)
+    check_out_path(out, "--out")
+    check_out_path(cache, "--cache")
     recipe = recipe_for(fast)
     chosen = ROWS
     if rows:
@@ -62,9 +79,20 @@ def reproduce(out: str | Path = "results", cache: str | Path = "runs/reproduce",
         if unknown:
             raise ValueError(f"unknown rows {unknown}; choose from {', '.join(r.name for r in ROWS)}")
         chosen = tuple(r for r in ROWS if r.name in rows)
-    if not plan_only:
-        ensure_data(recipe, workers, progress)
-    plan = make_plan(recipe, Path(cache), chosen, sweep)
+    with contextlib.ExitStack() as stack:
+        if not plan_only:   # the cache is this run's for the whole run: a second reproduce on it stops at once
+            cache.mkdir(parents=True, exist_ok=True)
+            stack.enter_context(atomic.folder_lock(cache, "reproduce"))
+            ensure_data(recipe, workers, progress)
+        return _reproduce_locked(recipe, out, cache, chosen, workers, scheduler, sweep, plan_only, progress, command,
+                                 dashboard)
+
+
+def _reproduce_locked(recipe: Recipe, out: Path, cache: Path, chosen: tuple[Row, ...], workers: int,
+                      scheduler: str | None, sweep: bool, plan_only: bool, progress: bool, command: str,
+                      dashboard: str) -> dict:
+    """`reproduce` once its cache is held: plan, run the jobs not cached, write the tables."""
+    plan = make_plan(recipe, cache, chosen, sweep)
     jobs = plan.jobs()
     cost = CostModel(recipe)
     summary = {"jobs": len(jobs), "cached": sum(j.result is not None for j in jobs),
@@ -77,7 +105,8 @@ def reproduce(out: str | Path = "results", cache: str | Path = "runs/reproduce",
     if plan_only:
         return {"plan": summary, "written": {}}
     if summary["cached"] < summary["jobs"]:   # everything cached: no engine to start
-        client = open_client(scheduler, workers)
+        client = open_client(scheduler, workers, dashboard)
+        print(f"reproduce: the Dask status page is {client.dashboard_link}", file=sys.stderr)
         try:
             n = len(client.scheduler_info().get("workers", {})) or workers
             run_plan(plan, client, n, progress)
@@ -86,15 +115,21 @@ def reproduce(out: str | Path = "results", cache: str | Path = "runs/reproduce",
             client.close()
             if cluster is not None and not scheduler:
                 cluster.close()
-    written = write_results(plan, Path(out), command)
+    out.mkdir(parents=True, exist_ok=True)
+    with contextlib.ExitStack() as stack:
+        if out.resolve() != cache.resolve():   # one folder for both: its lock is already held
+            stack.enter_context(atomic.folder_lock(out, "reproduce"))
+        written = write_results(plan, out, command)
+    print(f"reproduce: the tables are in {out}"
+          + (" (the fast plan's toy numbers, not this project's results)" if recipe == FAST else ""), file=sys.stderr)
     return {"plan": summary, "written": {k: str(v) for k, v in written.items()}}
 
 
 def add_commands(subparsers) -> None:
     p = subparsers.add_parser("reproduce", help="the paper's ablation tables and safety-factor sweep, end to end",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", default="results", help="where ablations.json|md and safety_factor.json|png go "
-                   "(default: results)")
+    p.add_argument("--out", default=None, help="where ablations.json|md and safety_factor.json|png go "
+                   f"(default: {FULL_OUT}, or {FAST_OUT} with --fast)")
     p.add_argument("--cache", default="runs/reproduce", help="finished jobs, keyed by code version and config "
                    "(default: runs/reproduce)")
     p.add_argument("--fast", action="store_true", help="every stage tiny: the committed sample, 2 steps, "
@@ -107,6 +142,9 @@ def add_commands(subparsers) -> None:
                    + ", ".join(r.name for r in ROWS))
     p.add_argument("--no-sweep", action="store_true", help="skip the safety-factor sweep")
     p.add_argument("--plan", action="store_true", help="print the plan, what is cached and the cost; run nothing")
+    p.add_argument("--dashboard", default=DASHBOARD, help="address of the local engine's Dask status page (no "
+                   f"login; default: {DASHBOARD}, this machine only, any free port); e.g. 0.0.0.0:8787 to open "
+                   "it to the network")
     p.set_defaults(func=_cmd_reproduce)
 
 
@@ -114,7 +152,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     command = " ".join(["python -m interfuser_lite", *sys.argv[1:]])   # as typed: the results say how they were made
     result = reproduce(out=args.out, cache=args.cache, fast=args.fast or fast_mode(), workers=args.workers,
                        scheduler=args.scheduler, rows=args.rows.split(",") if args.rows else None,
-                       sweep=not args.no_sweep, plan_only=args.plan, command=command)
+                       sweep=not args.no_sweep, plan_only=args.plan, command=command, dashboard=args.dashboard)
     print(json.dumps(result))
     return 0
 

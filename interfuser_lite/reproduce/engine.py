@@ -22,9 +22,11 @@ def run_train_job(spec: dict, cache: str) -> dict:
     torch.set_num_threads(int(spec["train"].get("threads") or 1))
     out = Path(cache) / "train" / f"{spec['variant']}-{job_key(spec)}"
     out.mkdir(parents=True, exist_ok=True)
+    # A job killed before its first checkpoint left a run folder without last.pt: --force sets it aside
+    # (train never replaces a run silently) and the job starts again.
+    resume = (out / "run" / "last.pt").exists()
     cfg = TrainConfig(**spec["train"], data=str(REPO / spec["train_root"]), val=str(REPO / spec["val_root"]),
-                      out=str(out / "run"), model_overrides=spec["overrides"],
-                      resume=(out / "run" / "last.pt").exists())
+                      out=str(out / "run"), model_overrides=spec["overrides"], resume=resume, force=not resume)
     t0 = time.perf_counter()
     with open(out / "worker.log", "a") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
         result = train(cfg)   # its log lines and bars in the job's folder, not interleaved on the console
@@ -53,16 +55,22 @@ def run_eval_job(spec: dict, cache: str, trained: dict | None = None) -> dict:
 
 
 # ----------------------------------------------------------------------------- the engine
-def open_client(scheduler: str | None, workers: int):
+DASHBOARD = "127.0.0.1:0"   # this machine only, any free port
+
+
+def open_client(scheduler: str | None, workers: int, dashboard: str = DASHBOARD):
     """A Dask client: of the cluster at `scheduler`, or of an embedded local cluster of
-    `workers` single-threaded processes (nothing to start by hand). Its status page takes any free
-    port (":0"): None still asks for 8787, which a second run on the machine then finds taken."""
+    `workers` single-threaded processes (nothing to start by hand), its scheduler and workers on
+    127.0.0.1. Its status page (no login: it shows the workers, their logs and metrics) listens on
+    `dashboard`, by default 127.0.0.1 on any free port: the scheduler always serves HTTP (None still
+    asks for 8787, which a second run on the machine then finds taken), and Dask's ":0" would listen
+    on every interface. Name an address (e.g. 0.0.0.0:8787) to watch it from another machine."""
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
         return Client(scheduler)
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR)
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address=dashboard, silence_logs=logging.ERROR)
     return Client(cluster)
 
 
