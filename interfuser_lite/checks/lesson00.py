@@ -49,5 +49,12 @@ def _check_to_ego(fn):
             Diagnosis("x and y are swapped: column 0 is x (forward), column 1 is y (left).", variant=want[:, ::-1]),
             Diagnosis("the yaw is in radians already; do not convert it with np.radians.",
                       variant=world_to_ego(pts, ego, math.radians(yaw))),
+            Diagnosis("the ego position is subtracted, not added: d = points_world - ego_xy is the vector from "
+                      "the ego to each point.", variant=world_to_ego(pts, -ego, yaw)),
+            Diagnosis("you rotated the points before subtracting the ego position: ego_xy is in world axes, so "
+                      "first d = points_world - ego_xy, then rotate d.",
+                      variant=world_to_ego(pts, np.zeros(2), yaw) - ego),
+            Diagnosis("y_ego has the wrong sign: y points to the LEFT of the car, y_ego = -sin(yaw) dx + cos(yaw) dy "
+                      "(a point ahead and to the left has x > 0, y > 0).", variant=want * np.array([1.0, -1.0])),
         ]
         expect_array(got, want, what, atol=1e-6, dtype="f", axes=("point", "column"), diagnoses=diagnoses)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from interfuser_lite import bev
-from interfuser_lite.checks._core import Diagnosis, Lesson, call, expect, expect_array
+from interfuser_lite.checks._core import Diagnosis, Lesson, call, crash_diagnoses, expect, expect_array
 
 lesson = Lesson(1)
 check, hint, solution = lesson.check, lesson.hint, lesson.solution
@@ -68,16 +68,24 @@ def _cells_reference(points: np.ndarray, ahead_m: float, half_width_m: float, ce
 
 
 def _counts_with(points: np.ndarray, grid: dict, split: float, *, rows_from_ego: bool = False,
-                 split_inclusive_above: bool = False, clamp_outside: bool = False) -> np.ndarray:
-    """Counts as a known mistake would compute them (for diagnoses only)."""
+                 split_inclusive_above: bool = False, clamp_outside: bool = False, negative_wraps: bool = False,
+                 cells_grid: dict | None = None) -> np.ndarray:
+    """Counts as a known mistake would compute them (for diagnoses only).
+
+    negative_wraps: only the upper bounds are tested, so numpy counts a negative row or column
+    from the end of the axis. cells_grid: the grid the cells are computed on (point_cells called
+    without passing the grid on), when it is not `grid`.
+    """
     g = bev.BevGrid(**grid)
     H, W = g.shape
-    row, col = g.cell_of(points[:, 0], points[:, 1])
+    row, col = bev.BevGrid(**(cells_grid or grid)).cell_of(points[:, 0], points[:, 1])
     if rows_from_ego:
         row = np.floor(points[:, 0].astype(np.float64) / g.cell_m).astype(np.int64)
     if clamp_outside:
         keep = np.ones(len(points), bool)
         row, col = np.clip(row, 0, H - 1), np.clip(col, 0, W - 1)
+    elif negative_wraps:
+        keep = (row < H) & (col < W) & (row >= -H) & (col >= -W)
     else:
         keep = (row >= 0) & (row < H) & (col >= 0) & (col < W)
     z = points[keep, 2].astype(np.float64)
@@ -112,6 +120,8 @@ def _check_point_cells(fn):
         x, y = pts[:, 0].astype(np.float64), pts[:, 1].astype(np.float64)
         a, h, c = grid["ahead_m"], grid["half_width_m"], grid["cell_m"]
         diagnoses = [
+            Diagnosis("np.floor returns floats: end with .astype(np.int64), since the cells index arrays.",
+                      predicate=lambda g: g.dtype.kind == "f"),
             Diagnosis("the two entries are swapped: entry 0 is the row (from x, forward), entry 1 the column (from y).",
                       variant=want[:, ::-1]),
             Diagnosis("your rows count from the ego: row 0 must be the far edge, row = floor((ahead_m - x) / cell_m).",
@@ -156,10 +166,24 @@ def _check_bev_counts(fn):
         want = bev.bev_counts(pts, bev.BevGrid(**grid), split)
         what = (f"bev_counts(points, ahead_m={grid['ahead_m']}, half_width_m={grid['half_width_m']}, "
                 f"cell_m={grid['cell_m']}, split_height_m={split})")
-        got = call(fn, pts, what=what, split_height_m=split, **grid)
+        H, W = want.shape[1:]
+        with crash_diagnoses((r"IndexError: index -?\d+ is out of bounds",
+                              "points outside the grid must be dropped before counting: keep the points with "
+                              "0 <= row < H and 0 <= col < W (the check's cloud reaches beyond the grid).")):
+            got = call(fn, pts, what=what, split_height_m=split, **grid)
         diagnoses = [
             Diagnosis("the two channels are swapped: channel 0 is below the split (z <= split), channel 1 above.",
                       variant=want[::-1]),
+            Diagnosis("the grid is 2 * half_width_m wide (y runs from +half_width_m to -half_width_m): "
+                      "W = round(2 * half_width_m / cell_m).",
+                      predicate=lambda g, s=(2, H, W // 2): tuple(g.shape) == s),
+            Diagnosis("point_cells was called without the grid: pass ahead_m, half_width_m and cell_m on, "
+                      "point_cells(points, ahead_m, half_width_m, cell_m) (this case is not the default grid).",
+                      variant=_counts_with(pts, grid, split, cells_grid=DEFAULT_GRID) if grid != DEFAULT_GRID
+                      else None),
+            Diagnosis("points beyond the far or left edge have NEGATIVE rows or columns, which numpy counts from "
+                      "the end of the axis: keep 0 <= row and 0 <= col as well as row < H and col < W.",
+                      variant=_counts_with(pts, grid, split, negative_wraps=True)),
             Diagnosis("rows and columns are transposed: the shape is (2, H, W) with H rows along x (forward) and "
                       "W columns along y.", variant=want.transpose(0, 2, 1)),
             Diagnosis("your rows look flipped: row 0 must be the far edge, the last row at the ego.",
@@ -204,7 +228,18 @@ def _check_bev_histogram(fn):
                 f"cell_m={grid['cell_m']}, split_height_m={split}, clip={clip})")
         got = call(fn, pts, what=what, split_height_m=split, clip=clip, **grid)
         clipped = np.minimum(counts, clip)
+        H, W = want.shape[1:]
         diagnoses = [
+            Diagnosis("the grid was not passed on to bev_counts: call bev_counts(points, ahead_m, half_width_m, "
+                      "cell_m, split_height_m) with every argument (this case is not the default grid).",
+                      predicate=lambda g, s=(3, H, W): tuple(g.shape) != s and tuple(g.shape) == (3, *bev.BevGrid(
+                          **DEFAULT_GRID).shape)),
+            Diagnosis(f"split_height_m was not passed on to bev_counts, so it split at its default 0.2 m: this "
+                      f"case splits at {split:g} m; pass every argument on.",
+                      variant=bev.bev_histogram(pts, split_height_m=0.2, clip=clip, **grid)),
+            Diagnosis(f"use the `clip` argument (this case passes clip={clip:g}), not a fixed number.",
+                      variant=bev.bev_histogram(pts, split_height_m=split, clip=5.0, **grid) if clip != 5.0
+                      else None),
             Diagnosis("values exceed 1 in the below/above channels: did you forget to clip the counts at `clip` "
                       "before dividing?", variant=np.concatenate([counts / clip, counts.sum(0, keepdims=True) / clip])),
             Diagnosis(f"values reach {clip:g}: did you forget to divide by the clip (normalise to [0, 1])?",

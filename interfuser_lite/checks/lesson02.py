@@ -58,25 +58,33 @@ def _expect_projection(got, cam: Camera, pts: np.ndarray, what: str, variants: d
                                predicate=lambda g: bool(np.isfinite(np.asarray(g)[want_depth <= 0]).any())))
     expect_array(uv, want_uv, f"uv of {what}", atol=PIXEL_ATOL, dtype="f", axes=("point", "u/v column"),
                  diagnoses=diagnoses)
+    axis_msg = ("depth is measured along the camera's own optical axis: its forward coordinate after moving "
+                "and rotating into the camera frame, not the ego's x.")
+    p = np.asarray(pts, dtype=np.float64)
     depth_diag = [Diagnosis("depth is the distance along the camera's optical axis (its forward coordinate), "
-                            "not the straight-line distance.", variant=np.linalg.norm(cam.to_camera(pts), axis=1))]
+                            "not the straight-line distance.", variant=np.linalg.norm(cam.to_camera(pts), axis=1)),
+                  Diagnosis("depth keeps its number for every point (negative behind the camera): only uv gets NaN.",
+                            predicate=lambda g: bool(np.isnan(np.asarray(g, dtype=np.float64)).any())),
+                  Diagnosis(axis_msg, variant=p[:, 0] - cam.x_m if cam.yaw_rad != 0 else None),
+                  Diagnosis(axis_msg, variant=p[:, 0])]
     expect_array(depth, want_depth, f"depth of {what}", atol=1e-6, dtype="f", axes=("point",), diagnoses=depth_diag)
 
 
 def _uv_variant(cam: Camera, pts: np.ndarray, *, yaw_sign: float = -1.0, u_sign: float = -1.0,
-                v_sign: float = -1.0, mount: bool = True, fx: float | None = None,
+                v_sign: float = -1.0, mount: bool = True, fx: float | None = None, fy: float | None = None,
                 centre_offset: float = 0.0) -> np.ndarray:
-    """uv as a known mistake computes it (for diagnoses)."""
+    """uv as a known mistake computes it (for diagnoses); fy defaults to fx (square pixels)."""
     p = np.asarray(pts, dtype=np.float64)
     dx, dy, dz = (p[:, 0] - cam.x_m, p[:, 1] - cam.y_m, p[:, 2] - cam.z_m) if mount else (p[:, 0], p[:, 1], p[:, 2])
     c, s = math.cos(cam.yaw_rad), math.sin(-yaw_sign * cam.yaw_rad)
     fwd, left = c * dx + s * dy, -s * dx + c * dy
     f = cam.fx if fx is None else fx
+    f_v = f if fy is None else fy
     out = np.full((len(p), 2), np.nan)
     ok = fwd > 0
     with np.errstate(divide="ignore", invalid="ignore"):
         out[ok, 0] = cam.cx + centre_offset + u_sign * f * left[ok] / fwd[ok]
-        out[ok, 1] = cam.cy + centre_offset + v_sign * f * dz[ok] / fwd[ok]
+        out[ok, 1] = cam.cy + centre_offset + v_sign * f_v * dz[ok] / fwd[ok]
     return out
 
 
@@ -116,6 +124,11 @@ def _check_project(fn):
             "your uv are half a pixel off: pixel centres are at integers, so the principal point is "
             "((width - 1) / 2, (height - 1) / 2), not (width / 2, height / 2).":
                 _uv_variant(cam, pts, centre_offset=0.5),
+            "math.tan takes radians: convert the field of view, math.tan(math.radians(fov_deg) / 2).":
+                _uv_variant(cam, pts, fx=0.5 * cam.width / math.tan(cam.fov_deg / 2)),
+            "fy = fx: the pixels are square and fov_deg is the HORIZONTAL field of view, so no second focal "
+            "length comes from the height.": _uv_variant(cam, pts, fy=0.5 * cam.height / math.tan(
+                math.radians(cam.fov_deg) / 2)),
         }
         _expect_projection(got, cam, pts, what, variants)
     # Invariant: moving a point twice as far from the lens along its ray keeps its pixel and doubles its depth.
@@ -157,6 +170,12 @@ def _check_resize(fn):
                       predicate=lambda g, s=shorter: np.shape(g)[:2] == (s, s)),
             Diagnosis("height and width are swapped: cv2.resize wants the size as (width, height).",
                       predicate=lambda g, t=want.shape: np.shape(g)[:2] == (t[1], t[0])),
+            Diagnosis("the LONGER side became `shorter`: scale = shorter / min(h, w), so the shorter side is the "
+                      "one that ends at `shorter` pixels.",
+                      predicate=lambda g, s=shorter: max(np.shape(g)[:2]) == s and min(np.shape(g)[:2]) < s),
+            Diagnosis("the longer side is one pixel short: int() truncates, round(w * scale) rounds to the nearest "
+                      "pixel.", predicate=lambda g, s=shorter, h=shape[0], w=shape[1]: tuple(np.shape(g)[:2]) == (
+                          int(h * s / min(h, w)), int(w * s / min(h, w))) != want.shape[:2]),
             Diagnosis("use interpolation=cv2.INTER_AREA: the default (bilinear) skips pixels when shrinking "
                       "and aliases.",
                       variant=cv2.resize(img, size, interpolation=cv2.INTER_LINEAR), atol=0.5),
@@ -192,6 +211,11 @@ def _check_crop(fn):
             Diagnosis("rows and columns are swapped: the image is (height, width, 3), so slice rows first.",
                       variant=img[(w - side) // 2:(w - side) // 2 + side, (h - side) // 2:(h - side) // 2 + side]
                       if max(h, w) - side < min(h, w) else None),
+            Diagnosis("the column offset comes from the width: left = (w - side) // 2 (the rows use h).",
+                      variant=img[top:top + side, (h - side) // 2:(h - side) // 2 + side]
+                      if h != w and 0 <= (h - side) // 2 <= w - side else None),
+            Diagnosis("the slice ends at top + side and left + side (start + length), not at side.",
+                      predicate=lambda g: np.shape(g)[:2] == (side - top, side - left) and (top, left) != (0, 0)),
             Diagnosis("off by one pixel: round the start down, top = (h - side) // 2.",
                       predicate=lambda g: any(np.shape(g) == want.shape and np.array_equal(
                           g, img[top + a:top + a + side, left + b:left + b + side])
@@ -211,8 +235,9 @@ def _check_crop(fn):
 
     outcome = call(too_big, what="centre_crop(a 50x60 image, 64)")
     expect(outcome == "ValueError", "wrong_values",
-           "centre_crop(a 50x60 image, 64) should raise ValueError: a 64-pixel crop does not fit, and numpy "
-           "slicing would silently return a smaller array.")
+           "centre_crop(a 50x60 image, 64) returned instead of raising ValueError: a 64-pixel crop does not fit.\n"
+           "Likely mistake: no test that the crop fits: raise ValueError when side > h or side > w (numpy "
+           "slicing would silently return a smaller array).")
 
 
 # ---------------------------------------------------------------- task 4
@@ -239,6 +264,8 @@ def _check_focus(fn):
                       if crop <= 128 else None),
             Diagnosis("that is the top-left corner: the focus view is the CENTRE of the front image.",
                       variant=front[:crop, :crop]),
+            Diagnosis(f"use the crop_px argument (this case asks for {crop} px), not a fixed size.",
+                      predicate=lambda g: np.shape(g) != want.shape and np.shape(g)[:2] in ((64, 64), (128, 128))),
             Diagnosis("you resized the whole front image to the crop size: crop, do not scale.",
                       predicate=lambda g: np.shape(g) == want.shape and np.array_equal(
                           g, cv2.resize(front, (crop, crop), interpolation=cv2.INTER_AREA))),

@@ -14,7 +14,7 @@ import math
 import torch
 import torch.nn as nn
 
-from interfuser_lite.checks._core import Diagnosis, Lesson, call, expect
+from interfuser_lite.checks._core import Diagnosis, Lesson, call, crash_diagnoses, expect
 from interfuser_lite.checks._torch import expect_tensor, seeded
 from interfuser_lite.model import fusion
 
@@ -136,9 +136,14 @@ def _check_tokens(fn):
         for seed, (B, C, h, w, D) in enumerate(((2, 12, 3, 5, 8), (1, 96, 7, 7, 96), (3, 24, 4, 4, 16))):
             fmap, proj, position, sensor = _tokens_case(seed, B, C, h, w, D)
             what = f"feature_tokens(feature map {tuple(fmap.shape)}, proj to D={D}, position, sensor)"
-            got = call(fn, fmap.clone(), proj, position.clone(), sensor.clone(), what=what)
+            with crash_diagnoses((r"must match the size of tensor b",
+                                  "the tokens must be (B, h*w, D) when position (h*w, D) is added: apply proj, "
+                                  "then flatten(2).transpose(1, 2), then add position and sensor.")):
+                got = call(fn, fmap.clone(), proj, position.clone(), sensor.clone(), what=what)
             z = proj(fmap)  # (B, D, h, w)
             diagnoses = [
+                Diagnosis("flatten(1) merged the channels into the cells too: flatten(2) joins only the grid "
+                          "axes (h, w), keeping (B, D, h*w).", predicate=lambda g: g.ndim == 2),
                 Diagnosis("the tokens are the columns, not the rows: after flatten(2) the tensor is (B, D, h*w); "
                           "transpose(1, 2) makes it (B, h*w, D).",
                           predicate=lambda g, s=(B, D, h * w): tuple(g.shape) == s and s != (B, h * w, D)),
@@ -183,7 +188,13 @@ def _check_global(fn):
         with seeded(10 + seed):
             cells = torch.randn(B, n, D) + torch.linspace(-1, 1, n)[None, :, None]  # cells differ on average
         what = f"add_global_token(cells of shape {tuple(cells.shape)})"
-        got = call(fn, cells.clone(), what=what)
+        with crash_diagnoses(
+                (r"Tensors must have same number of dimensions",
+                 "cells.mean(dim=1) drops the token axis: keepdim=True keeps it, (B, 1, D), so that torch.cat "
+                 "can append it to the cells."),
+                (r"Sizes of tensors must match except in dimension [02]",
+                 "concatenate along the token axis: torch.cat([cells, global_token], dim=1).")):
+            got = call(fn, cells.clone(), what=what)
         diagnoses = [
             Diagnosis("the global token goes AFTER the view's cells (the model's token order: cells, then global).",
                       variant=torch.cat([cells.mean(1, keepdim=True), cells], 1)),

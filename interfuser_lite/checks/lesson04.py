@@ -14,7 +14,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from interfuser_lite.checks._core import CheckFailure, Diagnosis, Lesson, call, expect
+from interfuser_lite.checks._core import CheckFailure, Diagnosis, Lesson, call, crash_diagnoses, expect
 from interfuser_lite.checks._torch import expect_pair, expect_tensor, seeded
 from interfuser_lite.model import fusion
 
@@ -43,10 +43,12 @@ def attention_reference(q, k, v, mask=None):
 
 def _attention_variant(q, k, v, mask, kind: str):
     d = q.shape[-1]
-    scale = {"no_scale": 1.0, "scale_d": d}.get(kind, math.sqrt(d))
+    scale = {"no_scale": 1.0, "scale_d": d, "scale_dv": math.sqrt(v.shape[-1])}.get(kind, math.sqrt(d))
     att = q @ k.transpose(-2, -1) / scale
     if mask is not None and kind == "inverted":
         att = att.masked_fill(mask, float("-inf"))
+    elif mask is not None and kind == "fill_zero":
+        att = att.masked_fill(~mask, 0.0)
     elif mask is not None and kind not in ("ignored", "after_softmax"):
         att = att.masked_fill(~mask, float("-inf"))
     weights = att.softmax(dim=-2 if kind == "wrong_axis" else -1)
@@ -59,6 +61,7 @@ ATTENTION_MISTAKES = {
     "no_scale": "the scores are not scaled: divide q k^T by sqrt(d) (d = the last axis of q), or the softmax "
                 "saturates as d grows.",
     "scale_d": "divide the scores by sqrt(d), not by d.",
+    "scale_dv": "scale by sqrt(d) with d = q.shape[-1], the width of q and k, not the width of v.",
     "wrong_axis": "the softmax runs over the wrong axis: each QUERY's weights over the keys sum to one, so "
                   "softmax(dim=-1).",
     "inverted": "the mask is inverted: True means 'may attend', so fill the scores where the mask is FALSE "
@@ -66,7 +69,10 @@ ATTENTION_MISTAKES = {
     "ignored": "the mask is ignored: fill the scores where mask is False with -inf before the softmax.",
     "after_softmax": "apply the mask BEFORE the softmax (scores -> -inf): zeroing weights afterwards leaves rows "
                      "that no longer sum to one.",
+    "fill_zero": "the masked scores are set to 0, not -inf: exp(0) = 1, so the masked keys still get weight; "
+                 "masked_fill(~mask, float('-inf')).",
 }
+MASK_MISTAKES = ("inverted", "ignored", "after_softmax", "fill_zero")  # visible only in the cases with a mask
 
 
 def _attention_cases():
@@ -100,11 +106,14 @@ def _check_attention(fn):
     for i, (q, k, v, mask) in enumerate(_attention_cases()):
         what = f"attention(q {tuple(q.shape)}, k {tuple(k.shape)}, v {tuple(v.shape)}, " + \
                ("mask=None)" if mask is None else f"mask {tuple(mask.shape)})")
-        got = call(fn, q.clone(), k.clone(), v.clone(), None if mask is None else mask.clone(), what=what)
+        with crash_diagnoses((r"batch2 tensor|must match the size of tensor b|shapes cannot be multiplied",
+                              "q @ k pairs each query with each key only once k's LAST two axes are swapped: "
+                              "k.transpose(-2, -1) (k.T reverses every axis of a batched tensor).")):
+            got = call(fn, q.clone(), k.clone(), v.clone(), None if mask is None else mask.clone(), what=what)
         out, weights = expect_pair(got, what)
         want_out, want_w = attention_reference(q, k, v, mask)
         variants = {kind: _attention_variant(q, k, v, mask, kind) for kind in ATTENTION_MISTAKES
-                    if mask is not None or kind not in ("inverted", "ignored", "after_softmax")}
+                    if mask is not None or kind not in MASK_MISTAKES}
         diagnoses = [Diagnosis(ATTENTION_MISTAKES[kind], variant=w) for kind, (_, w) in variants.items()]
         diagnoses.append(Diagnosis("out and weights are in the wrong order: `return out, weights`.",
                                    predicate=lambda g, s=tuple(want_out.shape): tuple(g.shape) == s))
@@ -175,6 +184,9 @@ def _check_view_mask(fn):
         diagnoses = [
             Diagnosis("the mask is inverted: True means 'may attend', and a token may attend to its OWN view.",
                       variant=~want),
+            Diagnosis("every entry is True: that lets every token attend to every view (the full model); the "
+                      "ablation keeps only the blocks where query and key share a view.",
+                      variant=torch.ones(N, N, dtype=torch.bool) if len(counts) > 1 else None),
             Diagnosis("only the diagonal is True: a token may attend to every token of its view, not just itself.",
                       variant=torch.eye(N, dtype=torch.bool)),
             Diagnosis("that is a causal (lower-triangular) mask, as in GPT: here the blocks are the views, and "
@@ -204,14 +216,18 @@ def _check_view_mask(fn):
 def _cross_variant(queries, memory, attn, kind: str):
     """Multi-head cross-attention as a known mistake computes it: (out, weights)."""
     B, Q, D = queries.shape
-    N = memory.shape[1]
     h = 1 if kind == "one_head" else attn.n_heads
-    q = attn.q_proj(queries).view(B, Q, h, D // h).transpose(1, 2)
+
+    def heads(t: torch.Tensor) -> torch.Tensor:   # (B, T, D) -> (B, h, T, D/h)
+        if kind == "split_no_transpose":        # a view straight to (B, h, T, D/h) cuts across the tokens
+            return t.reshape(B, h, -1, D // h)
+        return t.reshape(B, -1, h, D // h).transpose(1, 2)
+
+    q = heads(attn.q_proj(queries))
     k, v = attn.kv_proj(memory).split(D, dim=2)
     if kind == "kv_swapped":
         k, v = v, k
-    k = k.view(B, N, h, D // h).transpose(1, 2)
-    v = v.view(B, N, h, D // h).transpose(1, 2)
+    k, v = heads(k), heads(v)
     scale = math.sqrt(D) if kind == "scale_D" else math.sqrt(D // h)
     w = (q @ k.transpose(-2, -1) / scale).softmax(-1)  # (B, h, Q, N)
     out = w @ v  # (B, h, Q, D/h)
@@ -224,6 +240,8 @@ def _cross_variant(queries, memory, attn, kind: str):
 CROSS_MISTAKES = {
     "one_head": "that is single-head attention over all D channels: split q, k and v into n_heads heads of "
                 "D // n_heads channels (view(B, -1, h, D // h).transpose(1, 2)), attend per head.",
+    "split_no_transpose": "the heads are split wrongly: view(B, T, h, D // h), then transpose(1, 2); a view "
+                          "straight to (B, h, T, D // h) mixes the channels of different tokens.",
     "kv_swapped": "keys and values are swapped: kv_proj(memory).split(D, dim=-1) gives (k, v) in that order.",
     "scale_D": "scale each head's scores by sqrt(D // n_heads), its own width, not by sqrt(D).",
     "no_transpose": "the heads are merged wrongly: (B, h, Q, D/h) must go back to (B, Q, h, D/h) with "
@@ -253,7 +271,10 @@ def _check_cross(fn):
             attn = fusion.Attention(D, h)
             queries, memory = torch.randn(B, Q, D), torch.randn(B, N, D)
         what = f"cross_attention(queries {tuple(queries.shape)}, memory {tuple(memory.shape)}, attn with {h} heads)"
-        got = call(fn, queries.clone(), memory.clone(), attn, what=what)
+        with crash_diagnoses((r"view size is not compatible with input tensor's size and stride",
+                              "after transpose(1, 2) the heads are not contiguous in memory, so .view cannot "
+                              "merge them: use .reshape(B, Q, D) (or .contiguous().view(B, Q, D)).")):
+            got = call(fn, queries.clone(), memory.clone(), attn, what=what)
         out, weights = expect_pair(got, what)
         with torch.no_grad():
             want_out, want_w = attn(queries, context=memory, need_weights=True)

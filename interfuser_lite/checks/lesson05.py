@@ -9,11 +9,13 @@ balanced density-map loss, and `total_loss` with the paper's weights).
 """
 from __future__ import annotations
 
+import itertools
+
 import torch
 import torch.nn.functional as F
 
 from interfuser_lite import losses
-from interfuser_lite.checks._core import CheckFailure, Diagnosis, Lesson, call, expect
+from interfuser_lite.checks._core import CheckFailure, Diagnosis, Lesson, call, crash_diagnoses, expect
 from interfuser_lite.checks._torch import expect_tensor, seeded
 from interfuser_lite.model.heads import WaypointHead
 
@@ -28,12 +30,13 @@ def expect_scalar(got, want: torch.Tensor, what: str, *, rtol: float = LOSS_RTOL
                   diagnoses: list[tuple[str, torch.Tensor | None]] = ()) -> None:
     """The learner's 0-d tensor equals `want` within rtol; diagnoses are (message, variant value) pairs."""
     if not torch.is_tensor(got):
-        extra = " (did you call .item() or float()? keep the tensor, training needs its gradient)" \
-            if isinstance(got, (float, int)) else ""
-        raise CheckFailure("wrong_type", f"{what} should be a torch tensor, got {type(got).__name__}{extra}.")
+        extra = ("\nLikely mistake: .item() or float() turned the loss into a Python number: keep the tensor, "
+                 "training needs its gradient.") if isinstance(got, (float, int)) else ""
+        raise CheckFailure("wrong_type", f"{what} should be a torch tensor, got {type(got).__name__}.{extra}")
     if got.dim() != 0:
-        raise CheckFailure("wrong_shape", f"{what} should be a scalar tensor (shape ()), got shape {tuple(got.shape)}: "
-                                          f"reduce to one number (.mean() or .sum()).")
+        raise CheckFailure("wrong_shape", f"{what} should be a scalar tensor (shape ()), got shape {tuple(got.shape)}."
+                                          f"\nLikely mistake: a reduction is missing: the loss is one number for "
+                                          f"the whole batch (.mean() or .sum() over what is left).")
     value, target = float(got.detach()), float(want)
     if value != value or abs(value) == float("inf"):
         msg = next((m for m, v in diagnoses if v is not None and not torch.isfinite(v)), None)
@@ -98,7 +101,9 @@ def _check_waypoints(fn):
             queries = torch.randn(B, L, D)
             goal = torch.stack([torch.empty(B).uniform_(5, 80), torch.empty(B).uniform_(-60, 60)], 1)  # [m] ego
         what = f"gru_waypoints(queries {tuple(queries.shape)}, goal {tuple(goal.shape)}, head)"
-        got = call(fn, queries.clone(), goal.clone(), head, what=what)
+        with crash_diagnoses((r"hx should also be 3-D",
+                              "nn.GRU wants h0 as (num_layers, B, hidden): add the layer axis with .unsqueeze(0).")):
+            got = call(fn, queries.clone(), goal.clone(), head, what=what)
         with torch.no_grad():
             want = head(queries, goal)
             diagnoses = [Diagnosis(msg, variant=_waypoint_variant(head, queries, goal, kind), atol=WAYPOINT_ATOL)
@@ -122,9 +127,11 @@ def _density_case(seed: int, B: int, objects: tuple[int, ...]) -> tuple[torch.Te
 
 def _density_variant(pred, target, kind: str) -> torch.Tensor:
     err = (pred[..., 0] - target[..., 0]).abs()
+    if kind == "squared":
+        err = err ** 2
     pos = target[..., 0] > (0.5 if kind == "pos_half" else 0.0)
     neg = ~pos
-    meta_err = (pred[..., 1:] - target[..., 1:]).abs()
+    meta_err = (pred[..., 1:] - target[..., 1:]).abs() ** (2 if kind == "squared" else 1)
     meta_err = meta_err.mean(-1) if kind == "meta_mean" else meta_err.sum(-1)
     if kind == "per_map":  # the loss of each map on its own, then the batch mean
         return torch.stack([losses.density_loss(pred[b:b + 1], target[b:b + 1]) for b in range(len(pred))]).mean()
@@ -132,6 +139,10 @@ def _density_variant(pred, target, kind: str) -> torch.Tensor:
         prob = err.mean()
     elif kind == "no_clamp":
         prob = 0.5 * (err[neg].mean() + err[pos].mean())
+    elif kind == "occupied_only":
+        prob = err[pos].sum() / pos.sum().clamp(min=1)
+    elif kind == "no_half":
+        prob = err[neg].sum() / neg.sum().clamp(min=1) + err[pos].sum() / pos.sum().clamp(min=1)
     else:
         prob = 0.5 * (err[neg].sum() / neg.sum().clamp(min=1) + err[pos].sum() / pos.sum().clamp(min=1))
     if kind == "no_meta":
@@ -157,6 +168,10 @@ DENSITY_MISTAKES = {
     "per_map": "pool the cells of the whole batch before dividing (every occupied cell weighs the same), rather "
                "than averaging map by map.",
     "no_clamp": "a batch with no occupied cell gives 0 / 0: divide by count.clamp(min=1) (an empty sum is 0).",
+    "squared": "L_map is an L1 loss: the absolute error |pred - target|, not its square.",
+    "occupied_only": "the empty cells are missing from L_prob: it is the mean of TWO averages, over the empty "
+                     "cells and over the occupied ones (a model that says 'object everywhere' must pay).",
+    "no_half": "L_prob is the MEAN of the two averages, 0.5 * (empty + occupied), not their sum.",
 }
 
 
@@ -196,16 +211,19 @@ def _loss_case(seed: int, B: int = 4) -> tuple[dict, dict]:
     return pred, target
 
 
-def _total_variant(pred, target, kind: str) -> torch.Tensor:
+def _total_variant(pred, target, kind: str, inner_weights: tuple[float, float, float] = (0.2, 0.01, 0.1)
+                   ) -> torch.Tensor:
+    """The total loss as a known mistake computes it; inner_weights: L_tf's weights of (light, stop, junction)."""
     wp = pred["waypoints"] - target["waypoints"]
     l_pt = {"pt_sum": wp.abs().sum((1, 2)).mean(), "pt_mse": (wp ** 2).mean()}.get(kind, wp.abs().mean())
     l_map = losses.density_loss(pred["density"], target["density"])
     logits = torch.sigmoid(pred["traffic"]) if kind == "double_sigmoid" else pred["traffic"]
     bce = F.binary_cross_entropy_with_logits(logits, target["traffic"], reduction="none").mean(0)  # (3,)
-    inner = torch.tensor([1.0, 1.0, 1.0]) if kind in ("tf_unweighted", "all_ones") else torch.tensor([0.2, 0.01, 0.1])
+    inner = torch.tensor([1.0, 1.0, 1.0] if kind in ("tf_unweighted", "all_ones") else list(inner_weights))
     l_tf = (inner * bce).sum() if kind != "tf_mean" else bce.mean()
-    outer = {"all_ones": (1.0, 1.0, 1.0), "outer_ones": (1.0, 1.0, 1.0),
-             "swapped": (1.0, 0.4, 0.4)}.get(kind, (0.4, 0.4, 1.0))  # (pt, map, tf)
+    outer = {"all_ones": (1.0, 1.0, 1.0), "outer_ones": (1.0, 1.0, 1.0), "swapped": (1.0, 0.4, 0.4),
+             "no_pt": (0.0, 0.4, 1.0), "no_map": (0.4, 0.0, 1.0), "no_tf": (0.4, 0.4, 0.0)}.get(
+        kind, (0.4, 0.4, 1.0))  # (pt, map, tf)
     return outer[0] * l_pt + outer[1] * l_map + outer[2] * l_tf
 
 
@@ -221,7 +239,12 @@ TOTAL_MISTAKES = {
     "pt_sum": "L_pt is the mean absolute error over all 2L waypoint numbers (losses.waypoint_loss's default), "
               "not the sum over the waypoints.",
     "pt_mse": "L_pt is an L1 loss (mean absolute error), not a squared error.",
+    "no_pt": "the waypoint term is missing: L = 0.4 L_pt + 0.4 L_map + 1.0 L_tf has three terms.",
+    "no_map": "the density-map term is missing: L = 0.4 L_pt + 0.4 L_map + 1.0 L_tf has three terms.",
+    "no_tf": "the traffic term is missing: L = 0.4 L_pt + 0.4 L_map + 1.0 L_tf has three terms.",
 }
+TF_ORDER_MISTAKE = ("the traffic weights sit on the wrong signals: target['traffic'] columns are (light, stop sign, "
+                    "junction), so 0.2 bce[0] + 0.01 bce[1] + 0.1 bce[2].")
 
 
 @lesson.exercise(
@@ -241,16 +264,23 @@ def _check_total(fn):
     for seed in (0, 1, 2):
         pred, target = _loss_case(seed)
         what = "interfuser_loss(pred, target)"
-        got = call(fn, {k: v.clone() for k, v in pred.items()}, {k: v.clone() for k, v in target.items()}, what=what)
+        with crash_diagnoses((r"invalid index of a 0-dim tensor",
+                              "the cross-entropy was averaged into one number before it was weighted: "
+                              "reduction='none', then .mean(0), keeps one per signal (light, stop, junction).")):
+            got = call(fn, {k: v.clone() for k, v in pred.items()}, {k: v.clone() for k, v in target.items()},
+                       what=what)
         diagnoses = [(msg, _total_variant(pred, target, kind)) for kind, msg in TOTAL_MISTAKES.items()]
+        diagnoses += [(TF_ORDER_MISTAKE, _total_variant(pred, target, "tf_order", weights))
+                      for weights in itertools.permutations((0.2, 0.01, 0.1)) if weights != (0.2, 0.01, 0.1)]
         expect_scalar(got, losses.total_loss(pred, target)[0], what, diagnoses=diagnoses)
     # Invariant: the loss is differentiable in the prediction (it is what training minimises).
     pred, target = _loss_case(3)
     pred = {k: v.clone().requires_grad_(True) for k, v in pred.items()}
     got = call(fn, pred, target, what=what)
     expect(torch.is_tensor(got) and got.requires_grad, "wrong_values",
-           "the loss has no gradient with respect to the prediction: keep it a tensor computed from pred "
-           "(no .item(), .detach() or torch.tensor(...) of a number).")
+           "the loss has no gradient with respect to the prediction, so training could not move the model.\n"
+           "Likely mistake: the loss was rebuilt from a number: keep it a tensor computed from pred (no .item(), "
+           ".detach() or torch.tensor(...) of a number).")
     grads = torch.autograd.grad(got, [pred["waypoints"], pred["density"], pred["traffic"]], allow_unused=True)
     expect(all(g is not None and float(g.abs().sum()) > 0 for g in grads), "wrong_values",
            "the loss must depend on all three predictions (waypoints, density, traffic).")
