@@ -23,6 +23,8 @@ def _to_world_reference(xy_ego, heading_ego, ego_xy, ego_yaw):
 def _to_world(kind):
     def to_world(xy_ego, heading_ego, ego_xy, ego_yaw):
         c, s = np.cos(ego_yaw), np.sin(ego_yaw)
+        if kind == "degrees":
+            c, s = np.cos(np.deg2rad(ego_yaw)), np.sin(np.deg2rad(ego_yaw))
         x, y = xy_ego[:, 0], xy_ego[:, 1]
         xy = np.stack([c * x - s * y, s * x + c * y], 1)
         if kind == "inverse_rotation":
@@ -40,6 +42,8 @@ def _to_world(kind):
             yaw = wrap_angle(yaw)
         if kind == "positions_only":
             return xy
+        if kind == "xy_swapped":
+            return xy[:, ::-1], yaw
         return xy, yaw
     return to_world
 
@@ -82,6 +86,8 @@ def _associate(kind):
                         used.add(int(d))
                         pairs.append((t, int(d)))
                         break
+        elif kind == "squared":
+            return _associate_reference(predicted_xy, detected_xy, np.sqrt(gate_m))   # dist^2 <= gate_m
         elif kind in ("strict_gate", "no_gate", "swapped"):
             used_t, used_d = set(), set()
             for flat in np.argsort(dist, axis=None):
@@ -122,6 +128,11 @@ def _forecast(kind):
         elif kind == "window_plus_one":
             tw, pw = t[-window - 1:], p[-window - 1:]
             v = (np.diff(pw, axis=0) / np.diff(tw)[:, None]).mean(axis=0)
+        elif kind == "window_minus_one":
+            tw, pw = t[-(window - 1):], p[-(window - 1):]
+            v = (np.diff(pw, axis=0) / np.diff(tw)[:, None]).mean(axis=0)
+        elif kind == "fixed_dt":
+            v = (np.diff(p[-window:], axis=0) / 0.5).mean(axis=0)
         else:
             v, _ = _forecast_reference(t, p, h, window)
         if kind == "from_first":
@@ -204,3 +215,105 @@ def test_track_velocity_is_the_moving_average_written_out():
     trk = Track(0, list(t), list(p), 0.0, 4.0, 2.0, 0, 0.0, window=4)
     np.testing.assert_allclose(trk.velocity(), v, atol=1e-12)
     np.testing.assert_allclose(trk.predict(t[-1] + 2.0), future[-1], atol=1e-12)
+
+
+def _likely(result, outcome, phrase):
+    """The check failed with `outcome`, and its "Likely mistake" line names the mistake (contains `phrase`)."""
+    assert result.outcome == outcome, str(result)
+    assert "Likely mistake: " in result.message, str(result)
+    assert phrase in result.message.split("Likely mistake: ", 1)[1], str(result)
+
+
+# ---------------------------------------------------------------- to_world: each diagnosed mistake
+def test_to_world_inverse_rotation():
+    _likely(lesson08.check.to_world(_to_world("inverse_rotation")), "wrong_values", "rotation goes the wrong way")
+
+
+def test_to_world_no_translation():
+    _likely(lesson08.check.to_world(_to_world("no_translation")), "wrong_values", "forget to add the ego's position")
+
+
+def test_to_world_translate_before_rotating():
+    _likely(lesson08.check.to_world(_to_world("translate_first")), "wrong_values", "before rotating")
+
+
+def test_to_world_x_and_y_swapped():
+    _likely(lesson08.check.to_world(_to_world("xy_swapped")), "wrong_values", "x and y are swapped")
+
+
+def test_to_world_yaw_as_degrees():
+    _likely(lesson08.check.to_world(_to_world("degrees")), "wrong_values", "already in radians")
+
+
+def test_to_world_yaw_subtracted():
+    _likely(lesson08.check.to_world(_to_world("yaw_minus")), "wrong_values", "ADD the ego's yaw")
+
+
+def test_to_world_heading_unchanged():
+    _likely(lesson08.check.to_world(_to_world("heading_unchanged")), "wrong_values", "heading unchanged")
+
+
+def test_to_world_yaw_not_wrapped():
+    _likely(lesson08.check.to_world(_to_world("not_wrapped")), "wrong_values", "not wrapped")
+
+
+# ---------------------------------------------------------------- associate: each diagnosed mistake
+def test_associate_detection_used_twice():
+    _likely(lesson08.check.associate(_associate("nearest_per_track")), "wrong_values", "still free")
+
+
+def test_associate_track_by_track():
+    _likely(lesson08.check.associate(_associate("track_order")), "wrong_values", "you go track by track")
+
+
+def test_associate_pair_at_the_gate_excluded():
+    _likely(lesson08.check.associate(_associate("strict_gate")), "wrong_values", "exactly at the gate")
+
+
+def test_associate_no_gate():
+    _likely(lesson08.check.associate(_associate("no_gate")), "wrong_values", "gate is not applied")
+
+
+def test_associate_columns_swapped():
+    _likely(lesson08.check.associate(_associate("swapped")), "wrong_values", "columns are swapped")
+
+
+def test_associate_squared_distances():
+    _likely(lesson08.check.associate(_associate("squared")), "wrong_values", "distances are squared")
+
+
+# ---------------------------------------------------------------- forecast: each diagnosed mistake
+def test_forecast_last_two_observations():
+    _likely(lesson08.check.forecast(_forecast("last_frame")), "wrong_values", "last two observations only")
+
+
+def test_forecast_whole_history():
+    _likely(lesson08.check.forecast(_forecast("whole_history")), "wrong_values", "whole history")
+
+
+def test_forecast_displacement_over_the_span():
+    _likely(lesson08.check.forecast(_forecast("span")), "wrong_values", "plain MEAN")
+
+
+def test_forecast_window_plus_one():
+    _likely(lesson08.check.forecast(_forecast("window_plus_one")), "wrong_values", "used window + 1 observations")
+
+
+def test_forecast_window_minus_one():
+    _likely(lesson08.check.forecast(_forecast("window_minus_one")), "wrong_values", "used window - 1 observations")
+
+
+def test_forecast_fixed_time_step():
+    _likely(lesson08.check.forecast(_forecast("fixed_dt")), "wrong_values", "divide every step by 0.5 s")
+
+
+def test_forecast_from_the_first_observation():
+    _likely(lesson08.check.forecast(_forecast("from_first")), "wrong_values", "start from the first observation")
+
+
+def test_forecast_horizons_as_absolute_times():
+    _likely(lesson08.check.forecast(_forecast("absolute_times")), "wrong_values", "seconds AFTER the last")
+
+
+def test_forecast_transposed():
+    _likely(lesson08.check.forecast(_forecast("transposed")), "wrong_shape", "transposed")

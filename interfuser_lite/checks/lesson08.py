@@ -65,6 +65,8 @@ def _check_to_world(fn):
                       "the position (which is already in the world frame).",
                       variant=ego_to_world(xy + ego, np.zeros(2), yaw)),
             Diagnosis("x and y are swapped: column 0 is x (east), column 1 is y (north).", variant=want_xy[:, ::-1]),
+            Diagnosis("the ego's yaw is already in radians: you converted it as if it were degrees (np.deg2rad).",
+                      variant=ego_to_world(xy, ego, np.deg2rad(yaw))),
         ]
         expect_array(got_xy, want_xy, what + "[0], the world positions", atol=1e-6, dtype="f",
                      axes=("object", "column"), diagnoses=diagnoses)
@@ -86,6 +88,20 @@ def _associate_reference(predicted_xy: np.ndarray, detected_xy: np.ndarray, gate
     """`tracker.associate`'s (K, 2) [track, detection] pairs, sorted by track."""
     pairs = tracker.associate(predicted_xy, detected_xy, gate_m)
     return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+
+def _track_by_track(predicted_xy: np.ndarray, detected_xy: np.ndarray, gate_m: float) -> np.ndarray:
+    """The pairs of a known mistake: each track in index order takes its nearest free detection within the gate."""
+    dist = np.linalg.norm(predicted_xy[:, None] - detected_xy[None], axis=-1)
+    used: set[int] = set()
+    pairs = []
+    for t in range(len(predicted_xy)):
+        for d in np.argsort(dist[t], kind="stable") if len(detected_xy) else []:
+            if dist[t, d] <= gate_m and int(d) not in used:
+                used.add(int(d))
+                pairs.append((t, int(d)))
+                break
+    return np.array(sorted(pairs), dtype=np.int64).reshape(-1, 2)
 
 
 def _pair_set(pairs: np.ndarray) -> set[tuple[int, int]]:
@@ -139,28 +155,42 @@ def _check_associate(fn):
         arr = arr[np.lexsort((arr[:, 1], arr[:, 0]))] if len(arr) else arr
         # Invariants first: indices in range, each track and each detection at most once, pairs within the gate.
         if len(arr):
-            expect(arr[:, 0].min() >= 0 and arr[:, 0].max() < len(pred) and arr[:, 1].min() >= 0
-                   and arr[:, 1].max() < len(det), "wrong_values",
-                   f"{what}: an index is out of range. Column 0 indexes the tracks (0..{len(pred) - 1}), column 1 "
-                   f"the detections (0..{len(det) - 1}) - are the columns swapped?")
-            expect(np.array_equal(arr, want) or _pair_set(arr) != _pair_set(want[:, ::-1]), "wrong_values",
-                   f"{what}: the columns look swapped: each row is [track, detection].")
+            swapped = len(want) > 0 and _pair_set(arr) == _pair_set(want[:, ::-1]) and not np.array_equal(arr, want)
+            in_range = (arr[:, 0].min() >= 0 and arr[:, 0].max() < len(pred) and arr[:, 1].min() >= 0
+                        and arr[:, 1].max() < len(det))
+            expect(in_range and not swapped, "wrong_values",
+                   f"{what}: " + (f"an index is out of range: column 0 indexes the tracks (0..{len(pred) - 1}), column "
+                                  f"1 the detections (0..{len(det) - 1})" if not in_range else
+                                  "every pair is right but reversed") +
+                   ".\nLikely mistake: the columns are swapped; each row is [track, detection].")
             expect(len(set(arr[:, 1].tolist())) == len(arr), "wrong_values",
-                   f"{what}: a detection is given to two tracks. Each detection (and each track) may be used at "
-                   "most once: skip pairs whose track or detection is already taken.")
+                   f"{what}: a detection is given to two tracks.\nLikely mistake: each track takes its nearest "
+                   "detection without checking it is still free. Each detection (and each track) may be used at most "
+                   "once: skip pairs whose track or detection is already taken.")
             expect(len(set(arr[:, 0].tolist())) == len(arr), "wrong_values",
-                   f"{what}: a track takes two detections. Each track (and each detection) may be used at most once.")
+                   f"{what}: a track takes two detections.\nLikely mistake: no record of the tracks already taken; "
+                   "each track (and each detection) may be used at most once.")
             far = np.linalg.norm(pred[arr[:, 0]] - det[arr[:, 1]], axis=1) > gate + 1e-9
             expect(not far.any(), "wrong_values",
-                   f"{what}: {int(far.sum())} pair(s) are farther apart than the gate; stop at the first pair "
-                   f"with distance > gate_m.")
+                   f"{what}: {int(far.sum())} pair(s) are farther apart than the gate.\nLikely mistake: the gate is "
+                   f"not applied; stop at the first pair with distance > gate_m.")
         if not np.array_equal(arr, want):
             at_gate = np.isclose(np.linalg.norm(pred[want[:, 0]] - det[want[:, 1]], axis=1), gate) if len(want) else []
             missed_gate = len(arr) < len(want) and any(at_gate) and not _pair_set(arr) - _pair_set(want)
-            why = (" A pair exactly at the gate counts as inside it (only distances > gate_m are excluded)."
-                   if missed_gate else
-                   " Take the pairs in order of increasing distance over ALL (track, detection) pairs, not track by "
-                   "track: a track's nearest detection may be closer still to another track.")
+            squared = _associate_reference(pred, det, float(np.sqrt(gate)))
+            if missed_gate:
+                why = ("\nLikely mistake: `>=` against the gate: a pair exactly at the gate counts as inside it "
+                       "(only distances > gate_m are excluded).")
+            elif gate != 1.0 and np.array_equal(arr, squared):
+                why = ("\nLikely mistake: your distances are squared (no np.sqrt), so the gate of "
+                       f"{gate:g} m acts as one of {np.sqrt(gate):.2f} m: compare the distance itself with gate_m.")
+            elif np.array_equal(arr, _track_by_track(pred, det, gate)):
+                why = ("\nLikely mistake: you go track by track; take the pairs in order of increasing distance over "
+                       "ALL (track, detection) pairs, not track by track: a track's nearest detection may be closer "
+                       "still to another track.")
+            else:
+                why = (" Take the pairs in order of increasing distance over ALL (track, detection) pairs, not track "
+                       "by track.")
             n_greedy = len(_pair_set(arr) & _pair_set(want))
             raise CheckFailure("wrong_values", f"{what}: you made {len(arr)} pair(s), {n_greedy} "
                                                f"of them as the greedy rule makes them; it makes {len(want)}.{why}")
@@ -196,9 +226,11 @@ def _forecast_with(times, positions, horizons, window, kind):
     elif kind == "span":
         k = min(len(t), window)
         v = (p[-1] - p[-k]) / (t[-1] - t[-k])
-    elif kind == "window_plus_one":
-        k = min(len(t), window + 1)
+    elif kind in ("window_plus_one", "window_minus_one"):
+        k = min(len(t), window + (1 if kind == "window_plus_one" else -1))
         v = (np.diff(p[-k:], axis=0) / np.diff(t[-k:])[:, None]).mean(0)
+    elif kind == "fixed_dt":
+        v = (np.diff(p[-window:], axis=0) / 0.5).mean(0)
     else:
         raise AssertionError(kind)
     return v, p[-1] + v * np.asarray(horizons)[:, None]
@@ -230,7 +262,8 @@ def _check_forecast(fn):
         want_v, want_f = _reference_forecast(t, p, horizons, window)
         what = f"forecast(times_s, positions, horizons_s=(0.5, 1, 2), window={window}) on {name}"
         got_v, got_f = _pair(call(fn, t, p, horizons, window, what=what), what)
-        variants = {k: _forecast_with(t, p, horizons, window, k) for k in ("last", "all", "span", "window_plus_one")}
+        variants = {k: _forecast_with(t, p, horizons, window, k)
+                    for k in ("last", "all", "span", "window_plus_one", "window_minus_one", "fixed_dt")}
         v_diagnoses = [
             Diagnosis("your velocity comes from the last two observations only; the paper's moving average takes the "
                       "mean of the finite-difference velocities over the last `window` observations.",
@@ -242,6 +275,11 @@ def _check_forecast(fn):
                       variant=variants["span"][0]),
             Diagnosis("off by one: `window` observations give window - 1 velocities; you used window + 1 observations.",
                       variant=variants["window_plus_one"][0]),
+            Diagnosis("off by one: the window is the last `window` OBSERVATIONS (times_s[-window:]), which give "
+                      "window - 1 velocities; you used window - 1 observations.",
+                      variant=variants["window_minus_one"][0]),
+            Diagnosis("you divide every step by 0.5 s: a missed frame leaves a gap of 1 s, so each difference "
+                      "divides by its own gap, np.diff(t) [s].", variant=variants["fixed_dt"][0]),
         ]
         expect_array(got_v, want_v, what + "[0], the velocity [m/s]", atol=1e-6, dtype="f", axes=("component",),
                      diagnoses=v_diagnoses)
