@@ -1,6 +1,6 @@
 """The safety controller: perception outputs -> desired speed -> PID -> Control.
 
-Paper section 3.4 and appendix; docs/DESIGN.md section 6. One `SafetyController.step` runs
+Paper Section 3.3 and Appendix B; docs/DESIGN.md section 6. One `SafetyController.step` runs
 
     density map --decode--> objects --track--> forecasts at 0.5 / 1 / 2 s
       --sweep along the waypoints--> s1', s2' --margin--> s1, s2 --LP--> v_d
@@ -8,15 +8,17 @@ Paper section 3.4 and appendix; docs/DESIGN.md section 6. One `SafetyController.
     traffic probabilities --rules--> emergency stop (light not green; stop sign: stop, then go)
 
 Speed rules (`speed_rule`):
-- "lp": the paper's linear programme (`safety_lp.desired_speed`); infeasible -> brake.
+- "lp": the paper's linear programme (`safety_lp.desired_speed`); infeasible -> brake (our
+  rule: Appendix B does not say; docs/DESIGN.md section 9).
 - "reference": after the public reference implementation, which has no LP: the speed
   follows the waypoints and is capped by a hand-tuned function of the free distance to
   the nearest object on the path (objects now and forecast at 1 s), here
   v_d = min(v_route, max(d - s_bar, 0) / REF_HEADWAY_S) with REF_HEADWAY_S = 1.5 s and
   v_d = 0 below REF_STOP_M = 1 m of free distance beyond s_bar. This is our simple
   version of its behaviour as the paper describes it, not its code.
-- "none": no safety controller (the paper's "No safety contrl" row): the speed comes
-  from the waypoints alone (v_route below), objects are ignored; traffic rules still apply.
+- "none": no safety controller, our version of the paper's "No safety contrl" row (Table 3;
+  the paper says only that the model then outputs waypoints directly, not where the speed
+  comes from): the speed is v_route (below), objects are ignored; traffic rules still apply.
 
 Deadlock timeouts (`DeadlockTimeouts`; not in the paper, in its public reference agent, which
 the leaderboard entry drove with): a car stopped for STUCK_AFTER_S is pushed forward for
@@ -161,7 +163,7 @@ def route_speed(waypoints_ego: np.ndarray, v_max: float, lat_acc: float | None =
 class TrafficRules:
     """Stops from the traffic outputs: a light not green; a stop sign (stop, then go).
 
-    Light: an emergency stop while the light output is above `prob` (paper section 3.4).
+    Light: an emergency stop while the light output is above `prob` (paper Section 3.3).
 
     Stop sign, states "drive" -> (sign seen) "stopping" -> (stood STOP_HOLD_S below
     STOP_SPEED_MPS at the line) "released": the sign output is then ignored until it has
@@ -371,7 +373,7 @@ class SafetyController:
         v_d = 0.0 if record.plan_reason is not None else min(record.v_plan, v_cap)
         steer = float(np.clip(self.steer_pid.step(heading_error(record.waypoints), dt_s), -1.0, 1.0))
         if v_cap == 0.0 or record.plan_reason is not None:
-            # emergency stop (paper section 3.4), or no safe speed profile exists (LP infeasible)
+            # emergency stop (paper Section 3.3), or no safe speed profile exists (LP infeasible)
             throttle, brake = 0.0, 1.0
             self.speed_pid.reset()
         elif v_d < cfg.stop_speed_mps and speed_mps < 0.5:

@@ -1,4 +1,4 @@
-"""Object density map -> objects (paper section 3.4, "two criteria"; docs/DESIGN.md section 6).
+"""Object density map -> objects (paper Section 3.3, the two criteria; docs/DESIGN.md section 6).
 
 The density map M is (R, R, 7) = (20, 20, 7) in SI units (see `labels.py`; the model's
 normalised output goes through `labels.denormalize_density` first). Grid, ego frame

@@ -36,7 +36,7 @@ GIF_EVERY_STEPS = 10      # one animation frame per 0.5 s of simulated time
 TABLE_COLUMNS = [("DS", "DS"), ("RC", "RC"), ("IS", "IS"),
                  ("collision_static_per_km", "Coll. static"), ("collision_pedestrian_per_km", "Coll. pedestrian"),
                  ("collision_vehicle_per_km", "Coll. vehicle"), ("red_light_per_km", "Red light"),
-                 ("agent_blocked_per_km", "Agent blocked")]   # the paper's tables 3 and 4 (reproduce/paper.py)
+                 ("agent_blocked_per_km", "Agent blocked")]   # the paper's Tables 2 and 3 (reproduce/paper.py)
 # evaluate's own tables add two more: stop signs, and the share of the route driven off its lanes
 # (which multiplies IS, so a driver that hugs the kerb loses as much as with a collision a route).
 RESULTS_COLUMNS = TABLE_COLUMNS + [("stop_sign_per_km", "Stop sign"), ("outside_pct", "Outside lanes (%)")]

@@ -1,4 +1,4 @@
-"""The paper's desired-speed linear programme (appendix "Safety controller"), two solvers.
+"""The paper's desired-speed linear programme (Appendix B), two solvers.
 
 Exactly as the appendix writes it ("paper" form), with v1 = v_d^1 at 0.5 s and
 v2 = v_d^2 at 1 s as the variables:
@@ -10,7 +10,8 @@ v2 = v_d^2 at 1 s as the variables:
                 |v2 - v1| T                 <= a_max
                 0 <= v1 <= v_max,  0 <= v2 <= v_max
 
-T = 0.5 s, a_max = 1.0, v_max = 6.5 m/s; s1, s2 [m] are the safe distances after the
+T = 0.5 s, a_max = 1.0, v_max = 6.5 m/s (Table 6 prints 1.0 m/s and 6.5 m/s^2: we read v_max in
+m/s and a_max as the bare bound of the paper form, docs/DESIGN.md section 9); s1, s2 [m] are the safe distances after the
 margin s_bar = 2 m (`safety.apply_margin`).
 
 What the units imply. (v0 + v1) T is twice the distance covered in one step at a speed

@@ -1,6 +1,6 @@
 """Validation metrics of a model on a labelled data set: the numbers in a run's metrics.json.
 
-docs/DESIGN.md section 5 (training; decoding in section 6). Downstream of `decode` (the
+docs/DESIGN.md sections 5 (training) and 6 (decoding). Downstream of `decode` (the
 detections are decoded from the predicted density map as the agent decodes them) and of
 `labels` (the ground-truth objects); the trainer imports this module, the driving side
 never does. Not to be confused with `world/metrics.py`, the closed-loop driving scores

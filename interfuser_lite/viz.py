@@ -390,7 +390,7 @@ def animate_mind_map(records: Sequence, path: str | Path, views: Sequence[dict |
 
 
 # ---------------------------------------------------------------------------------------------
-# Decoder attention on the views (paper Fig. 5 (b); owner: lesson 11)
+# Decoder attention on the views (paper Fig. 3(b); owner: lesson 11)
 # ---------------------------------------------------------------------------------------------
 def view_attention(attention_qn: np.ndarray, token_layout: dict, view: str, queries) -> np.ndarray:
     """How much the given decoder queries attend to each feature cell of one view.

@@ -119,7 +119,7 @@ def _attention(seed: int, q: int = 9) -> np.ndarray:
         "The cells are row-major (row 0 = top of the image): .reshape(h, w). Do not renormalise: the sum of the "
         "map is the share of attention the view gets.",
     ],
-    success="Each density-map query's attention, folded back onto a view's feature grid: the paper's Fig. 5 (b) "
+    success="Each density-map query's attention, folded back onto a view's feature grid: the paper's Fig. 3(b) "
             "- which part of which camera a cell of the BEV map looked at.",
     reference=viz.view_attention,
 )

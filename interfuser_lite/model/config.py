@@ -1,9 +1,10 @@
 """ModelConfig: every size and switch of InterFuserLite in one dataclass, and its presets.
 
 `PRESETS["lite"]` is what trains on a CPU here; `PRESETS["paper"]` is the paper's model
-(d = 256, K = 6, 8 heads, ResNet-50 cameras + ResNet-18 LiDAR, 224/128 inputs, stride 32),
+(d = 256, K = 6, ResNet-50 cameras + ResNet-18 LiDAR, 224/128 inputs, stride 32; 8 heads, our
+choice: the paper gives no head count),
 instantiable and counted but not trained here. Ablation switches mirror one row each of
-the paper's ablation tables (section 4.4, tables 3 and 4).
+the paper's ablation tables (Section 4.3, Tables 2 and 3).
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ ALL_SENSORS = CAMERA_VIEWS + ("lidar",)
 # The batch entries forward() may read (a data set item has more); goal_next only with goal_points = 2.
 INPUT_KEYS = ALL_SENSORS + ("goal", "goal_next")
 
-# Rows of the paper's sensor ablation (table 3): F front, LR left+right, Fc focus, Li LiDAR.
+# Rows of the paper's sensor ablation (Table 2): F front, LR left+right, Fc focus, Li LiDAR.
 SENSOR_SUBSETS: dict[str, tuple[str, ...]] = {
     "F": ("front",),
     "F+Li": ("front", "lidar"),
@@ -62,7 +63,7 @@ class ModelConfig:
     goal_lookahead_m: float = 0.0  # the goal input skips goals nearer than this (labels.select_goal); 0 = paper
     goal_points: int = 1  # goals the GRU's h0 embeds: the target (1, the paper) or also the one after it (2)
     n_traffic: int = 3  # [light not green, stop sign ahead, in junction]
-    # --- ablation switches (paper tables 3 and 4)
+    # --- ablation switches (paper Tables 2 and 3)
     sensors: tuple[str, ...] = ALL_SENSORS  # which inputs feed the encoder (SENSOR_SUBSETS)
     use_sensor_embedding: bool = True  # "No sensr/pos embd" row turns both of these off
     use_position_encoding: bool = True  # fixed 2D sine position on image tokens

@@ -1,6 +1,6 @@
 """InterFuserLite: backbones -> tokens -> fusion encoder -> query decoder -> heads.
 
-Paper section 3.2 (figure 2), read top to bottom in `forward`:
+Paper Section 3.2 (Fig. 2), read top to bottom in `forward`:
 1. each camera view goes through the shared camera ResNet, the LiDAR BEV through its own;
 2. a 1x1 convolution maps each feature map to d channels; its cells become tokens, plus
    one global token per view (the mean of its cells, as in the reference);

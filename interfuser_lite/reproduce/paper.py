@@ -1,10 +1,11 @@
-"""The paper's ablation rows (InterFuser, tables 3 and 4), the variants that make them, and its claims."""
+"""The paper's ablation rows (InterFuser, Tables 2 and 3), the variants that make them, and its claims."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 # Each row: (DS, RC, IS [%], collisions static, pedestrian, vehicle, red light, agent blocked
-# [per km]), mean and std over 3 runs on CARLA's Town05 Long (InterFuser, tables 3 and 4).
+# [per km]), mean and std (the paper does not say over how many runs) on CARLA's Town05 Long
+# (InterFuser, Tables 2 and 3).
 PAPER_COLUMNS = ("DS", "RC", "IS", "collision_static_per_km", "collision_pedestrian_per_km",
                  "collision_vehicle_per_km", "red_light_per_km", "agent_blocked_per_km")
 
@@ -37,7 +38,7 @@ PAPER: dict[str, dict[str, tuple[float, float]]] = {
     "No safety contrl": _paper((43.9, 4.7), (96.3, 5.2), (45.6, 5.9), (0.05, 0.03), (0.02, 0.01), (0.13, 0.10),
                                (0.10, 0.02), (0.08, 0.2)),
 }
-PAPER["InterFuser"] = PAPER["F+LR+Fc+Li"]   # table 4's last row is table 3's last row
+PAPER["InterFuser"] = PAPER["F+LR+Fc+Li"]   # Table 3's last row is Table 2's last row
 
 
 @dataclass(frozen=True)
@@ -45,7 +46,7 @@ class Row:
     """One row of the paper's tables: which model variant, driven by which speed rule."""
 
     name: str                  # the paper's label (PAPER's key)
-    table: str                 # "sensors" (table 3) or "design" (table 4)
+    table: str                 # "sensors" (Table 2) or "design" (Table 3)
     variant: str               # the trained model (VARIANTS' key): rows may share one
     controller: str = "lp"     # "none" = the "No safety contrl" row
 

@@ -1,5 +1,5 @@
 """The finished plan as results: ablations.json|md (the paper's layout, ours beside its figures, its
-claims checked) and safety_factor.json|png (the appendix's figure)."""
+claims checked) and safety_factor.json|png (the paper's Fig. 4)."""
 from __future__ import annotations
 
 import json
@@ -60,7 +60,7 @@ def ablations_md(doc: dict) -> str:
              f"and in brackets the paper's mean (CARLA Town05 Long). {doc['recipe']['town']}, "
              f"{doc['recipe']['routes']} routes, weather {doc['recipe']['weather']}; DS, RC in %, IS in [0, 1], "
              "infractions per km.\n"]
-    for table, title in (("sensors", "Table 3: sensor inputs"), ("design", "Table 4: embeddings, fusion, safety")):
+    for table, title in (("sensors", "Table 2: sensor inputs"), ("design", "Table 3: embeddings, fusion, safety")):
         lines = [f"## {title}\n", head]
         for row in ROWS:
             if row.table != table or row.name not in rows:
@@ -111,7 +111,7 @@ def time_budget_table(rows: dict[str, dict]) -> str:
 
 
 def plot_sweep(doc: dict, path: Path) -> None:
-    """DS, RC and IS against the safety factor, one line per perception (the paper's appendix figure)."""
+    """DS, RC and IS against the safety factor, one line per perception (the paper's Fig. 4)."""
     import matplotlib
 
     matplotlib.use("Agg")
