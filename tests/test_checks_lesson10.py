@@ -18,12 +18,17 @@ def _route_scores(event_kinds, completed_m, route_length_m, outside_m, kind="ok"
     rc = 100.0 * completed_m / route_length_m
     if kind != "no_clip":
         rc = min(max(rc, 0.0), 100.0)
+    if kind == "fraction":
+        rc /= 100.0
     kinds = set(event_kinds) if kind == "unique" else event_kinds
+    default = 0.0 if kind == "zero_default" else 1.0
     if kind == "added":
         score = 1.0 - sum(1.0 - PENALTY.get(k, 1.0) for k in kinds)
     else:
-        score = float(np.prod([PENALTY.get(k, 1.0) for k in kinds]))
-    if kind != "no_outside":
+        score = float(np.prod([PENALTY.get(k, default) for k in kinds]))
+    if kind == "percent_not_scaled":
+        score *= 1.0 - 100.0 * min(outside_m / route_length_m, 1.0)
+    elif kind != "no_outside":
         score *= 1.0 - min(outside_m / route_length_m, 1.0)
     return {"RC": rc, "IS": score, "DS": rc * score}
 
@@ -42,7 +47,8 @@ def _summarize(results, kind="ok"):
             rates = [sum(e["kind"] == name for e in r["events"]) / (r["completed_m"] / 1000) for r in results]
             out[f"{name}_per_km"] = float(np.mean(rates))
         else:
-            dist = sum(r["route_length_m"] for r in results) / 1000.0 if kind == "route_km" else km
+            dist = {"route_km": sum(r["route_length_m"] for r in results) / 1000.0,
+                    "per_m": 1000.0 * km, "counts": 1.0}.get(kind, km)
             out[f"{name}_per_km"] = sum(e["kind"] == name for r in results for e in r["events"]) / dist
     return out
 
@@ -70,3 +76,60 @@ def test_the_cases_make_mean_ds_differ_from_mean_rc_times_mean_is():
     results = lesson10._results(11, 10)
     row = metrics.aggregate(results)["per_seed"][0]
     assert abs(row["DS"] - row["RC"] * row["IS"]) > 1.0
+
+
+def _likely(result, outcome, phrase):
+    """The check failed with `outcome`, and its "Likely mistake" line names the mistake (contains `phrase`)."""
+    assert result.outcome == outcome, str(result)
+    assert "Likely mistake: " in result.message, str(result)
+    assert phrase in result.message.split("Likely mistake: ", 1)[1], str(result)
+
+
+# ---------------------------------------------------------------- route_scores: each diagnosed mistake
+def test_route_scores_penalties_added():
+    _likely(lesson10.check.route_scores(_rs("added")), "wrong_values", "multiplied, not added")
+
+
+def test_route_scores_outside_factor_missing():
+    _likely(lesson10.check.route_scores(_rs("no_outside")), "wrong_values", "outside-lane factor is missing")
+
+
+def test_route_scores_outside_percentage_not_scaled():
+    _likely(lesson10.check.route_scores(_rs("percent_not_scaled")), "wrong_values", "1 - outside_pct / 100")
+
+
+def test_route_scores_repeated_events_counted_once():
+    _likely(lesson10.check.route_scores(_rs("unique")), "wrong_values", "same kind twice")
+
+
+def test_route_scores_route_ending_event_zeroes_is():
+    _likely(lesson10.check.route_scores(_rs("zero_default")), "wrong_values", "the default is 1, not 0")
+
+
+def test_route_scores_rc_not_clipped():
+    _likely(lesson10.check.route_scores(_rs("no_clip")), "wrong_values", "clipped to [0, 100]")
+
+
+def test_route_scores_rc_as_a_fraction():
+    _likely(lesson10.check.route_scores(_rs("fraction")), "wrong_values", "RC is a percentage")
+
+
+# ---------------------------------------------------------------- summarize_routes: each diagnosed mistake
+def test_summarize_routes_ds_product_of_means():
+    _likely(lesson10.check.summarize_routes(_sm("ds_product")), "wrong_values", "mean RC x mean IS")
+
+
+def test_summarize_routes_mean_of_per_route_rates():
+    _likely(lesson10.check.summarize_routes(_sm("per_route_rate")), "wrong_values", "means of per-route rates")
+
+
+def test_summarize_routes_rates_over_route_lengths():
+    _likely(lesson10.check.summarize_routes(_sm("route_km")), "wrong_values", "km actually driven")
+
+
+def test_summarize_routes_rates_per_metre():
+    _likely(lesson10.check.summarize_routes(_sm("per_m")), "wrong_values", "per METRE")
+
+
+def test_summarize_routes_counts_not_rates():
+    _likely(lesson10.check.summarize_routes(_sm("counts")), "wrong_values", "your rates are counts")

@@ -52,8 +52,10 @@ def _routes(seed: int, n: int) -> list[dict]:
 def _scores_variant(r: dict, kind: str) -> np.ndarray:
     """(RC, IS, DS) as a known mistake computes them (for diagnoses only)."""
     rc = 100.0 * min(max(r["completed_m"] / r["route_length_m"], 0.0), 1.0)
-    pens = [PENALTY.get(e, 1.0) for e in r["events"]]
+    pens = [PENALTY.get(e, 0.0 if kind == "zero_default" else 1.0) for e in r["events"]]
     outside = 1.0 - min(r["outside_m"] / r["route_length_m"], 1.0)
+    if kind == "percent_not_scaled":
+        outside = 1.0 - 100.0 * min(r["outside_m"] / r["route_length_m"], 1.0)
     is_ = float(np.prod(pens)) * outside
     if kind in ("added", "added_clipped"):
         is_ = 1.0 - sum(1.0 - p for p in pens)
@@ -97,7 +99,8 @@ def _check_route_scores(fn):
         want.append([ref["RC"], ref["IS"], ref["DS"]])
     got, want = np.array(got), np.array(want)
     variants = {k: np.array([_scores_variant(r, k) for r in routes])
-                for k in ("added", "added_clipped", "no_outside", "unique", "no_clip", "fraction")}
+                for k in ("added", "added_clipped", "no_outside", "unique", "no_clip", "fraction", "zero_default",
+                          "percent_not_scaled")}
     diagnoses = [
         Diagnosis("penalties are multiplied, not added: IS = 0.6 x 0.6 x 0.7 for two vehicle collisions and a "
                   "red light, not 1 - 0.4 - 0.4 - 0.3.", variant=variants["added"]),
@@ -110,6 +113,12 @@ def _check_route_scores(fn):
         Diagnosis("RC is clipped to [0, 100]: a route counted as completed within the tolerance must not "
                   "exceed 100.", variant=variants["no_clip"]),
         Diagnosis("RC is a percentage, 100 x completed / length (in [0, 100]).", variant=variants["fraction"]),
+        Diagnosis("an event without a penalty (a route-ending one: blocked, deviation, timeout) zeroes your IS: "
+                  "it has no penalty, so it multiplies IS by PENALTY.get(kind, 1.0) - the default is 1, not 0.",
+                  variant=variants["zero_default"]),
+        Diagnosis("the outside-lane factor mixes a percentage with a fraction: outside_pct is in [0, 100], so the "
+                  "factor is 1 - outside_pct / 100 (some of your IS are negative).",
+                  variant=variants["percent_not_scaled"]),
     ]
     expect_array(got, want, "(RC, IS, DS) of the routes", atol=1e-6, axes=("route", "RC/IS/DS column"),
                  diagnoses=diagnoses)
@@ -141,8 +150,9 @@ def _summary_variant(results: list[dict], kind: str) -> np.ndarray:
             kind_name = key[: -len("_per_km")]
             row[j] = np.mean([sum(e["kind"] == kind_name for e in r["events"]) / (r["completed_m"] / 1000.0)
                               for r in results])
-    elif kind == "route_km":
-        km = sum(r["route_length_m"] for r in results) / 1000.0
+    elif kind in ("route_km", "per_m", "counts"):
+        km = {"route_km": sum(r["route_length_m"] for r in results) / 1000.0,
+              "per_m": sum(r["completed_m"] for r in results), "counts": 1.0}[kind]
         for j, key in enumerate(SUMMARY_KEYS[3:], start=3):
             kind_name = key[: -len("_per_km")]
             row[j] = sum(e["kind"] == kind_name for r in results for e in r["events"]) / km
@@ -186,6 +196,10 @@ def _check_summarize_routes(fn):
                       variant=_summary_variant(results, "per_route_rate"), atol=1e-6),
             Diagnosis("the rates divide by the routes' lengths: divide by the km actually driven, "
                       "sum(completed_m) / 1000.", variant=_summary_variant(results, "route_km"), atol=1e-6),
+            Diagnosis("your rates are per METRE: completed_m is in metres, the table's unit is per km - divide by "
+                      "sum(completed_m) / 1000.", variant=_summary_variant(results, "per_m"), atol=1e-9),
+            Diagnosis("your rates are counts: divide the count of each kind by the km driven, "
+                      "sum(completed_m) / 1000.", variant=_summary_variant(results, "counts"), atol=1e-6),
         ]
         expect_array(got, want, f"{what}: [{', '.join(SUMMARY_KEYS)}]", atol=1e-6, axes=("key",),
                      diagnoses=diagnoses)

@@ -48,6 +48,12 @@ def _row(results: list[dict], kind: str = "ok") -> np.ndarray:
         mean = [float(np.mean([r[k] for r in results])) for k in SCORES]
     elif kind == "ds_product":
         mean[0] = mean[1] * mean[2]
+    elif kind == "variance":
+        std = [s * s for s in std]
+    elif kind == "by_position":      # consecutive chunks of len / n_seeds results taken as the seeds
+        chunks = np.array_split(np.arange(len(results)), len(per_seed))
+        runs = [[float(np.mean([results[i][k] for i in c])) for k in SCORES] for c in chunks]
+        mean, std = list(np.mean(runs, axis=0)), list(np.std(runs, axis=0))
     return np.array(mean + std)
 
 
@@ -89,6 +95,11 @@ def _check_table_row(fn):
                       "when a seed has fewer routes).", variant=_row(results, "pooled_mean"), atol=1e-6),
             Diagnosis("your DS is mean RC x mean IS: average the per-route DS.",
                       variant=_row(results, "ds_product"), atol=1e-6),
+            Diagnosis("your std is the variance (np.var): the table's spread is np.std, in the units of the score.",
+                      variant=_row(results, "variance"), atol=1e-6),
+            Diagnosis("the results are not sorted by seed (a parallel run writes them route by route): group them "
+                      "by r['seed'], not by their position in the list.", variant=_row(results, "by_position"),
+                      atol=1e-6),
         ]
         expect_array(got, _row(results), f"{what}: [mean DS, RC, IS, std DS, RC, IS]", atol=1e-6,
                      axes=("value",), diagnoses=diagnoses)
@@ -139,6 +150,8 @@ def _check_view_attention(fn):
                       variant=cells.mean(0).reshape(w, h).T),
             Diagnosis("you summed over the queries: average them (np.mean over axis 0).",
                       variant=cells.sum(0).reshape(h, w)),
+            Diagnosis("you average over every query; only the given ones count: attention[queries].",
+                      variant=att[:, lay["start"]: lay["start"] + h * w].mean(0).reshape(h, w)),
             Diagnosis("you renormalised the map to sum 1: keep the raw weights, whose sum is the view's share.",
                       variant=(cells.mean(0) / cells.mean(0).sum()).reshape(h, w)),
             Diagnosis("the map is shifted by one token: the cells start at token_layout[view]['start'] and the "
