@@ -212,6 +212,20 @@ def test_call_reports_learner_errors_as_outcomes():
     assert info.value.outcome == "crashed" and "ZeroDivisionError" in info.value.message
 
 
+def test_crash_diagnoses_name_the_mistake_only_on_a_matching_crash():
+    rules = (("ZeroDivisionError", "you divided by the empty count"), ("ZeroDivision", "never reached"))
+    with pytest.raises(_core.CheckFailure) as info, _core.crash_diagnoses(*rules):
+        call(lambda: 1 / 0)
+    assert info.value.outcome == "crashed"
+    assert info.value.message.endswith("\nLikely mistake: you divided by the empty count")   # the first rule wins
+    with pytest.raises(_core.CheckFailure) as info, _core.crash_diagnoses(*rules):
+        call(lambda: [][1])
+    assert "Likely mistake" not in info.value.message                  # another crash: nothing named
+    with pytest.raises(_core.CheckFailure) as info, _core.crash_diagnoses(("Lesson", "a stub is no crash")):
+        call(_stub)
+    assert info.value.outcome == "not_attempted" and "Likely mistake" not in info.value.message
+
+
 def test_type_names_read_as_english():
     check = _toy_lesson().check
     r = check.double(lambda x: 3)

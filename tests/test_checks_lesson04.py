@@ -32,13 +32,20 @@ def _attention_reference(q, k, v, mask=None):
 def _attention(kind):
     def fn(q, k, v, mask=None):
         d = v.shape[-1] if kind == "scale_dv" else q.shape[-1]
-        scores = {"k_untransposed": lambda: q @ k, "k_T": lambda: q @ k.T}.get(kind, lambda: q @ k.transpose(-2, -1))()
+        if kind == "k_untransposed":
+            scores = q @ k
+        elif kind == "k_T":
+            scores = q @ k.T
+        else:
+            scores = q @ k.transpose(-2, -1)
         scores = scores if kind == "no_scale" else scores / (d if kind == "scale_d" else math.sqrt(d))
         if mask is not None and kind != "ignored":
             if kind == "inverted":
                 scores = scores.masked_fill(mask, float("-inf"))
             elif kind == "fill_zero":
                 scores = scores.masked_fill(~mask, 0.0)
+            elif kind == "mask_transposed":
+                scores = scores.masked_fill(~mask.T, float("-inf"))
             elif kind != "after_softmax":
                 scores = scores.masked_fill(~mask, float("-inf"))
         weights = scores.softmax(dim=-2 if kind == "wrong_axis" else -1)
@@ -152,6 +159,11 @@ def test_attention_masked_scores_zero_not_minus_inf():
 
 def test_attention_k_not_transposed():
     assert_diagnosed(check.attention(_attention("k_untransposed")), "crashed", "k.transpose(-2, -1)")
+
+
+def test_attention_k_diagnosis_silent_on_a_mask_crash():
+    result = check.attention(_attention("mask_transposed"))
+    assert result.outcome == "crashed" and "k.transpose" not in result.message, str(result)
 
 
 @pytest.mark.filterwarnings("ignore:The use of `x.T`:UserWarning")   # torch's own warning, the learner sees it too

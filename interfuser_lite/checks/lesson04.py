@@ -106,7 +106,9 @@ def _check_attention(fn):
     for i, (q, k, v, mask) in enumerate(_attention_cases()):
         what = f"attention(q {tuple(q.shape)}, k {tuple(k.shape)}, v {tuple(v.shape)}, " + \
                ("mask=None)" if mask is None else f"mask {tuple(mask.shape)})")
-        with crash_diagnoses((r"batch2 tensor|must match the size of tensor b|shapes cannot be multiplied",
+        # The product's own line (then, on Python >= 3.11, its caret line) and torch's shape error.
+        with crash_diagnoses((r"(@|matmul|bmm)[^\n]*\n(?:[ \t]*[~^]+[ \t]*\n)?RuntimeError: [^\n]*"
+                              r"(batch2 tensor|must match the size of tensor b|cannot be multiplied)",
                               "q @ k pairs each query with each key only once k's LAST two axes are swapped: "
                               "k.transpose(-2, -1) (k.T reverses every axis of a batched tensor).")):
             got = call(fn, q.clone(), k.clone(), v.clone(), None if mask is None else mask.clone(), what=what)
