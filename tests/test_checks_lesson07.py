@@ -3,6 +3,8 @@
 Each check passes the reference, reports not attempted on the stub, and fails each
 plausible wrong answer below with its intended outcome and message.
 The generic tests that run CASES are in tests/test_checks.py (they cover every lesson's CASES).
+Below them, one test per diagnosed mistake (the rows of docs/CHECKS.md): it feeds the check that
+wrong answer and asserts the outcome and the mistake its "Likely mistake" line names.
 """
 from __future__ import annotations
 
@@ -39,6 +41,8 @@ def _object_cells(kind):
             return (prob > threshold1) & ((prob > threshold2) & is_max)
         if kind == "ge":
             return (prob >= threshold1) | ((prob >= threshold2) & is_max)
+        if kind == "ge1":
+            return (prob >= threshold1) | ((prob > threshold2) & is_max)
         if kind == "ge2":
             return (prob > threshold1) | ((prob >= threshold2) & is_max)
         if kind == "swapped":
@@ -182,6 +186,7 @@ def test_object_cells_criteria_joined_with_and():
 
 def test_object_cells_comparisons_not_strict():
     _likely(lesson07.check.object_cells(_object_cells("ge")), "wrong_values", "strict (`>`)")
+    _likely(lesson07.check.object_cells(_object_cells("ge1")), "wrong_values", "criterion 1 is strict")
     _likely(lesson07.check.object_cells(_object_cells("ge2")), "wrong_values", "criterion 2 is strict")
 
 

@@ -3,6 +3,8 @@
 Each check passes the reference, reports not attempted on the stub, and fails each
 plausible wrong answer below with its intended outcome and message.
 The generic tests that run CASES are in tests/test_checks.py (they cover every lesson's CASES).
+Below them, one test per diagnosed mistake (the rows of docs/CHECKS.md): it feeds the check that
+wrong answer and asserts the outcome and the mistake its "Likely mistake" line names.
 """
 from __future__ import annotations
 

@@ -2,6 +2,8 @@
 attempted, and fails plausible wrong answers with its intended message.
 
 The generic tests that run CASES are in tests/test_checks.py (they cover every lesson's CASES).
+Below them, one test per diagnosed mistake (the rows of docs/CHECKS.md): it feeds the check that
+wrong answer and asserts the outcome and the mistake its "Likely mistake" line names.
 """
 from __future__ import annotations
 

@@ -2,6 +2,8 @@
 attempted, and fails plausible wrong answers with its intended message.
 
 The generic tests that run CASES are in tests/test_checks.py (they cover every lesson's CASES).
+Below them, one test per diagnosed mistake (the rows of docs/CHECKS.md): it feeds the check that
+wrong answer and asserts the outcome and the mistake its "Likely mistake" line names.
 """
 from __future__ import annotations
 
@@ -22,8 +24,9 @@ def _route_scores(event_kinds, completed_m, route_length_m, outside_m, kind="ok"
         rc /= 100.0
     kinds = set(event_kinds) if kind == "unique" else event_kinds
     default = 0.0 if kind == "zero_default" else 1.0
-    if kind == "added":
+    if kind in ("added", "added_clipped"):
         score = 1.0 - sum(1.0 - PENALTY.get(k, 1.0) for k in kinds)
+        score = max(score, 0.0) if kind == "added_clipped" else score
     else:
         score = float(np.prod([PENALTY.get(k, default) for k in kinds]))
     if kind == "percent_not_scaled":
@@ -88,6 +91,7 @@ def _likely(result, outcome, phrase):
 # ---------------------------------------------------------------- route_scores: each diagnosed mistake
 def test_route_scores_penalties_added():
     _likely(lesson10.check.route_scores(_rs("added")), "wrong_values", "multiplied, not added")
+    _likely(lesson10.check.route_scores(_rs("added_clipped")), "wrong_values", "multiplied, not added")
 
 
 def test_route_scores_outside_factor_missing():

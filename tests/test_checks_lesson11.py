@@ -2,6 +2,8 @@
 attempted, and fails plausible wrong answers with its intended message. Neither needs committed results.
 
 The generic tests that run CASES are in tests/test_checks.py (they cover every lesson's CASES).
+Below them, one test per diagnosed mistake (the rows of docs/CHECKS.md): it feeds the check that
+wrong answer and asserts the outcome and the mistake its "Likely mistake" line names.
 """
 from __future__ import annotations
 
@@ -22,6 +24,8 @@ def _table_row(results, kind="ok"):
     mean = {k: float(np.mean([row[k] for row in per_seed.values()])) for k in SCORES}
     if kind == "pooled_mean":
         mean = {k: float(np.mean([r[k] for r in results])) for k in SCORES}
+    if kind == "ds_product":
+        mean["DS"] = mean["RC"] * mean["IS"]
     if kind == "by_position":   # the first len / n results taken as seed 1, and so on
         n = len(by_seed)
         runs = [results[i * len(results) // n:(i + 1) * len(results) // n] for i in range(n)]
@@ -94,6 +98,10 @@ def test_table_row_sample_std():
 
 def test_table_row_pooled_mean():
     _likely(lesson11.check.table_row(_tr("pooled_mean")), "wrong_values", "pools all routes")
+
+
+def test_table_row_ds_product_of_means():
+    _likely(lesson11.check.table_row(_tr("ds_product")), "wrong_values", "mean RC x mean IS")
 
 
 def test_table_row_variance():

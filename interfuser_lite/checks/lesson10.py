@@ -189,8 +189,6 @@ def _check_summarize_routes(fn):
         diagnoses = [
             Diagnosis("your DS is mean RC x mean IS: average the per-route DS instead - a product of means is not "
                       "a mean of products.", variant=_summary_variant(results, "ds_product"), atol=1e-6),
-            Diagnosis("your DS is mean RC x mean IS: average the per-route DS instead - a product of means is not "
-                      "a mean of products.", variant=_summary_variant(results, "ds_product") / 100.0, atol=1e-6),
             Diagnosis("the rates are means of per-route rates: divide the total count by the total km driven "
                       "(one short route with one collision must not dominate).",
                       variant=_summary_variant(results, "per_route_rate"), atol=1e-6),
