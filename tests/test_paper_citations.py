@@ -137,7 +137,8 @@ def test_every_design_section_cited_exists():
 TOPICS = [
     (r"ablation|reproduc", "Table", {"Table 2", "Table 3"}),
     (r"sensor inputs|focus view", "Table", {"Table 2"}),
-    (r"No safety contrl|no safety controller|No attn btw views|mask|embd|Concatenated input", "Table", {"Table 3"}),
+    (r"No safety contrl|no safety controller|No attn btw views|mask|embd|embedding|Concatenated input", "Table",
+     {"Table 3"}),
     (r"safety[ -]factor", "Fig.", {"Fig. 4"}),
     (r"attention|attend", "Fig.", {"Fig. 3", "Fig. 3(b)", "Fig. 6"}),
     (r"mind map", "Fig.", {"Fig. 1", "Fig. 3", "Fig. 3(a)", "Fig. 5"}),
