@@ -25,7 +25,7 @@ from interfuser_lite.decode import Detections
 from interfuser_lite.world.geometry import ego_to_world, world_to_ego, wrap_angle
 
 GATE_M = 2.0                   # [m] association gate
-WINDOW = 5                     # observations in the moving average of velocity (the paper gives no window) (the paper gives no window)
+WINDOW = 5                     # observations in the moving average of velocity (the paper gives no window)
 MAX_MISSED = 3                 # frames a track survives without a detection
 HORIZONS_S = (0.5, 1.0, 2.0)   # [s] forecast horizons (t0, t1, t2 of the mind map)
 
