@@ -73,7 +73,9 @@ def test_every_listed_test_exists(module_name):
 
 
 def test_the_table_parses_its_own_layout():
-    """A row the parser skips would hide a missing mistake: every table line is a header, a rule or a row."""
+    """A row the parser skips (one above every '## Lesson NN' heading) would hide a mistake from the tests
+    above: every table line is a header, a rule or a counted row."""
     counted = sum(len(r) for r in _rows().values())
-    table_lines = [ln for ln in TABLE.read_text().splitlines() if ln.startswith("| ") and "`" in ln]
-    assert counted == len(table_lines)
+    lines = [ln.strip() for ln in TABLE.read_text().splitlines() if ln.strip().startswith("|")]
+    rows = [ln for ln in lines if not re.match(r"^\|\s*(exercise\s*\||[-: |]+$)", ln)]
+    assert counted == len(rows), f"docs/CHECKS.md: {len(rows) - counted} table rows outside a lesson section"
