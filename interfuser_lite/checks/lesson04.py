@@ -2,7 +2,7 @@
 
 References: `interfuser_lite.model.fusion.Attention` (scaled dot-product attention,
 multi-head, its readable path with the weights) and `InterFuserLite`'s encoder mask for
-the paper's "no attention between views" ablation (`interfuser_lite/model/interfuser.py`).
+the paper's "No attn btw views" ablation of Table 3 (`interfuser_lite/model/interfuser.py`).
 
     from interfuser_lite.checks.lesson04 import check, hint, solution
     check.attention(attention)
@@ -168,7 +168,7 @@ def _short_blocks(counts) -> torch.Tensor:
         "is the (N, N) bool mask, one block of True per view on the diagonal.",
     ],
     success="With this mask each view is encoded on its own, as if there were five separate encoders: the "
-            "paper's 'no attention between views' row, which loses 9% of the driving score and 15% of the "
+            "paper's 'No attn btw views' row of Table 3, which loses 9% of the driving score and 15% of the "
             "infraction score: the fusion is the attention across views.",
 )
 def _check_view_mask(fn):

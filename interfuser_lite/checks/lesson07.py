@@ -81,7 +81,8 @@ def _check_local_maxima(fn):
         what = f"local_maxima(prob) on {name}"
         got = call(fn, prob, what=what)
         diagnoses = [
-            Diagnosis("you compare 4 neighbours (up, down, left, right); the paper's 3x3 neighbourhood has 8: "
+            Diagnosis("you compare 4 neighbours (up, down, left, right); the 3x3 neighbourhood of the paper's "
+                      "surrounding grids has 8: "
                       "include the diagonals.", variant=_maxima_with(prob, NEIGHBOURS_4)),
             Diagnosis("two equal neighbours are BOTH maxima in your answer, so one object becomes two: break the tie "
                       "with `>` against the neighbours before the cell in raster order.",

@@ -265,8 +265,8 @@ def _check_forecast(fn):
         variants = {k: _forecast_with(t, p, horizons, window, k)
                     for k in ("last", "all", "span", "window_plus_one", "window_minus_one", "fixed_dt")}
         v_diagnoses = [
-            Diagnosis("your velocity comes from the last two observations only; the paper's moving average takes the "
-                      "mean of the finite-difference velocities over the last `window` observations.",
+            Diagnosis("your velocity comes from the last two observations only; this moving average (the paper's, with "
+                      "our window) averages the finite-difference velocities over the last `window` observations.",
                       variant=variants["last"][0]),
             Diagnosis("you average over the whole history; only the last `window` observations count (an object "
                       "that turned 3 s ago no longer moves the way it did).", variant=variants["all"][0]),

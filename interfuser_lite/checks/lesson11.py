@@ -67,7 +67,7 @@ def _row(results: list[dict], kind: str = "ok") -> np.ndarray:
         "Return two dicts: mean = {'DS': ..., 'RC': ..., 'IS': ...} and std with the same keys.",
     ],
     success="A table cell: the score of a whole benchmark run, averaged over repeated runs, with the spread "
-            "between runs - which is what '51.6 ± 3.4' in the paper's tables means.",
+            "between runs - how this course reads '51.6 ± 3.4' in the paper's tables (the paper does not say).",
     reference=metrics.aggregate,
 )
 def _check_table_row(fn):
