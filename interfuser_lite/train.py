@@ -173,7 +173,7 @@ def check_numbers(cfg: TrainConfig) -> None:
         finite = math.isfinite(value)
         if not (finite and (value >= low if low_ok else value > low) and (high is None or value <= high)):
             span = f"between {low} and {high}" if high is not None else f"{'at least' if low_ok else 'more than'} {low}"
-            raise ValueError(f"{flag} {value}: must be {'a finite number, ' if not finite else ''}{span}")
+            raise ValueError(f"{flag} {value:g}: must be {'a finite number, ' if not finite else ''}{span}")
 
 
 # CLI flags that fill TrainConfig.model_overrides: (group, flag, add_argument keywords, value -> overrides).

@@ -288,8 +288,21 @@ def _cmd_build(args: argparse.Namespace) -> int:
     return 0
 
 
+COURSE_HELP = """\
+The course's notebooks: solutions/ is their single source, lessons/ is generated from it, and
+work/ holds your own copies (`make lab` opens it), which no command overwrites.
+
+examples:
+  python -m interfuser_lite course build              # lessons/ from solutions/ (--check: is it stale?)
+  python -m interfuser_lite course workspace          # copy new or updated lessons into work/
+  python -m interfuser_lite course progress           # per lesson: exercises passed, attempted, not started
+  python -m interfuser_lite course run lessons/01_*.ipynb   # execute notebooks in fresh kernels
+"""
+
+
 def add_commands(subparsers) -> None:
-    course = subparsers.add_parser("course", help="build the course notebooks")
+    course = subparsers.add_parser("course", help="build the course notebooks", description=COURSE_HELP,
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
     course_sub = course.add_subparsers(dest="course_command", metavar="SUBCOMMAND")
     b = course_sub.add_parser("build", help="generate lessons/ from solutions/ (the single source)")
     b.add_argument("--check", action="store_true", help="write nothing; exit 1 if lessons/ is stale")

@@ -50,6 +50,19 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def unreadable_notebooks(work_dir: Path) -> list[str]:
+    """One line per notebook of work_dir that is not valid JSON (JupyterLab cannot open it): it is kept
+    as it is, and the line says how to get a fresh copy."""
+    out = []
+    for path in sorted(work_dir.glob("[0-9]*.ipynb")):
+        try:
+            json.loads(path.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            out.append(f"your {path} is not a readable notebook ({err}); it is kept as it is: repair it, or move "
+                       "it away and run this again for a fresh copy of the lesson")
+    return out
+
+
 def _load_state(work_dir: Path) -> dict:
     path = work_dir / STATE_FILE
     if not path.exists():
@@ -103,7 +116,7 @@ def sync_workspace(lessons_dir: Path = LESSONS_DIR, work_dir: Path = WORK_DIR) -
 def _cmd_workspace(args: argparse.Namespace) -> int:
     work_dir = Path(args.work)
     report = sync_workspace(Path(args.lessons), work_dir)
-    for line in report.lines(work_dir):
+    for line in report.lines(work_dir) + unreadable_notebooks(work_dir):
         print(line)
     print(f"your workspace: {work_dir} ({len(list(work_dir.glob('[0-9]*.ipynb')))} notebooks; "
           "delete a notebook there to start that lesson over)")
