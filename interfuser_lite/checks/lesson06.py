@@ -318,20 +318,20 @@ def _check_parameter_groups(fn):
             bad = set(wrong_lr)
             if bad == set(names) and all(math.isclose(got[n][0], lr * (1.0 if n in backbone else ratio))
                                          for n in names):
-                why = "\nLikely mistake: the backbone and transformer rates are swapped: the backbones get " \
+                why = ".\nLikely mistake: the backbone and transformer rates are swapped: the backbones get " \
                       "lr * backbone_lr_ratio, the rest lr."
             elif bad == set(names):
                 why = "; every learning rate is off."
             elif bad == backbone and all(math.isclose(got[n][0], lr / ratio) for n in bad):
-                why = "\nLikely mistake: the backbones' rate is lr / backbone_lr_ratio; the ratio multiplies " \
+                why = ".\nLikely mistake: the backbones' rate is lr / backbone_lr_ratio; the ratio multiplies " \
                       "(lr * 0.4: the backbones learn slower)."
             elif bad == backbone:
-                why = "\nLikely mistake: the backbones (names starting 'camera_backbone.' or 'lidar_backbone.') " \
+                why = ".\nLikely mistake: the backbones (names starting 'camera_backbone.' or 'lidar_backbone.') " \
                       "keep the transformer's rate; they should get lr * backbone_lr_ratio."
             elif bad <= backbone:
                 which = sorted({n.split(".")[0] for n in bad})
-                why = f"\nLikely mistake: one backbone forgotten - the parameters of {', '.join(which)} are backbone " \
-                      f"parameters too: lr * backbone_lr_ratio."
+                why = f".\nLikely mistake: one backbone forgotten - the parameters of {', '.join(which)} are " \
+                      f"backbone parameters too: lr * backbone_lr_ratio."
             else:
                 why = "; only the backbones' parameters get lr * backbone_lr_ratio, the rest gets lr."
             raise CheckFailure("wrong_values",
@@ -342,16 +342,16 @@ def _check_parameter_groups(fn):
             shape = {n: p.dim() for n, p in model.named_parameters()}
             extra = [n for n in wrong_wd if got[n][1] > 0]            # decayed, but should not be
             if all(math.isclose(got[n][1], wd) for n in names):
-                why = "\nLikely mistake: every parameter is decayed; weight decay must skip biases, norm " \
+                why = ".\nLikely mistake: every parameter is decayed; weight decay must skip biases, norm " \
                       "parameters and embeddings (1-D tensors, embeddings)."
             elif all(got[n][1] == 0 for n in names):
-                why = "\nLikely mistake: nothing is decayed; the weight matrices and kernels (p.dim() >= 2) " \
+                why = ".\nLikely mistake: nothing is decayed; the weight matrices and kernels (p.dim() >= 2) " \
                       "should be decayed with weight_decay."
             elif len(extra) == len(wrong_wd) and all("embedding" in n or "query_position" in n for n in extra):
-                why = "\nLikely mistake: the learnable embeddings and query positions are decayed; they are not, " \
+                why = ".\nLikely mistake: the learnable embeddings and query positions are decayed; they are not, " \
                       "even when they are 2-D."
             elif len(extra) == len(wrong_wd) and any(shape[n] < 2 and not n.endswith("bias") for n in extra):
-                why = "\nLikely mistake: the norm layers' weights are decayed (a rule on 'bias' in the name?); " \
+                why = ".\nLikely mistake: the norm layers' weights are decayed (a rule on 'bias' in the name?); " \
                       "they are 1-D, and the test is p.dim() >= 2 and not an embedding."
             else:
                 why = "; decay exactly the parameters with p.dim() >= 2 that are not embeddings or query positions."
