@@ -299,11 +299,13 @@ def _box_polys(boxes: np.ndarray) -> list[np.ndarray]:
     return [ego_to_plot(box_corners(*b)) for b in np.asarray(boxes, dtype=np.float64).reshape(-1, 5)]
 
 
-def draw_mind_map(record, ax: plt.Axes | None = None, ego_length: float = 4.5, ego_width: float = 1.9) -> plt.Axes:
+def draw_mind_map(record, ax: plt.Axes | None = None, ego_length: float = 4.5, ego_width: float = 1.9,
+                  legend: bool = True) -> plt.Axes:
     """The BEV "safety mind map" of one controller step (a `control.StepRecord`), ego frame,
-    forward up: ego (yellow), detected objects now (white), their forecasts at t0, t1, t2 =
-    0.5, 1, 2 s (grey, fainter further ahead), the waypoints (blue), the safe distances s1', s2'
-    along the path (green: the stretch free at t1; tick at s2'), and the decision in the title.
+    forward up, ticks in metres: ego (yellow), detected objects now (white), their forecasts at t0,
+    t1, t2 = 0.5, 1, 2 s (grey, fainter further ahead), the waypoints (blue), the safe distances s1',
+    s2' along the path (green: the stretch free at t1; tick at s2'), the decision in the title and,
+    with `legend`, a key below the axes.
     """
     from interfuser_lite.safety import sample_path
 
@@ -337,14 +339,33 @@ def draw_mind_map(record, ax: plt.Axes | None = None, ego_length: float = 4.5, e
     ax.set_xlim(-half, half)
     ax.set_ylim(x0, x1)
     ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
-    why = f" STOP: {record.stop_reason}" if record.stop_reason else ""
+    ax.set_xticks(np.arange(-10, half + 1e-9, 5))    # [m] the metre scale
+    ax.set_yticks(np.arange(0, x1 + 1e-9, 5))
+    ax.tick_params(labelsize=7)
+    ax.set_xlabel("metres to the right", fontsize=8)
+    ax.set_ylabel("metres ahead", fontsize=8)
+    why = f"STOP: {record.stop_reason}" if record.stop_reason else "driving"
     if getattr(record, "forced_forward", False):
-        why += " PUSHED (deadlock timeout)"
-    ax.set_title(f"t={record.t_s:.1f}s v={record.speed_mps:.1f} v_d={record.v_desired:.1f} m/s{why}\n{s_txt}, "
-                 f"{len(record.detections)} objects", fontsize=7)
+        why += ", PUSHED (deadlock timeout)"
+    ax.set_title(f"t = {record.t_s:.1f} s: v = {record.speed_mps:.1f} m/s, v_d = {record.v_desired:.1f} m/s\n"
+                 f"{s_txt}, {len(record.detections)} objects; {why}", fontsize=9)
+    if legend:
+        _mind_map_legend(ax)
     return ax
+
+
+def _mind_map_legend(ax: plt.Axes) -> None:
+    """The mind map's key, below the axes, on the map's own dark background."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles = [Patch(fc=EGO_RGB, label="ego"), Patch(fc=MIND_NOW_RGB, label="object now"),
+               Patch(fc="none", ec=MIND_FORECAST_RGB, ls="--", label="forecast 0.5, 1, 2 s"),
+               Line2D([], [], ls="", marker="o", ms=4, color=MIND_WAYPOINT_RGB, label="waypoints"),
+               Line2D([], [], lw=3, color=MIND_SAFE_RGB, label="free path to s1'"),
+               Line2D([], [], ls="", marker="_", ms=12, mew=2, color=MIND_SAFE_RGB, label="s2'")]
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, fontsize=7,
+              facecolor=MIND_BG_RGB, labelcolor="w", framealpha=1.0, handlelength=1.5, columnspacing=1.0)
 
 
 def _mind_map_layout(fig: plt.Figure, record, views: dict | None) -> None:
@@ -357,7 +378,7 @@ def _mind_map_layout(fig: plt.Figure, record, views: dict | None) -> None:
         if views.get(name) is not None:
             a = fig.add_subplot(cell)
             a.imshow(np.asarray(views[name]).transpose(1, 2, 0))
-            a.set_title(name, fontsize=7)
+            a.set_title(name, fontsize=9)
             a.axis("off")
     draw_mind_map(record, fig.add_subplot(grid[:, 3]))
 
@@ -365,7 +386,7 @@ def _mind_map_layout(fig: plt.Figure, record, views: dict | None) -> None:
 def mind_map_figure(record, views: dict | None = None) -> plt.Figure:
     """The mind map beside the camera views when given ({"front", "left", "right", "focus"}:
     (3, H, W) uint8, as `preprocess.crop_views` returns them)."""
-    fig = plt.figure(figsize=(9, 4.5) if views else (4, 4.5))
+    fig = plt.figure(figsize=(10, 5.6) if views else (4.5, 5.6), layout="constrained")   # room for the key
     _mind_map_layout(fig, record, views)
     return fig
 
@@ -379,7 +400,7 @@ def animate_mind_map(records: Sequence, path: str | Path, views: Sequence[dict |
         raise ValueError("animate_mind_map needs at least one record (run the agent with keep_records=True)")
     path = Path(path)
     with_views = views is not None and any(v for v in views)
-    fig = plt.figure(figsize=(9, 4.5) if with_views else (4, 4.5))
+    fig = plt.figure(figsize=(10, 5.6) if with_views else (4.5, 5.6), layout="constrained")
 
     def update(k: int):
         fig.clear()

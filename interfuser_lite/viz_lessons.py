@@ -190,3 +190,165 @@ def attention_viewer_figure(weights: np.ndarray, layout: dict, batch: dict, dens
     fig.suptitle("each view on its own colour scale: brightest = that view's highest cell (its weight in the title)",
                  fontsize=10)
     return fig
+
+
+# ---------------------------------------------------------------------------------------------
+# Lesson 07: the density map, its decoded boxes, and the thresholds' trade-off
+# ---------------------------------------------------------------------------------------------
+DENSITY_EXTENT = (-10, 10, -2, 18)   # [m] the 20 x 20 density grid in the BEV plot layout: right, ahead
+
+
+def prob_map(ax: plt.Axes, prob: np.ndarray, title: str, vmax: float = 1.0):
+    """The (20, 20) probability channel on the density grid (metres to the right, metres ahead), the ego
+    as a yellow triangle at the origin. Returns the image (for a colour bar)."""
+    im = ax.imshow(prob, extent=DENSITY_EXTENT, cmap="magma", vmin=0, vmax=vmax)
+    ax.plot([0], [0], "y^", ms=10)
+    ax.set(title=title, xlabel="metres to the right", ylabel="metres ahead")
+    return im
+
+
+def draw_boxes(ax: plt.Axes, boxes: np.ndarray, colour: str = "w", lw: float = 1.5, ls: str = "-",
+               label: str | None = None) -> None:
+    """(N, 5) ego-frame boxes [x, y, heading, length, width] [m, rad] in the BEV plot layout."""
+    from matplotlib.patches import Polygon
+
+    from interfuser_lite.viz import ego_to_plot
+    from interfuser_lite.world.geometry import box_corners
+
+    for k, box in enumerate(np.asarray(boxes, dtype=np.float64).reshape(-1, 5)):
+        ax.add_patch(Polygon(ego_to_plot(box_corners(*box)), closed=True, fill=False, edgecolor=colour, lw=lw, ls=ls,
+                             label=label if k == 0 else None))
+
+
+def decoded_frame(ax: plt.Axes, prob: np.ndarray, boxes: np.ndarray, matched: np.ndarray, truth_xy: np.ndarray,
+                  actors: np.ndarray, title: str) -> None:
+    """One frame's decoding: its probability map, the true footprints (actors: data.ACTOR_DTYPE records),
+    the decoded boxes (N, 5) - white when `matched` (N,) bool says a true object is near, red dashed
+    (a phantom) otherwise - and the true centres (M, 2) [m] ego frame. The legend goes below the axes."""
+    from interfuser_lite.course.samples import draw_actor_boxes
+
+    matched = np.asarray(matched, dtype=bool)
+    prob_map(ax, prob, title)
+    draw_actor_boxes(ax, actors, ahead_m=18, half_width_m=10, behind_m=2, label=False)
+    draw_boxes(ax, boxes[matched], "w", label="detection")
+    draw_boxes(ax, boxes[~matched], "r", ls="--", label="phantom (nothing within 1.5 m)")
+    if len(truth_xy):
+        ax.plot(-truth_xy[:, 1], truth_xy[:, 0], "x", color="lime", ms=8, label="true centre")
+    ax.set(xlim=DENSITY_EXTENT[:2], ylim=DENSITY_EXTENT[2:])
+    if ax.get_legend_handles_labels()[0]:   # dark, as the map: the white detection boxes must show
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, fontsize=8, facecolor="0.15",
+                  labelcolor="w", framealpha=1.0)
+
+
+def probability_histogram(ax: plt.Axes, prob_empty: np.ndarray, prob_object: np.ndarray,
+                          thresholds: dict[str, float]) -> None:
+    """Histograms (log density) of predicted probabilities at empty cells and at cells holding an object,
+    with a dashed line and its name at each of `thresholds` ({name: value})."""
+    bins = np.linspace(0, 1, 41)
+    ax.hist(prob_empty, bins=bins, alpha=0.6, density=True, label="empty cells")
+    ax.hist(prob_object, bins=bins, alpha=0.6, density=True, label="cells with an object")
+    ax.set(yscale="log", xlabel="predicted probability", ylabel="density (log)")
+    for name, t in thresholds.items():
+        ax.axvline(t, color="k", ls="--", lw=1)
+        ax.text(t, 0.97, f" {name}", fontsize=8, va="top", transform=ax.get_xaxis_transform())
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2, fontsize=8, frameon=False)
+
+
+def criteria_notes(threshold1: float, threshold2: float, threshold2_asked: float | None = None) -> list[str]:
+    """Sentences for the settings at which a criterion of the decoding rule does nothing (empty when both
+    work): threshold1 >= 1 (no probability exceeds it), threshold2 >= 1, threshold2 >= threshold1
+    (criterion 2 finds only cells that criterion 1 already has), and a threshold2 the widget lowered
+    to threshold1 (threshold2_asked: the slider's value)."""
+    notes = []
+    if threshold2_asked is not None and threshold2_asked > threshold2:
+        notes.append(f"threshold2 {threshold2_asked:.2f} is above threshold1: the rule needs threshold2 <= "
+                     f"threshold1, so {threshold2:.2f} is used")
+    if threshold1 >= 1.0:
+        notes.append(f"threshold1 = {threshold1:.2f} switches criterion 1 off: no probability is above 1, "
+                     "so only local maxima above threshold2 count")
+    if threshold2 >= 1.0:
+        notes.append(f"threshold2 = {threshold2:.2f} switches criterion 2 off: no probability is above 1")
+    elif threshold2 >= threshold1:
+        notes.append("threshold2 = threshold1: criterion 2 adds nothing that criterion 1 does not already find")
+    return notes
+
+
+def _label_points(ax: plt.Axes, xy: np.ndarray, texts: list[str], size_pt: tuple = (22.0, 9.0)) -> None:
+    """Write texts[k] beside point xy[k] (data coordinates) where it overlaps no label written before: the
+    first free one of a few offsets around the point, with a thin leader line when it is not the nearest;
+    a point with no free place stays unlabelled (its neighbours' labels tell its value)."""
+    offsets = [(4, 3), (4, -11), (-26, 3), (-26, -11), (4, 15), (-26, 15), (4, -23), (-26, -23), (30, 3), (-52, 3)]
+    to_pt = 72.0 / ax.figure.dpi
+    placed: list[tuple[float, float]] = []
+    for (x, y), text in zip(np.asarray(xy, dtype=np.float64), texts):
+        px, py = ax.transData.transform((x, y)) * to_pt          # [pt] the point on the page
+        for k, (dx, dy) in enumerate(offsets):
+            box = (px + dx, py + dy)
+            if all(abs(box[0] - bx) > size_pt[0] or abs(box[1] - by) > size_pt[1] for bx, by in placed):
+                placed.append(box)
+                ax.annotate(text, (x, y), textcoords="offset points", xytext=(dx, dy), fontsize=7, color="0.2",
+                            arrowprops={"arrowstyle": "-", "color": "0.6", "lw": 0.5} if k else None)
+                break
+
+
+def pr_curve(ax: plt.Axes, sweep: np.ndarray, threshold1: float, paper: tuple, yours: tuple) -> None:
+    """Precision against recall: `sweep` (K, 3) rows (threshold2, precision, recall) at this threshold1,
+    each point labelled with its threshold2 (where labels would collide, every few); `paper` and `yours`
+    (precision, recall) marked. The legend goes below the axes."""
+    sweep = np.asarray(sweep, dtype=np.float64).reshape(-1, 3)
+    ax.plot(sweep[:, 2], sweep[:, 1], ".-", color="0.5", label=f"sweep threshold2 (threshold1 {threshold1:.2f})")
+    ax.plot([paper[1]], [paper[0]], "ks", ms=9, label="paper: 0.9 / 0.5")
+    ax.plot([yours[1]], [yours[0]], "r*", ms=14, label="your thresholds")
+    # The window of the points (not 0..1), so that the threshold2 labels of a cluster have room.
+    p_all, r_all = np.r_[sweep[:, 1], paper[0], yours[0]], np.r_[sweep[:, 2], paper[1], yours[1]]
+    ax.set(xlim=(max(r_all.min() - 0.1, 0.0), min(r_all.max() + 0.1, 1.05)),
+           ylim=(max(p_all.min() - 0.1, 0.0), min(p_all.max() + 0.1, 1.05)), xlabel="recall", ylabel="precision",
+           title="precision-recall over the sample\n(each point labelled with its threshold2)")
+    _label_points(ax, sweep[:, [2, 1]], [f"{t2:.2f}" for t2 in sweep[:, 0]])
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize=8, frameon=False)
+
+
+# ---------------------------------------------------------------------------------------------
+# Lesson 10: a drive at a glance, and the speed rules side by side
+# ---------------------------------------------------------------------------------------------
+def drive_overview(scenes: list, records: list, adversarial_events: list, title: str) -> plt.Figure:
+    """Three top-down snapshots of a drive (first, middle, last of `scenes`: world.scene.Scene) and its
+    speed and desired speed [m/s] from the controller's `records` (control.StepRecord), red where a rule
+    stopped the car, a purple line at each adversarial event's trigger (`adversarial_events`: the world's
+    metrics entries, with "t_trigger_s"). The speed plot's legend sits below it."""
+    from interfuser_lite.viz import draw_topdown
+
+    fig, axes = plt.subplots(1, 4, figsize=(16, 4.8), layout="constrained")
+    for ax, k in zip(axes[:3], np.linspace(0, len(scenes) - 1, 3).astype(int)):
+        draw_topdown(scenes[k], ax, view_m=40.0, title=f"t = {scenes[k].t_s:.1f} s")
+    ax = axes[3]
+    t = np.array([r.t_s for r in records])
+    ax.plot(t, [r.speed_mps for r in records], label="speed")
+    ax.plot(t, [r.v_desired for r in records], "k--", lw=0.8, label="desired speed v_d")
+    stop = np.array([r.stop_reason is not None for r in records])
+    ax.fill_between(t, 0, 1, where=stop, transform=ax.get_xaxis_transform(), color="tab:red", alpha=0.15,
+                    label="stopped by a rule (light, sign, LP)")
+    shown = [a["t_trigger_s"] for a in adversarial_events
+             if a.get("t_trigger_s") is not None and a["t_trigger_s"] <= t[-1]]
+    for k, t_event in enumerate(shown):
+        ax.axvline(t_event, color="tab:purple", lw=0.8, label="adversarial event" if k == 0 else None)
+    ax.set(xlabel="t [s]", ylabel="speed [m/s]", xlim=(t[0], t[-1]), title=title)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.17), ncol=2, fontsize=9, frameon=False)
+    return fig
+
+
+def metric_bars(reports: list, keys: list, title: str) -> plt.Figure:
+    """Grouped bars, one group per metric and one bar per report (mean, with the std over seeds as error
+    bars): reports as `evaluate` writes them ({"label", "aggregate": {"mean", "std"}}); keys: (name in the
+    aggregate, axis label, scale factor). The legend goes right of the axes."""
+    fig, ax = plt.subplots(figsize=(10, 3.8), layout="constrained")
+    width = 0.8 / len(reports)
+    for j, rep in enumerate(reports):
+        mean, std = rep["aggregate"]["mean"], rep["aggregate"]["std"]
+        x = np.arange(len(keys)) + (j - (len(reports) - 1) / 2) * width
+        ax.bar(x, [mean[k] * f for k, _, f in keys], width, yerr=[std[k] * f for k, _, f in keys], capsize=3,
+               label=rep["label"])
+    ax.set_xticks(np.arange(len(keys)), [label for _, label, _ in keys])
+    ax.set_title(title)
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=9)
+    return fig
