@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 from interfuser_lite import atomic
+from interfuser_lite.driving_config import DrivingConfig
 from interfuser_lite.evaluate import evaluate, parse_seeds, results_table
 
 MIXES = (("model", "interfuser"), ("model waypoints + true objects", "interfuser-waypoints"),
@@ -42,9 +43,8 @@ def diagnose(checkpoint: str | None, routes: str = "short", seeds: list[int] | N
     for label, agent in MIXES:
         if agents is not None and agent not in agents:
             continue
-        options = {"controller": controller} if agent == "oracle" else {"checkpoint": checkpoint,
-                                                                         "controller": controller, "threads": 1}
-        rep = evaluate(agent, "town05", routes, seeds, None, weather=weather, agent_options=options,
+        driving = DrivingConfig(checkpoint=checkpoint, controller=controller)   # (the oracle reads no checkpoint)
+        rep = evaluate(agent, "town05", routes, seeds, None, weather=weather, driving=driving,
                        progress=progress, workers=workers, max_routes=max_routes, max_steps=max_steps)
         rep["label"] = label
         ends = collections.Counter(r["end_reason"] for r in rep["results"])

@@ -115,13 +115,14 @@ def bench_agent(steps: int = 30, threads: int = 2) -> dict:
     import torch
 
     from interfuser_lite.agent import InterFuserAgent
-    from interfuser_lite.model import PRESETS, PRETRAINED_PATH, InterFuserLite
+    from interfuser_lite.driving_config import DrivingConfig
+    from interfuser_lite.model import PRESETS, PRETRAINED_PATH, InterFuserLite, load_pretrained
     from interfuser_lite.world.agent_api import Observation
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    model = str(PRETRAINED_PATH) if PRETRAINED_PATH.exists() else InterFuserLite(PRESETS["lite"])
-    agent = InterFuserAgent(model, perception="model", controller="lp", keep_records=False)
+    model = load_pretrained() if PRETRAINED_PATH.exists() else InterFuserLite(PRESETS["lite"])
+    agent = InterFuserAgent("model", DrivingConfig(controller="lp"), model=model)
     rng = np.random.default_rng(0)
     sensors = {k: rng.integers(0, 256, (300, 400, 3), dtype=np.uint8) for k in ("rgb_front", "rgb_left", "rgb_right")}
     sensors["lidar"] = np.column_stack([rng.uniform(-40, 40, (20000, 2)), rng.uniform(-0.5, 3, 20000),

@@ -12,10 +12,12 @@
         perception when a learned driver fails (benchmarks/diagnose_driver.py).
 
 Control runs every world step (20 Hz): between perception steps the last outputs are
-reused (`control.SafetyController.act`). controller = "lp" (the paper), "reference"
-(after the reference implementation's speed rule), "none" (no safety controller); see
-control.py. Every step appends a `control.StepRecord` to `self.records` (detections,
-forecasts, safe distances, v_d) for the safety mind map (`viz.draw_mind_map`).
+reused (`control.SafetyController.act`). How it drives - the checkpoint, the speed rule
+(`controller`: "lp" the paper's, "reference", "none"; control.py), the safety factor, the
+LP's form and solver, the deadlock timeouts, the curve limit, the records - is one
+`driving_config.DrivingConfig`. With `keep_records` every step appends a
+`control.StepRecord` to `self.records` (detections, forecasts, safe distances, v_d) for the
+safety mind map (`viz.draw_mind_map`).
 """
 from __future__ import annotations
 
@@ -26,8 +28,8 @@ from typing import Any
 import numpy as np
 
 from interfuser_lite import labels
-from interfuser_lite.control import SPEED_RULES, ControllerConfig, SafetyController, StepRecord
-from interfuser_lite.safety_lp import LPParams
+from interfuser_lite.control import SafetyController, StepRecord
+from interfuser_lite.driving_config import DrivingConfig
 from interfuser_lite.world.agent_api import BOTH, PRIVILEGED, SENSORS, Control, Observation
 from interfuser_lite.world.geometry import world_to_ego
 from interfuser_lite.world.vehicle import DT_S, EGO_LENGTH_M, EGO_WIDTH_M
@@ -40,49 +42,27 @@ _OBSERVATION_KIND = {"model": SENSORS, "oracle": PRIVILEGED, "model-waypoints": 
 class InterFuserAgent:
     """The driving agent. See the module docstring.
 
-    checkpoint: a path to a checkpoint, an `InterFuserLite` module, or None for the
-        committed pretrained file (`interfuser_lite.load_pretrained()`); unused with
-        perception="oracle".
-    safety_factor: f of the paper's appendix: s_bar = 2 f, v_max = 6.5 / f.
-    keep_records: keep one StepRecord per step (for the mind map); keep_views: also keep
-        the model's camera views (uint8, for drawing) in `self.views`, one entry per record,
-        the views of every `views_every`-th record only (None elsewhere: memory).
+    perception: "model", "oracle", "model-waypoints" or "model-objects" (module docstring).
+    driving: how it drives (`DrivingConfig`; its checkpoint is the model's, unless `model` is given).
+    model: an `InterFuserLite` module to drive with instead of a checkpoint file (lessons, tests);
+        with neither, the committed pretrained file (`interfuser_lite.load_pretrained()`). The
+        oracle reads no model.
     """
 
-    def __init__(
-        self,
-        checkpoint: Any = None,
-        perception: str = "model",
-        controller: str = "lp",
-        safety_factor: float = 1.0,
-        lp_form: str = "paper",
-        lp_solver: str = "closed",
-        perception_hz: float = PERCEPTION_HZ,
-        config: ControllerConfig | None = None,
-        preset: str = "lite",
-        keep_records: bool = True,
-        keep_views: bool = False,
-        views_every: int = 1,
-        device: str = "cpu",
-    ):
+    def __init__(self, perception: str = "model", driving: DrivingConfig = DrivingConfig(), model: Any = None):
         if perception not in PERCEPTIONS:
             raise ValueError(f"perception must be one of {PERCEPTIONS}, got {perception!r}")
-        if controller not in SPEED_RULES:
-            raise ValueError(f"controller must be one of {SPEED_RULES} (lp = the paper's LP), got {controller!r}")
-        if not perception_hz > 0:
-            raise ValueError(f"perception_hz must be > 0, got {perception_hz}")
-        self.perception, self.controller_name = perception, controller
+        if model is not None and driving.checkpoint is not None:
+            raise ValueError(f"give the model or a checkpoint ({driving.checkpoint!r}), not both")
+        self.perception, self.driving = perception, driving
         self.observation_kind = _OBSERVATION_KIND[perception]
-        self.params = LPParams.from_safety_factor(safety_factor)
-        cfg = replace(config or ControllerConfig(), lp_form=lp_form, lp_solver=lp_solver)
-        self.controller = SafetyController(controller, self.params, cfg, EGO_LENGTH_M, EGO_WIDTH_M)
-        self.period_s = 1.0 / perception_hz
-        self.preset, self.device = preset, device
-        self.keep_records, self.keep_views = keep_records, keep_views
-        self.views_every = max(int(views_every), 1)
+        self.params = driving.lp_params()
+        self.controller = SafetyController(driving.controller, self.params, driving.controller_config(),
+                                           EGO_LENGTH_M, EGO_WIDTH_M)
+        self.period_s = 1.0 / PERCEPTION_HZ
         self.model = None
         if perception != "oracle":
-            self.model = self._load_model(checkpoint)
+            self.model = self._load_model(driving.checkpoint if model is None else model)
         self.reset(None)
 
     def _load_model(self, checkpoint: Any):
@@ -90,12 +70,13 @@ class InterFuserAgent:
 
         from interfuser_lite.model import InterFuserLite, load_pretrained
 
+        device = self.driving.device
         if isinstance(checkpoint, InterFuserLite):
             model = checkpoint
         else:
-            model = load_pretrained(None if checkpoint is None else Path(checkpoint), map_location=self.device)
+            model = load_pretrained(None if checkpoint is None else Path(checkpoint), map_location=device)
         self._torch = torch
-        return model.to(self.device).eval()
+        return model.to(device).eval()
 
     def reset(self, route: Any) -> None:
         self.controller.reset()
@@ -122,19 +103,19 @@ class InterFuserAgent:
         """The model's batch (B = 1) from a sensor observation, and the uint8 views."""
         from interfuser_lite.preprocess import crop_views, lidar_bev, to_model_input
 
-        torch = self._torch
+        torch, preset, device = self._torch, self.driving.preset, self.driving.device
         if obs.sensors is None:
             raise ValueError("the model agent needs sensor observations (obs.sensors); pass a SensorRig "
                              "to runner.run_route(..., sensor_rig=SensorRig(seed))")
-        views = crop_views(obs.sensors, self.preset)
+        views = crop_views(obs.sensors, preset)
         x = to_model_input(views)
-        batch = {k: torch.from_numpy(v)[None].to(self.device) for k, v in x.items()}
-        batch["lidar"] = torch.from_numpy(lidar_bev(obs.sensors["lidar"], self.preset))[None].to(self.device)
+        batch = {k: torch.from_numpy(v)[None].to(device) for k, v in x.items()}
+        batch["lidar"] = torch.from_numpy(lidar_bev(obs.sensors["lidar"], preset))[None].to(device)
         goals = labels.select_goals(obs.goal_points_world, obs.gps_xy, self.model.cfg.goal_lookahead_m, 2)
         goals = world_to_ego(goals, obs.gps_xy, obs.compass_rad) if goals is not None else np.zeros((2, 2))
-        batch["goal"] = torch.tensor(goals[0], dtype=torch.float32)[None].to(self.device)
+        batch["goal"] = torch.tensor(goals[0], dtype=torch.float32)[None].to(device)
         if self.model.cfg.goal_points == 2:
-            batch["goal_next"] = torch.tensor(goals[1], dtype=torch.float32)[None].to(self.device)
+            batch["goal_next"] = torch.tensor(goals[1], dtype=torch.float32)[None].to(device)
         return batch, views
 
     def perceive_model(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -182,10 +163,10 @@ class InterFuserAgent:
                 else max(self._next_perception_t + self.period_s, t + 0.5 * self.period_s)
         rec = self._record
         c = self.controller.act(rec, self._traffic, speed, dt)
-        if self.keep_records:
+        if self.driving.keep_records:
             self.records.append(replace(rec, t_s=t, speed_mps=speed, control=c,
                                         traffic=np.asarray(self._traffic, dtype=np.float64).copy()))
-            if self.keep_views:
-                keep = (len(self.records) - 1) % self.views_every == 0
+            if self.driving.keep_views:
+                keep = (len(self.records) - 1) % self.driving.views_every == 0
                 self.views.append(self._last_views if keep else None)
-        return Control(c.steer, c.throttle, c.brake)
+        return c

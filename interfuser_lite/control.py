@@ -26,9 +26,12 @@ FORCE_FORWARD_S whatever the objects say, and a light output that says "not gree
 LIGHT_TIMEOUT_S - longer than any red phase - is ignored for LIGHT_IGNORE_S. A phantom
 object or a light misread then costs a minute, not the route. On by default; off with
 `ControllerConfig(deadlock_timeouts=False)` (`evaluate --no-deadlock-timeouts`).
+The agents build their `ControllerConfig` and `LPParams` from a `driving_config.DrivingConfig`
+(the safety factor's margin s_bar = 2 f and speed limit v_max = 6.5 / f among them).
 
 v_route ("the speed from the waypoints"): our waypoints are spaced by arc length (2 m),
-not by time, so their spacing carries no speed; v_route is v_max. Optionally
+not by time, so their spacing carries no speed; v_route is the LP's v_max (`LPParams.v_max`:
+one speed limit for the LP and the waypoints). Optionally
 (`ControllerConfig.curve_lat_acc_mps2`) it is lowered on curves so that the lateral
 acceleration stays below that bound; off by default, since the heading PID tracks
 minitown's tightest turns (radius ~6 m) at 6.5 m/s within 0.4 m. The LP uses v_max
@@ -43,12 +46,12 @@ from typing import Literal
 
 import numpy as np
 
-from interfuser_lite.decode import THRESHOLD1, THRESHOLD2, Detections, decode_density
+from interfuser_lite.decode import MERGE_RADIUS_M, THRESHOLD1, THRESHOLD2, Detections, decode_density
 from interfuser_lite.labels import STOP_SIGN_LABEL_RANGE_M
-from interfuser_lite.safety import apply_margin, free_distance, safe_distances
+from interfuser_lite.safety import S_BAR_M, apply_margin, free_distance, safe_distances
 from interfuser_lite.safety_lp import LPParams, LPResult, desired_speed
 from interfuser_lite.tracker import Forecast, Tracker
-from interfuser_lite.world.vehicle import EGO_LENGTH_M, EGO_WIDTH_M
+from interfuser_lite.world.vehicle import EGO_LENGTH_M, EGO_WIDTH_M, Control
 
 SpeedRule = Literal["lp", "reference", "none"]
 SPEED_RULES = ("lp", "reference", "none")
@@ -99,15 +102,6 @@ class PID:
 
 
 @dataclass
-class ControlOut:
-    """What the controller commands (the world's `Control` is built from it by the agent)."""
-
-    steer: float     # [-1, 1], > 0 turns left
-    throttle: float  # [0, 1]
-    brake: float     # [0, 1]
-
-
-@dataclass
 class ControllerConfig:
     """Gains and limits of the low-level controller and the speed rules."""
 
@@ -120,7 +114,7 @@ class ControllerConfig:
     brake_gain: float = 0.5        # brake per m/s of overspeed
     throttle_max: float = 0.8
     stop_speed_mps: float = 0.3    # v_d below this and speed below 0.5 m/s: hold the brake
-    v_max_route: float = 6.5       # [m/s] v_route on a straight road
+    s_bar_m: float = S_BAR_M       # [m] margin: s = max(s' - s_bar, 0) (safety.apply_margin); 2 f with a safety factor
     curve_lat_acc_mps2: float | None = None  # [m/s^2] optional curve limit of v_route
     curve_limit_lp: bool = False   # also cap the LP's v_d by the curve speed
     stop_mode: str = "line"        # stop signs: "line" (brake to the expected line) | "emergency"
@@ -128,7 +122,7 @@ class ControllerConfig:
     lp_solver: str = "closed"      # "closed" | "cvxpy"
     decode_threshold1: float = THRESHOLD1
     decode_threshold2: float = THRESHOLD2
-    decode_merge_m: float | None = 1.0  # drop duplicate detections of one object (decode.py)
+    decode_merge_m: float | None = MERGE_RADIUS_M  # [m] drop duplicate detections of one object (decode.py)
     deadlock_timeouts: bool = True      # the reference agent's escapes (DeadlockTimeouts)
 
 
@@ -281,7 +275,7 @@ class StepRecord:
     v_desired: float = 0.0             # [m/s] after the traffic rules (set by `act`)
     stop_reason: str | None = None     # "light" | "stop_sign" | "lp_infeasible" | None
     forced_forward: bool = False       # pushed forward by the deadlock timeout (set by `act`)
-    control: ControlOut = field(default_factory=lambda: ControlOut(0.0, 0.0, 0.0))
+    control: Control = field(default_factory=Control)   # set by `act`
     traffic: np.ndarray | None = None  # (3,) traffic probabilities used by `act` (set by the agent)
 
 
@@ -334,8 +328,7 @@ class SafetyController:
         self.tracker.update(det, ego_xy, ego_yaw, t_s)
         self.last_perception_t = t_s
         fc = self.tracker.forecast(ego_xy=ego_xy, ego_yaw=ego_yaw)
-        v_max_route = min(cfg.v_max_route, self.params.v_max)
-        v_route = route_speed(waypoints_ego, v_max_route, cfg.curve_lat_acc_mps2)
+        v_route = route_speed(waypoints_ego, self.params.v_max, cfg.curve_lat_acc_mps2)
         v0 = max(float(speed_mps), 0.0)
         lp = None
         reason = None
@@ -345,7 +338,7 @@ class SafetyController:
         else:
             s1p, s2p = safe_distances(waypoints_ego, fc, self.ego_length, self.ego_width)
             s_p = (s1p, s2p)
-            s = (float(apply_margin(s1p, self.params.s_bar)), float(apply_margin(s2p, self.params.s_bar)))
+            s = (float(apply_margin(s1p, cfg.s_bar_m)), float(apply_margin(s2p, cfg.s_bar_m)))
             if self.speed_rule == "lp":
                 lp = desired_speed(v0, s[0], s[1], self.params, solver=cfg.lp_solver, form=cfg.lp_form)
                 v_d = lp.v1 if lp.feasible else 0.0
@@ -356,13 +349,13 @@ class SafetyController:
             else:  # "reference"
                 d_now = free_distance(waypoints_ego, fc.now, self.ego_length, self.ego_width)
                 d = min(d_now, s2p)
-                free = max(d - self.params.s_bar, 0.0)
+                free = max(d - cfg.s_bar_m, 0.0)
                 v_d = 0.0 if free < REF_STOP_M else min(v_route, free / REF_HEADWAY_S)
         return StepRecord(t_s, det, fc, np.asarray(waypoints_ego, dtype=np.float64), s_p, s, lp,
                           v_route, float(v_d), reason, float(speed_mps))
 
     # ------------------------------------------------------------------ low level
-    def act(self, record: StepRecord, traffic_probs: np.ndarray, speed_mps: float, dt_s: float) -> ControlOut:
+    def act(self, record: StepRecord, traffic_probs: np.ndarray, speed_mps: float, dt_s: float) -> Control:
         """Control step (20 Hz): traffic rules, then PID on heading and on speed."""
         cfg = self.cfg
         light, stop = float(traffic_probs[0]), float(traffic_probs[1])
@@ -391,7 +384,7 @@ class SafetyController:
         record.v_desired = v_d
         record.stop_reason = reason
         record.forced_forward = forced
-        record.control = ControlOut(steer, throttle, brake)
+        record.control = Control(steer, throttle, brake)
         self.last_record = record
         return record.control
 
@@ -405,10 +398,7 @@ class SafetyController:
         speed_mps: float,
         t_s: float,
         dt_s: float,
-    ) -> ControlOut:
+    ) -> Control:
         """plan_speed + act in one call (perception and control at the same rate)."""
         return self.act(self.plan_speed(density_si, waypoints_ego, ego_xy, ego_yaw, speed_mps, t_s),
                         traffic_probs, speed_mps, dt_s)
-
-
-Controller = SafetyController  # the name docs/ARCHITECTURE.md uses

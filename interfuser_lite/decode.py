@@ -45,6 +45,8 @@ SMALL_ENLARGE = 2.0         # extents multiplier for pedestrians and bicycles (s
 
 KIND_VEHICLE, KIND_BICYCLE, KIND_PEDESTRIAN = 0, 1, 2
 KIND_NAMES = ("vehicle", "bicycle", "pedestrian")
+MERGE_RADIUS_M = 1.0        # [m] detections this near a likelier one are one object (`decode_density(merge_m=...)`:
+                            # what the safety controller and the "_merged" validation metrics use)
 
 
 def cell_centres() -> tuple[np.ndarray, np.ndarray]:

@@ -6,20 +6,25 @@ CLI:
     python -m interfuser_lite evaluate --agent expert --town town05 --routes short --seeds 0,1,2 --out DIR
         -> DIR/results.json, DIR/results.md (the paper's table layout)
 
-Agents come from the `AGENTS` registry (name -> factory(**options) -> Agent); other modules
-add theirs with `register_agent("interfuser", factory)`.
+Agents come from the `AGENTS` registry (name -> factory(DrivingConfig) -> Agent); other modules
+add theirs with `register_agent(name, factory)`. The driving options of `drive` and `evaluate`
+(controller, safety factor, checkpoint, ...) are the fields of `driving_config.DrivingConfig`,
+generated from it (`options.add_options`); the expert and naive agents drive without them.
 """
 from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
 from tqdm.auto import tqdm
 
 from interfuser_lite import atomic, fast_mode
-from interfuser_lite.control import SPEED_RULES, ControllerConfig
+from interfuser_lite.agent import InterFuserAgent
+from interfuser_lite.driving_config import DrivingConfig
+from interfuser_lite.options import add_options, cli_values
 from interfuser_lite.world.agent_api import BOTH, SENSORS, Agent
 from interfuser_lite.world.expert import ExpertAgent, NaiveAgent
 from interfuser_lite.world.metrics import aggregate
@@ -28,10 +33,6 @@ from interfuser_lite.world.runner import RouteResult, run_route
 from interfuser_lite.world.towns import load_town
 from interfuser_lite.world.weather import get_weather
 
-AGENTS: dict[str, Callable[..., Agent]] = {
-    "expert": lambda **_: ExpertAgent(),
-    "naive": lambda **_: NaiveAgent(),
-}
 GIF_EVERY_STEPS = 10      # one animation frame per 0.5 s of simulated time
 TABLE_COLUMNS = [("DS", "DS"), ("RC", "RC"), ("IS", "IS"),
                  ("collision_static_per_km", "Coll. static"), ("collision_pedestrian_per_km", "Coll. pedestrian"),
@@ -40,87 +41,58 @@ TABLE_COLUMNS = [("DS", "DS"), ("RC", "RC"), ("IS", "IS"),
 # evaluate's own tables add two more: stop signs, and the share of the route driven off its lanes
 # (which multiplies IS, so a driver that hugs the kerb loses as much as with a collision a route).
 RESULTS_COLUMNS = TABLE_COLUMNS + [("stop_sign_per_km", "Stop sign"), ("outside_pct", "Outside lanes (%)")]
-CONTROLLERS = SPEED_RULES   # --controller: the speed rules of the safety controller (control.py)
 
 
-def _interfuser_agent(checkpoint: str | None = None, controller: str = "lp", safety_factor: float = 1.0,
-                      keep_records: bool = False, keep_views: bool = False, views_every: int = 1,
-                      threads: int | None = 1, perception: str = "model", deadlock_timeouts: bool = True,
-                      curve_lat_acc: float | None = None, **_) -> Agent:
-    """InterFuserAgent with the learned model (sensor observations); checkpoint None = the pretrained file.
+def _learned_agent(perception: str) -> Callable[[DrivingConfig], Agent]:
+    """The factory of an InterFuserAgent that runs the model (sensor observations): perception
+    "model", or a diagnosis mix of learned and true perception (agent.py): model waypoints + true
+    objects and traffic ("model-waypoints"), true waypoints + model objects and traffic ("model-objects")."""
+    def factory(driving: DrivingConfig) -> Agent:
+        import torch
 
-    threads: torch intra-op threads for the model (None leaves torch's default). One is the
-    default: a batch-1 forward gains little from more, and OpenMP threads that spin on a
-    core another process holds slow it down badly (measured here: 1.5 s instead of 25 ms
-    per forward with 2 threads while a training run used one of the 2 cores).
-    """
-    import torch
-
-    from interfuser_lite.agent import InterFuserAgent
-
-    if threads is not None:
-        torch.set_num_threads(int(threads))
-
-    return InterFuserAgent(checkpoint, perception=perception, controller=controller, safety_factor=safety_factor,
-                           keep_records=keep_records, keep_views=keep_views, views_every=views_every,
-                           config=controller_config(deadlock_timeouts, curve_lat_acc))
-
-
-def _mixed_agent(perception: str) -> Callable[..., Agent]:
-    """A diagnosis mix of learned and true perception (agent.py): model waypoints + true objects
-    and traffic ("model-waypoints"), or true waypoints + model objects and traffic ("model-objects")."""
-    def factory(**options) -> Agent:
-        return _interfuser_agent(**options, perception=perception)
+        if driving.threads is not None:   # process-wide: every forward of this process (DrivingConfig.threads)
+            torch.set_num_threads(driving.threads)
+        return InterFuserAgent(perception, driving)
     return factory
 
 
-def _oracle_agent(controller: str = "lp", safety_factor: float = 1.0, keep_records: bool = False,
-                  deadlock_timeouts: bool = True, curve_lat_acc: float | None = None, **_) -> Agent:
+def _oracle_agent(driving: DrivingConfig) -> Agent:
     """InterFuserAgent with ground-truth perception (density map, traffic, route waypoints)."""
-    from interfuser_lite.agent import InterFuserAgent
-
-    return InterFuserAgent(perception="oracle", controller=controller, safety_factor=safety_factor,
-                           keep_records=keep_records, config=controller_config(deadlock_timeouts, curve_lat_acc))
+    return InterFuserAgent("oracle", driving)
 
 
-def controller_config(deadlock_timeouts: bool = True, curve_lat_acc: float | None = None) -> ControllerConfig:
-    """The controller of the evaluate options: the paper's, with the reference agent's deadlock
-    timeouts unless turned off, and, when `curve_lat_acc` [m/s^2] is given, the desired speed
-    (the LP's too) capped on curves so that the lateral acceleration on the predicted path
-    stays below it (control.route_speed; not in the paper)."""
-    if curve_lat_acc is not None and not curve_lat_acc > 0:
-        raise ValueError(f"--curve-lat-acc must be > 0 [m/s^2] (leave it out for no curve limit), got {curve_lat_acc}")
-    return ControllerConfig(deadlock_timeouts=deadlock_timeouts, curve_lat_acc_mps2=curve_lat_acc,
-                            curve_limit_lp=curve_lat_acc is not None)
+def _expert_agent(driving: DrivingConfig) -> Agent:
+    """The privileged expert that makes the data sets (world/expert.py); it has no safety controller
+    to configure, so the driving config does not reach it."""
+    return ExpertAgent()
 
 
-AGENTS["interfuser"] = _interfuser_agent
-AGENTS["oracle"] = _oracle_agent
-AGENTS["interfuser-waypoints"] = _mixed_agent("model-waypoints")   # diagnosis: model waypoints, true objects
-AGENTS["interfuser-objects"] = _mixed_agent("model-objects")       # diagnosis: true waypoints, model objects
+def _naive_agent(driving: DrivingConfig) -> Agent:
+    """The lane-following baseline that ignores every other road user (world/expert.py); the driving
+    config does not reach it."""
+    return NaiveAgent()
 
 
-def register_agent(name: str, factory: Callable[..., Agent]) -> None:
-    """Add an agent to the registry: factory(**options) -> Agent."""
+AGENTS: dict[str, Callable[[DrivingConfig], Agent]] = {
+    "expert": _expert_agent,
+    "naive": _naive_agent,
+    "interfuser": _learned_agent("model"),
+    "oracle": _oracle_agent,
+    "interfuser-waypoints": _learned_agent("model-waypoints"),   # diagnosis: model waypoints, true objects
+    "interfuser-objects": _learned_agent("model-objects"),       # diagnosis: true waypoints, model objects
+}
+
+
+def register_agent(name: str, factory: Callable[[DrivingConfig], Agent]) -> None:
+    """Add an agent to the registry: factory(driving: DrivingConfig) -> Agent."""
     AGENTS[name] = factory
 
 
-def make_agent(name: str, **options) -> Agent:
-    """The agent called `name`; unknown names raise ValueError listing the valid ones."""
-    if name not in AGENTS:
-        _register_optional_agents()
+def make_agent(name: str, driving: DrivingConfig = DrivingConfig()) -> Agent:
+    """The agent called `name`, driving with `driving`; unknown names raise ValueError listing the valid ones."""
     if name not in AGENTS:
         raise ValueError(f"unknown agent {name!r}; choose one of {', '.join(sorted(AGENTS))}")
-    return AGENTS[name](**options)
-
-
-def _register_optional_agents() -> None:
-    """Agents of downstream modules register themselves on import (if those modules exist yet)."""
-    try:
-        import interfuser_lite.agent  # noqa: F401
-    except ModuleNotFoundError as err:
-        if err.name != "interfuser_lite.agent":
-            raise
+    return AGENTS[name](driving)
 
 
 def sensor_rig_for(agent: Agent):
@@ -174,10 +146,11 @@ def parse_seeds(text: str) -> list[int]:
 
 def drive(town: str, route: str, agent_name: str, seed: int = 0, out: str | Path | None = None,
           weather: str = "clear_noon", events: bool = True, animate: bool = True,
-          gif_every: int = GIF_EVERY_STEPS, agent_options: dict | None = None,
+          gif_every: int = GIF_EVERY_STEPS, driving: DrivingConfig = DrivingConfig(),
           mind_map: bool = False, max_steps: int | None = None, progress: bool = False) -> RouteResult:
     """Run one route; with `out`, write metrics.json, drive.gif and last_frame.png there.
 
+    driving: how an agent with the safety controller drives (`DrivingConfig`).
     mind_map: also write mind_map.gif, the safety mind map every `gif_every` steps (agents
     that keep `records`: interfuser, oracle; beside the camera views for interfuser).
     max_steps: stop early (smoke tests); the metrics are then those of the partial drive.
@@ -187,8 +160,8 @@ def drive(town: str, route: str, agent_name: str, seed: int = 0, out: str | Path
     make_route(town, route, seed)
     get_weather(weather)
     if mind_map:
-        agent_options = {**(agent_options or {}), "keep_records": True, "keep_views": True, "views_every": gif_every}
-    agent = make_agent(agent_name, **(agent_options or {}))
+        driving = replace(driving, keep_records=True, keep_views=True, views_every=gif_every)
+    agent = make_agent(agent_name, driving)
     scenes = []
     bar = tqdm(total=round(make_route(town, route, seed).length_m), unit="m", desc=f"drive {town} {route}",
                disable=not progress)
@@ -235,10 +208,11 @@ def drive(town: str, route: str, agent_name: str, seed: int = 0, out: str | Path
 
 def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds: list[int] | None = None,
              out: str | Path | None = None, weather: str = "clear_noon", events: bool = True,
-             max_routes: int | None = None, agent_options: dict | None = None, progress: bool = True,
+             max_routes: int | None = None, driving: DrivingConfig = DrivingConfig(), progress: bool = True,
              max_steps: int | None = None, workers: int = 1, time_budget: bool = False) -> dict:
     """Every (route, seed): per-route metrics and the aggregate (see world/metrics.py).
 
+    driving: how an agent with the safety controller drives (`DrivingConfig`).
     workers > 1 runs routes in that many processes (same results, in the same order: every
     route is deterministic on its own). time_budget: also measure where each route's time goes
     (`time_budget.TimeMeter`, agents with the safety controller): each result gets a
@@ -255,8 +229,8 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
         names = names[:max_routes]
     seeds = [0, 1, 2] if seeds is None else list(seeds)
     get_weather(weather)
-    make_agent(agent_name, **(agent_options or {}))   # validate before the long loop
-    jobs = [(agent_name, agent_options, town, name, seed, weather, events, max_steps, time_budget)
+    make_agent(agent_name, driving)   # validate before the long loop
+    jobs = [(agent_name, driving, town, name, seed, weather, events, max_steps, time_budget)
             for seed in seeds for name in names]
     bar = dict(total=len(jobs), desc=f"evaluate {agent_name}", disable=not progress)
     if workers > 1 and len(jobs) > 1:
@@ -267,14 +241,7 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
             results = list(tqdm(pool.imap(_run_job, jobs), **bar))
     else:
         results = [_run_job(job) for job in tqdm(jobs, **bar)]
-    label = agent_name
-    if agent_name in ("interfuser", "oracle") and agent_options and agent_options.get("controller"):
-        extras = [agent_options["controller"]]   # one row per controller (and its options) in the tables
-        if agent_options.get("deadlock_timeouts") is False:
-            extras.append("no deadlock timeouts")
-        if agent_options.get("curve_lat_acc") is not None:
-            extras.append(f"curve limit {agent_options['curve_lat_acc']:g} m/s²")
-        label = f"{agent_name} ({', '.join(extras)})"
+    label = row_label(agent_name, driving)
     report = {"agent": agent_name, "label": label, "town": town, "routes": names, "seeds": seeds, "weather": weather,
               "events": events, "aggregate": aggregate(results), "results": results}
     if time_budget:
@@ -293,6 +260,19 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
     return report
 
 
+def row_label(agent_name: str, driving: DrivingConfig) -> str:
+    """The agent's row in the tables: with the safety controller, its speed rule and the options that
+    change how it drives, e.g. "oracle (lp, no deadlock timeouts)"; else the name."""
+    if agent_name not in ("interfuser", "oracle"):
+        return agent_name
+    extras = [driving.controller]
+    if not driving.deadlock_timeouts:
+        extras.append("no deadlock timeouts")
+    if driving.curve_lat_acc is not None:
+        extras.append(f"curve limit {driving.curve_lat_acc:g} m/s²")
+    return f"{agent_name} ({', '.join(extras)})"
+
+
 def write_time_budget(report: dict, out: str | Path) -> dict:
     """time_budget.json, time_budget.md and time_budget.png of an evaluation made with time_budget=True."""
     from interfuser_lite import time_budget as tb
@@ -307,12 +287,13 @@ def write_time_budget(report: dict, out: str | Path) -> dict:
     return budget
 
 
-def run_one(agent_name: str, agent_options: dict | None, town: str, route: str, seed: int, weather: str,
+def run_one(agent_name: str, driving: DrivingConfig, town: str, route: str, seed: int, weather: str,
             events: bool = True, max_steps: int | None = None, time_budget: bool = False) -> dict:
     """One (route, seed) with a fresh agent: the route's metrics (world/metrics.py), with
     time_budget also its "time_budget" (`time_budget.TimeMeter.summary`). What `evaluate` and
-    `reproduce` run in each worker process."""
-    agent = make_agent(agent_name, **(agent_options or {}))
+    `reproduce` run in each worker process (reproduce's jobs store the config as a dict:
+    `DrivingConfig.from_options`)."""
+    agent = make_agent(agent_name, driving)
     meter = None
     if time_budget:
         from interfuser_lite.time_budget import TimeMeter
@@ -355,38 +336,14 @@ def results_table(reports: list[dict]) -> str:
 
 
 # ---- CLI ----------------------------------------------------------------------------------
-def _agent_options(args: argparse.Namespace) -> dict:
-    """Options of the interfuser / oracle agents from the CLI (other agents ignore them)."""
-    options = {"checkpoint": args.checkpoint, "controller": args.controller, "safety_factor": args.safety_factor,
-               "threads": args.threads}
-    if args.no_deadlock_timeouts:   # only when asked, so that default runs keep their options (and cache keys)
-        options["deadlock_timeouts"] = False
-    if args.curve_lat_acc is not None:
-        options["curve_lat_acc"] = args.curve_lat_acc
-    return options
-
-
-def _add_agent_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--checkpoint", default=None,
-                   help="--agent interfuser: model checkpoint (None: the committed pretrained file)")
-    p.add_argument("--controller", default="lp", choices=CONTROLLERS,
-                   help="--agent interfuser/oracle: speed rule: lp (the paper's LP), reference, none")
-    p.add_argument("--safety-factor", type=float, default=1.0,
-                   help="--agent interfuser/oracle: f of the paper: s_bar = 2 f, v_max = 6.5 / f")
-    p.add_argument("--no-deadlock-timeouts", action="store_true",
-                   help="--agent interfuser/oracle: without the reference agent's escapes from a standstill "
-                        "(pushed forward after 60 s stopped; a light 'red' for 50 s ignored 4 s; control.py)")
-    p.add_argument("--curve-lat-acc", type=float, default=None, metavar="A",
-                   help="--agent interfuser/oracle: cap the desired speed on curves of the predicted path so "
-                        "that the lateral acceleration stays below A m/s^2 (not in the paper; the expert "
-                        "drives curves at 2; None: no cap)")
-    p.add_argument("--threads", type=int, default=1,
-                   help="--agent interfuser: torch threads per process (1: batch-1 inference; see evaluate.py)")
+def driving_from_args(args: argparse.Namespace) -> DrivingConfig:
+    """The DrivingConfig of parsed drive / evaluate options (a bad value: one ValueError naming it)."""
+    return DrivingConfig(**cli_values(args, DrivingConfig))
 
 
 def _cmd_drive(args: argparse.Namespace) -> int:
     result = drive(args.town, args.route, args.agent, args.seed, args.out, args.weather, not args.no_events,
-                   animate=not args.no_animation, agent_options=_agent_options(args), mind_map=args.mind_map,
+                   animate=not args.no_animation, driving=driving_from_args(args), mind_map=args.mind_map,
                    max_steps=args.max_steps, progress=True)
     m = result.metrics
     print(json.dumps({k: m[k] for k in ("town", "route", "seed", "agent", "DS", "RC", "IS", "end_reason",
@@ -398,7 +355,7 @@ def _cmd_drive(args: argparse.Namespace) -> int:
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     rep = evaluate(args.agent, args.town, args.routes, parse_seeds(args.seeds), args.out, args.weather,
-                   not args.no_events, args.max_routes, agent_options=_agent_options(args),
+                   not args.no_events, args.max_routes, driving=driving_from_args(args),
                    max_steps=args.max_steps, workers=args.workers, time_budget=args.time_budget)
     print(results_table([rep]))
     if args.time_budget:
@@ -413,7 +370,6 @@ def _choices_help() -> dict[str, str]:
     from interfuser_lite.world.towns import TEST_TOWNS, TOWNS
     from interfuser_lite.world.weather import TEST_WEATHERS, WEATHERS
 
-    _register_optional_agents()
     held_out = lambda names, test: ", ".join(f"{n} (held out)" if n in test else n for n in names)  # noqa: E731
     return {"town": held_out(TOWNS, TEST_TOWNS), "weather": held_out(WEATHERS, TEST_WEATHERS),
             "agent": ", ".join(sorted(AGENTS)),
@@ -445,7 +401,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many 1/20 s steps (None: "
                                                                "the whole route)")
     p.add_argument("--mind-map", action="store_true", help="also write mind_map.gif (interfuser / oracle agents)")
-    _add_agent_options(p)
+    add_options(DrivingConfig, {None: p})
     p.set_defaults(func=_cmd_drive)
     q = subparsers.add_parser("evaluate", help="evaluate an agent on a route set over seeds (the paper's tables)",
                               formatter_class=fmt, description="Drive every route of a set for every seed and "
@@ -463,5 +419,5 @@ def add_commands(subparsers) -> None:
                    help="also measure where each route's time goes (red lights, misread lights, stop signs, real, "
                         "misplaced or phantom objects, driving) against the world's truth: OUT/time_budget.json|md|png "
                         "(interfuser and oracle agents; time_budget.py)")
-    _add_agent_options(q)
+    add_options(DrivingConfig, {None: q})
     q.set_defaults(func=_cmd_evaluate)

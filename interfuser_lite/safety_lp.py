@@ -11,8 +11,10 @@ v2 = v_d^2 at 1 s as the variables:
                 0 <= v1 <= v_max,  0 <= v2 <= v_max
 
 T = 0.5 s, a_max = 1.0, v_max = 6.5 m/s (Table 6 prints 1.0 m/s and 6.5 m/s^2: we read v_max in
-m/s and a_max as the bare bound of the paper form, docs/DESIGN.md section 9); s1, s2 [m] are the safe distances after the
-margin s_bar = 2 m (`safety.apply_margin`).
+m/s and a_max as the bare bound of the paper form, docs/DESIGN.md section 9); s1, s2 [m] are the
+safe distances after the margin s_bar = 2 m (`safety.apply_margin`, applied by the caller: the LP
+never sees it). The safety factor f of the appendix makes v_max = 6.5 / f and s_bar = 2 f
+(`driving_config.DrivingConfig`).
 
 What the units imply. (v0 + v1) T is twice the distance covered in one step at a speed
 ramping from v0 to v1 (the trapezoid is (v0 + v1) T / 2), so the paper's distance
@@ -50,19 +52,18 @@ This module sees numbers, not actors.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
 import numpy as np
 
-from interfuser_lite.safety import S_BAR_M
-
 T_S = 0.5          # [s] step of the LP (two steps: 0.5 s and 1 s)
 A_MAX = 1.0        # paper: bounds |v1 - v0| T (so in metres in the paper form)
-V_MAX_MPS = 6.5    # [m/s]
+V_MAX_MPS = 6.5    # [m/s] the one speed limit: the LP's, and the controller's speed from the waypoints
 FEAS_TOL = 1e-9    # slack in lower <= upper, for round-off only
 
 Form = Literal["paper", "consistent"]
+Solver = Literal["closed", "cvxpy"]
 
 
 @dataclass(frozen=True)
@@ -72,22 +73,14 @@ class LPParams:
     T: float = T_S              # [s] step duration
     a_max: float = A_MAX        # paper form: |dv| T <= a_max; consistent form: [m/s^2]
     v_max: float = V_MAX_MPS    # [m/s]
-    s_bar: float = S_BAR_M      # [m] used by the caller to turn s' into s (safety.apply_margin)
 
     def __post_init__(self):
-        if not (self.T > 0 and self.a_max >= 0 and self.v_max > 0 and self.s_bar >= 0):
-            raise ValueError(f"LPParams need T > 0, a_max >= 0, v_max > 0, s_bar >= 0; got {self}")
+        if not (self.T > 0 and self.a_max >= 0 and self.v_max > 0):
+            raise ValueError(f"LPParams need T > 0, a_max >= 0, v_max > 0; got {self}")
         # (c T, D, v_max) per form, computed once: the closed form runs every control step.
         fast = {f: (self.coefficients(f)[0] * self.T, self.coefficients(f)[1], self.v_max)
                 for f in ("paper", "consistent")}
         object.__setattr__(self, "_fast", fast)
-
-    @classmethod
-    def from_safety_factor(cls, f: float, **overrides) -> "LPParams":
-        """Paper appendix figure: safety factor f gives s_bar = 2 f and v_max = 6.5 / f."""
-        if not f > 0:
-            raise ValueError(f"safety factor must be > 0 (1.0 is the paper's default), got {f}")
-        return replace(cls(s_bar=S_BAR_M * f, v_max=V_MAX_MPS / f), **overrides)
 
     def coefficients(self, form: Form = "paper") -> tuple[float, float]:
         """(c, D): distance factor and the bound on the speed change per step [m/s]."""
@@ -211,7 +204,7 @@ def desired_speed(
     s1: float,
     s2: float,
     params: LPParams = LPParams(),
-    solver: Literal["closed", "cvxpy"] = "closed",
+    solver: Solver = "closed",
     form: Form = "paper",
     cvxpy_solver: str = "CLARABEL",
 ) -> LPResult:

@@ -31,13 +31,12 @@ import torch
 import torch.nn as nn
 from tqdm.auto import tqdm
 
-from interfuser_lite.decode import KIND_NAMES, classify, decode_density
+from interfuser_lite.decode import KIND_NAMES, MERGE_RADIUS_M, classify, decode_density
 from interfuser_lite.labels import SAME_OBJECT_M, denormalize_density, density_objects
 from interfuser_lite.losses import TARGET_KEYS, total_loss
 from interfuser_lite.model import INPUT_KEYS
 
 MATCH_RADIUS_M = 1.5  # a detection matches a ground-truth object within this distance
-MERGE_RADIUS_M = 1.0  # "_merged" metrics: detections within 1 m of a likelier one are one object
 
 
 def to_device(batch: dict, device: torch.device) -> dict:

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from interfuser_lite.agent import InterFuserAgent
+from interfuser_lite.driving_config import DrivingConfig
 from interfuser_lite.world.agent_api import PRIVILEGED, SENSORS, Control, Observation
 
 
@@ -22,7 +23,8 @@ def test_model_agent_runs_perception_at_10hz_and_control_at_20hz():
 
     torch.manual_seed(0)
     torch.set_num_threads(1)
-    agent = InterFuserAgent(InterFuserLite(PRESETS["lite"]), perception="model", controller="lp", keep_views=True)
+    agent = InterFuserAgent(perception="model", driving=DrivingConfig(keep_records=True, keep_views=True),
+                            model=InterFuserLite(PRESETS["lite"]))
     assert agent.observation_kind == SENSORS
     calls = []
     original = agent.perceive_model
@@ -42,27 +44,37 @@ def test_model_agent_needs_sensors_and_a_checkpoint():
     pytest.importorskip("torch")
     from interfuser_lite.model import PRESETS, InterFuserLite
 
-    agent = InterFuserAgent(InterFuserLite(PRESETS["lite"]), perception="model")
+    model = InterFuserLite(PRESETS["lite"])
+    agent = InterFuserAgent(perception="model", model=model)
     with pytest.raises(ValueError, match="sensor"):
         agent.run_step(Observation(0.0, 0.0, 0.0, np.zeros(2), np.zeros((1, 2)), None, None))
     with pytest.raises(FileNotFoundError):
-        InterFuserAgent("/nonexistent/model.pt", perception="model")
+        InterFuserAgent(perception="model", driving=DrivingConfig(checkpoint="/nonexistent/model.pt"))
+    with pytest.raises(ValueError, match="not both"):
+        InterFuserAgent(perception="model", driving=DrivingConfig(checkpoint="runs/x.pt"), model=model)
 
 
-def test_bad_options_raise():
-    with pytest.raises(ValueError, match="controller"):
-        InterFuserAgent(perception="oracle", controller="pid")
-    with pytest.raises(ValueError, match="perception"):
+def test_bad_perception_raises():
+    with pytest.raises(ValueError, match="perception must be one of"):
         InterFuserAgent(perception="lidar")
-    with pytest.raises(ValueError, match="safety factor"):
-        InterFuserAgent(perception="oracle", safety_factor=0.0)
+
+
+def test_the_driving_config_reaches_the_controller():
+    """Every setting of the DrivingConfig arrives in the controller as given (none overwritten)."""
+    driving = DrivingConfig(controller="reference", safety_factor=1.5, lp_form="consistent", lp_solver="cvxpy",
+                            deadlock_timeouts=False, curve_lat_acc=2.0)
+    ctl = InterFuserAgent(perception="oracle", driving=driving).controller
+    assert ctl.speed_rule == "reference" and ctl.timeouts is None
+    assert ctl.cfg.lp_form == "consistent" and ctl.cfg.lp_solver == "cvxpy"
+    assert ctl.cfg.s_bar_m == pytest.approx(3.0) and ctl.params.v_max == pytest.approx(6.5 / 1.5)
+    assert ctl.cfg.curve_lat_acc_mps2 == 2.0 and ctl.cfg.curve_limit_lp
 
 
 def test_oracle_agent_smoke_drive():
     """A short closed-loop drive in the held-out town: it moves along the route without infractions."""
     from interfuser_lite.world.runner import run_route
 
-    agent = InterFuserAgent(perception="oracle", controller="lp")
+    agent = InterFuserAgent(perception="oracle", driving=DrivingConfig(keep_records=True))
     assert agent.observation_kind == PRIVILEGED
     result = run_route("town05", "short-00", agent, seed=0, max_steps=300)
     assert result.metrics["completed_m"] > 40.0
@@ -75,17 +87,17 @@ def test_oracle_agent_smoke_drive():
 
 def test_cli_registers_interfuser_and_oracle_with_controller_options():
     from interfuser_lite.__main__ import build_parser
-    from interfuser_lite.evaluate import _agent_options, make_agent
+    from interfuser_lite.evaluate import driving_from_args, make_agent
 
     args = build_parser().parse_args(["drive", "--agent", "oracle", "--controller", "reference", "--mind-map",
                                       "--safety-factor", "1.5"])
     assert args.mind_map and args.controller == "reference"
-    agent = make_agent("oracle", **_agent_options(args))
+    agent = make_agent("oracle", driving_from_args(args))
     assert isinstance(agent, InterFuserAgent) and agent.controller.speed_rule == "reference"
-    assert agent.params.s_bar == pytest.approx(3.0)
+    assert agent.controller.cfg.s_bar_m == pytest.approx(3.0)
     args = build_parser().parse_args(["evaluate", "--agent", "interfuser", "--checkpoint", "/nonexistent.pt"])
     with pytest.raises(FileNotFoundError):
-        make_agent("interfuser", **_agent_options(args))
+        make_agent("interfuser", driving_from_args(args))
     with pytest.raises(SystemExit):
         build_parser().parse_args(["evaluate", "--agent", "oracle", "--controller", "pid"])
 
@@ -97,7 +109,7 @@ def test_mind_map_figure_and_animation(tmp_path):
     from interfuser_lite import viz
     from interfuser_lite.world.runner import run_route
 
-    agent = InterFuserAgent(perception="oracle", controller="lp")
+    agent = InterFuserAgent(perception="oracle", driving=DrivingConfig(keep_records=True))
     run_route("town05", "short-01", agent, seed=0, max_steps=40)
     rec = agent.records[-1]
     fig = viz.mind_map_figure(rec)
@@ -151,7 +163,7 @@ def test_mixed_perception_takes_each_output_from_its_source():
         world.step(Control(0.0, 0.3, 0.0))
     outs = {}
     for perception in ("model", "oracle", "model-waypoints", "model-objects"):
-        agent = InterFuserAgent(model, perception=perception)
+        agent = InterFuserAgent(perception=perception, model=model)
         if perception.startswith("model-"):
             assert agent.observation_kind == BOTH
         obs = observe(world, agent, SensorRig(seed=0))
@@ -175,12 +187,12 @@ def test_model_input_goal_follows_the_models_goal_rule():
     goals = {}
     for lookahead in (0.0, 20.0):
         model = InterFuserLite(PRESETS["lite"].replace(goal_lookahead_m=lookahead))
-        batch, _ = InterFuserAgent(model, perception="model").model_inputs(obs)
+        batch, _ = InterFuserAgent(perception="model", model=model).model_inputs(obs)
         goals[lookahead] = batch["goal"][0].tolist()
     assert goals[0.0] == pytest.approx([8.0, 0.0]) and goals[20.0] == pytest.approx([8.0, 15.0])
     assert torch.is_tensor(batch["goal"]) and "goal_next" not in batch      # the paper's model reads one goal
     two = InterFuserLite(PRESETS["lite"].replace(goal_points=2))
-    batch, _ = InterFuserAgent(two, perception="model").model_inputs(obs)
+    batch, _ = InterFuserAgent(perception="model", model=two).model_inputs(obs)
     assert batch["goal"][0].tolist() == pytest.approx([8.0, 0.0])
     assert batch["goal_next"][0].tolist() == pytest.approx([8.0, 15.0])   # the junction's exit: the turn
 
@@ -192,5 +204,5 @@ def test_driving_with_the_pretrained_model_never_imports_the_trainer():
     import sys
 
     code = ("import sys\nimport interfuser_lite.evaluate\nfrom interfuser_lite.agent import InterFuserAgent\n"
-            "InterFuserAgent(None)\nassert 'interfuser_lite.train' not in sys.modules, 'train imported'\n")
+            "InterFuserAgent()\nassert 'interfuser_lite.train' not in sys.modules, 'train imported'\n")
     subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ, "OMP_NUM_THREADS": "1"})

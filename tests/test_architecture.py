@@ -2,7 +2,8 @@
 
 Every `import` in interfuser_lite/ is read with ast (lazy ones inside functions included). viz
 stands beside the chain: anyone may import it, but only inside a function (nothing needs
-matplotlib until it draws); atomic may be imported by anyone; checks/, course/ import anything.
+matplotlib until it draws); atomic and options may be imported by anyone; checks/, course/ import
+anything.
 """
 from __future__ import annotations
 
@@ -12,11 +13,11 @@ from pathlib import Path
 PKG = Path(__file__).resolve().parents[1] / "interfuser_lite"
 # docs/ARCHITECTURE.md, left to right; a name is a top-level module or package of interfuser_lite.
 FLOW = ("world", "sensors", "bev", "preprocess", "labels", "data", "model", "losses", "decode", "val_metrics",
-        "train", "tracker", "safety", "safety_lp", "control", "agent", "time_budget", "evaluate",
-        "reproduce")
+        "train", "tracker", "safety", "safety_lp", "control", "driving_config", "agent", "time_budget",
+        "evaluate", "reproduce")
 PART_OF = {"train_state": "train", "train_sampling": "train", "distributed": "train",   # the trainer's modules
            "viz_lessons": "viz"}                                                    # the lessons' figures
-FREE = ("viz", "checks", "course", "__main__", "__init__", "atomic")   # outside the chain
+FREE = ("viz", "checks", "course", "__main__", "__init__", "atomic", "options")   # outside the chain
 
 
 def _component(name: str) -> str:
@@ -50,7 +51,7 @@ def test_every_import_follows_the_documented_flow():
     for path in sorted(PKG.rglob("*.py")):
         me = _component(path.relative_to(PKG).parts[0].removesuffix(".py"))
         for other, at_top in _imports(path):
-            if other == me or other in ("atomic", "__init__", "__main__"):   # __main__: a module run as a script
+            if other == me or other in ("atomic", "options", "__init__", "__main__"):   # __main__: run as a script
                 continue
             if other == "viz":
                 if at_top and me not in FREE:

@@ -51,3 +51,45 @@ def test_drive_shows_progress_and_ends_with_the_output_folder(tmp_path, capsys):
     assert summary["adversarial_events"] >= 1 and summary["infractions"] == 0 and "events" not in summary
     assert len(captured.out.splitlines()) == 1 and (out / "metrics.json").exists()
     assert "drive town05 short-00" in captured.err            # the progress bar
+
+
+@pytest.mark.parametrize("command", ["drive", "evaluate"])
+def test_drive_and_evaluate_options_are_generated_from_the_driving_config(command, capsys):
+    """Every flagged DrivingConfig field is an option of drive and evaluate, with its help and default."""
+    from dataclasses import fields
+
+    from interfuser_lite.driving_config import DrivingConfig
+    from interfuser_lite.options import flag_of
+
+    text = " ".join(_help([command], capsys).split())
+    flags = [flag_of(f) for f in fields(DrivingConfig) if flag_of(f)]
+    assert {"--controller", "--safety-factor", "--lp-form", "--lp-solver", "--no-deadlock-timeouts",
+            "--curve-lat-acc", "--threads", "--checkpoint"} <= set(flags)
+    for f in fields(DrivingConfig):
+        if flag_of(f):
+            assert flag_of(f) in text and " ".join(f.metadata["help"].split()[:4]) in text, f.name
+    assert "{paper,consistent}" in text and "{closed,cvxpy}" in text and "(default: 1.0)" in text
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["drive", "--threads", "0"], "error: --threads must be a whole number >= 1"),
+    (["drive", "--safety-factor", "inf"], "error: --safety-factor must be a finite number > 0"),
+    (["evaluate", "--safety-factor", "nan"], "error: --safety-factor must be a finite number > 0"),
+    (["evaluate", "--curve-lat-acc", "-2"], "error: --curve-lat-acc must be a finite number > 0"),
+])
+def test_a_bad_driving_option_is_one_line_before_any_work(argv, message, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main([*argv, "--agent", "oracle", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(message) and len(err.splitlines()) == 1 and "LPParams" not in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("argv", [["drive"], ["evaluate"], ["train", "--data", "x"]])
+def test_an_unknown_option_shows_the_commands_usage(argv, capsys):
+    command = argv[0]
+    with pytest.raises(SystemExit) as stop:
+        main([*argv, "--bogus"])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and f"usage: python -m interfuser_lite {command}" in err
+    assert f"python -m interfuser_lite {command}: error: unrecognized arguments: --bogus" in err

@@ -184,6 +184,26 @@ def test_the_force_forward_lasts_its_time_and_driving_winds_the_count_back():
     assert t.stopped_s == pytest.approx(STUCK_AFTER_S - 11.0, abs=1e-6)
 
 
+def test_one_speed_limit_and_the_margin_from_the_config():
+    """v_route on a free straight road is the LP's v_max (one speed limit, 6.5 / f with a safety factor),
+    and the margin s = max(s' - s_bar, 0) is the config's s_bar_m."""
+    from interfuser_lite.safety_lp import LPParams
+
+    parked = ActorState(7, "car", 20.0, 0.0, 0.0, 0.0, 4.5, 1.9, 1.5)
+    ego = ActorState(0, "car", 0.0, 0.0, 0.0, 6.0, 4.5, 1.9, 1.5)
+    wp = waypoints_ego(LANE[LANE[:, 0] > -5.0], ego.xy, ego.yaw_rad)
+    free = density_map(SimpleNamespace(ego=ego, actors=[]))
+    blocked = density_map(SimpleNamespace(ego=ego, actors=[parked]))
+    for v_max in (6.5, 13.0):
+        rec = SafetyController("none", LPParams(v_max=v_max)).plan_speed(free, wp, ego.xy, 0.0, 6.0, 0.0)
+        assert rec.v_route == v_max and rec.v_plan == v_max
+    for s_bar in (2.0, 5.0):
+        rec = SafetyController("lp", config=ControllerConfig(s_bar_m=s_bar)).plan_speed(blocked, wp, ego.xy, 0.0,
+                                                                                       6.0, 0.0)
+        assert np.isfinite(rec.s_prime).all()
+        assert rec.s == pytest.approx(tuple(max(s - s_bar, 0.0) for s in rec.s_prime))
+
+
 def test_helpers():
     assert heading_error(np.array([[2.0, 2.0], [4.0, 4.0]])) == pytest.approx(np.pi / 4)
     assert route_speed(np.stack([np.arange(2.0, 21, 2), np.zeros(10)], 1), 6.5, lat_acc=2.0) == 6.5

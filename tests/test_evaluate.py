@@ -6,6 +6,7 @@ import json
 import pytest
 
 from interfuser_lite import evaluate as ev
+from interfuser_lite.driving_config import DrivingConfig
 from interfuser_lite.world.expert import NaiveAgent
 
 
@@ -55,7 +56,7 @@ def test_bad_names_list_the_valid_ones(argv, names, capsys, tmp_path):
 
 
 def test_registry_accepts_new_agents():
-    ev.register_agent("slow_naive", lambda **_: NaiveAgent(speed_mps=2.0))
+    ev.register_agent("slow_naive", lambda driving: NaiveAgent(speed_mps=2.0))
     try:
         assert ev.make_agent("slow_naive").speed_mps == 2.0
     finally:
@@ -75,7 +76,7 @@ def test_no_deadlock_timeouts_reaches_the_controller_and_names_the_row(tmp_path,
 
     made = []
     real = ev.AGENTS["oracle"]
-    monkeypatch.setitem(ev.AGENTS, "oracle", lambda **o: made.append(real(**o)) or made[-1])
+    monkeypatch.setitem(ev.AGENTS, "oracle", lambda driving: made.append(real(driving)) or made[-1])
     assert ev.make_agent("oracle").controller.timeouts is not None          # on by default
     assert main(["evaluate", "--agent", "oracle", "--routes", "short-00", "--seeds", "0", "--max-steps", "20",
                  "--no-deadlock-timeouts", "--out", str(tmp_path)]) == 0
@@ -88,7 +89,7 @@ def test_curve_limit_reaches_the_controller_and_names_the_row(tmp_path, monkeypa
 
     made = []
     real = ev.AGENTS["oracle"]
-    monkeypatch.setitem(ev.AGENTS, "oracle", lambda **o: made.append(real(**o)) or made[-1])
+    monkeypatch.setitem(ev.AGENTS, "oracle", lambda driving: made.append(real(driving)) or made[-1])
     cfg = ev.make_agent("oracle").controller.cfg
     assert cfg.curve_lat_acc_mps2 is None and not cfg.curve_limit_lp      # off by default (the paper)
     assert main(["evaluate", "--agent", "oracle", "--routes", "short-00", "--seeds", "0", "--max-steps", "20",
@@ -96,5 +97,22 @@ def test_curve_limit_reaches_the_controller_and_names_the_row(tmp_path, monkeypa
     cfg = made[-1].controller.cfg
     assert cfg.curve_lat_acc_mps2 == 2.0 and cfg.curve_limit_lp              # the LP's speed is capped too
     assert "oracle (lp, curve limit 2 m/s²)" in capsys.readouterr().out
-    with pytest.raises(ValueError, match="curve-lat-acc must be > 0"):
-        ev.make_agent("oracle", curve_lat_acc=0.0)
+    with pytest.raises(ValueError, match="--curve-lat-acc must be a finite number > 0"):
+        DrivingConfig(curve_lat_acc=0.0)
+
+
+def test_every_cli_driving_option_reaches_the_agent(tmp_path, monkeypatch):
+    """drive's generated options arrive in the agent's DrivingConfig unchanged, and --mind-map adds the records."""
+    from interfuser_lite.__main__ import main
+
+    made = []
+    real = ev.AGENTS["oracle"]
+    monkeypatch.setitem(ev.AGENTS, "oracle", lambda driving: made.append(real(driving)) or made[-1])
+    assert main(["drive", "--agent", "oracle", "--route", "short-00", "--max-steps", "4", "--no-animation",
+                 "--controller", "reference", "--safety-factor", "1.25", "--lp-form", "consistent", "--lp-solver",
+                 "cvxpy", "--no-deadlock-timeouts", "--curve-lat-acc", "1.5", "--threads", "2", "--mind-map",
+                 "--checkpoint", "unused.pt", "--out", str(tmp_path)]) == 0
+    assert made[-1].driving == DrivingConfig(checkpoint="unused.pt", controller="reference", safety_factor=1.25,
+                                             lp_form="consistent", lp_solver="cvxpy", deadlock_timeouts=False,
+                                             curve_lat_acc=1.5, threads=2, keep_records=True, keep_views=True,
+                                             views_every=ev.GIF_EVERY_STEPS)

@@ -7,6 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from interfuser_lite.safety_lp import (
+    V_MAX_MPS,
     LPParams,
     build_cvxpy,
     closed_form_batch,
@@ -64,7 +65,7 @@ finite = dict(allow_nan=False, allow_infinity=False)
     f=st.floats(0.5, 2.0, **finite), form=st.sampled_from(["paper", "consistent"]),
 )
 def test_answer_satisfies_every_constraint_and_is_maximal(v0, s1, s2, f, form):
-    params = LPParams.from_safety_factor(f)
+    params = LPParams(v_max=V_MAX_MPS / f)   # a safety factor's speed limit (driving_config.DrivingConfig)
     r = desired_speed(v0, s1, s2, params, form=form)
     if r.feasible:
         assert (violations(v0, r.v1, r.v2, s1, s2, params, form) <= 1e-9).all()
@@ -96,11 +97,9 @@ def test_paper_cases_by_hand():
     assert desired_speed(0.0, 100.0, 100.0, form="consistent").v1 == pytest.approx(0.5)
 
 
-def test_safety_factor_and_bad_input():
-    p = LPParams.from_safety_factor(1.5)
-    assert p.s_bar == pytest.approx(3.0) and p.v_max == pytest.approx(6.5 / 1.5)
-    with pytest.raises(ValueError, match="safety factor"):
-        LPParams.from_safety_factor(0.0)
+def test_bad_input():
+    with pytest.raises(ValueError, match="v_max > 0"):
+        LPParams(v_max=0.0)
     with pytest.raises(ValueError, match="solver"):
         desired_speed(1.0, 2.0, 3.0, solver="gurobi")
     with pytest.raises(ValueError, match="form"):

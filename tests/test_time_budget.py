@@ -10,6 +10,7 @@ import pytest
 from interfuser_lite import time_budget as TB
 from interfuser_lite.control import StepRecord
 from interfuser_lite.decode import KIND_PEDESTRIAN, KIND_VEHICLE, Detections
+from interfuser_lite.driving_config import DrivingConfig
 from interfuser_lite.evaluate import run_one
 from interfuser_lite.tracker import HORIZONS_S, Forecast
 from interfuser_lite.world.scene import GREEN, PEDESTRIAN, RED, ActorState, EgoTraffic
@@ -85,7 +86,7 @@ def test_rules_are_checked_against_the_true_light_and_sign():
 
 def test_the_oracle_misreads_nothing_and_sees_no_phantom_and_the_seconds_add_up():
     steps = 400
-    r = run_one("oracle", {"controller": "lp"}, "town05", "short-00", 0, "dusk", max_steps=steps, time_budget=True)
+    r = run_one("oracle", DrivingConfig(), "town05", "short-00", 0, "dusk", max_steps=steps, time_budget=True)
     budget = r["time_budget"]
     assert sum(budget["seconds"].values()) == pytest.approx(steps * DT_S, abs=1e-6)
     assert budget["seconds"]["light: misread"] == budget["seconds"]["stop sign: misread"] == 0.0
@@ -93,13 +94,13 @@ def test_the_oracle_misreads_nothing_and_sees_no_phantom_and_the_seconds_add_up(
     assert budget["seconds"]["object: real"] > 0.0          # short-00 starts with a pedestrian stepping out
     assert budget["objects"] and all(k.startswith("real ") for k in budget["objects"])
     # Without the switch the metrics are the same, and carry no budget.
-    plain = run_one("oracle", {"controller": "lp"}, "town05", "short-00", 0, "dusk", max_steps=steps)
+    plain = run_one("oracle", DrivingConfig(), "town05", "short-00", 0, "dusk", max_steps=steps)
     assert "time_budget" not in plain and plain == {k: v for k, v in r.items() if k != "time_budget"}
 
 
 def test_an_agent_without_the_safety_controller_is_refused():
     with pytest.raises(ValueError, match="ExpertAgent has no safety controller"):
-        run_one("expert", {}, "town05", "short-00", 0, "dusk", max_steps=2, time_budget=True)
+        run_one("expert", DrivingConfig(), "town05", "short-00", 0, "dusk", max_steps=2, time_budget=True)
     with pytest.raises(ValueError, match="time_budget=True"):
         TB.report([{"route": "short-00", "seed": 0, "DS": 1.0}], "expert", "town05", "dusk")
 
@@ -160,7 +161,7 @@ def test_a_collision_is_blamed_on_what_the_car_could_have_known_a_second_before(
 def test_the_oracles_collision_is_attributed_once_with_its_history():
     # The oracle (lp) on short-03, seed 2 (results/controllers/lp) is hit at 51.45 s by the
     # scripted car 200002 while it stands.
-    r = run_one("oracle", {"controller": "lp"}, "town05", "short-03", 2, "clear_noon", max_steps=1040,
+    r = run_one("oracle", DrivingConfig(), "town05", "short-03", 2, "clear_noon", max_steps=1040,
                 time_budget=True)
     events = [e for e in r["events"] if e["kind"].startswith("collision")]
     hits = r["time_budget"]["collisions"]

@@ -39,16 +39,17 @@ def run_train_job(spec: dict, cache: str) -> dict:
 def run_eval_job(spec: dict, cache: str, trained: dict | None = None) -> dict:
     """Drive one route on one seed; returns the route's metrics (world.metrics), where its time went
     (`time_budget`: every row of the tables can say why it scores what it does) and the wall time."""
+    from interfuser_lite.driving_config import DrivingConfig
     from interfuser_lite.evaluate import run_one
 
     options = {k: v for k, v in spec["agent_options"].items() if k != "checkpoint_sha256"}
     if trained is not None:
         options["checkpoint"] = trained["checkpoint"]
-    elif "checkpoint" in options:
+    elif options["checkpoint"] is not None:
         options["checkpoint"] = str(REPO / options["checkpoint"])
     t0 = time.perf_counter()
-    metrics = run_one(spec["agent"], options, spec["town"], spec["route"], spec["seed"], spec["weather"],
-                      max_steps=spec["max_steps"], time_budget=True)
+    metrics = run_one(spec["agent"], DrivingConfig.from_options(options), spec["town"], spec["route"], spec["seed"],
+                      spec["weather"], max_steps=spec["max_steps"], time_budget=True)
     result = dict(metrics, wall_s=round(time.perf_counter() - t0, 1))
     _write_json(Path(cache) / "eval" / f"{job_key(spec)}.json", {"spec": spec, "result": result})
     return result

@@ -178,6 +178,8 @@ def _generate_config(fields: dict):
 
 def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: bool = True) -> Plan:
     """Every job of the recipe, each with its cache path and any result already there."""
+    from interfuser_lite.driving_config import DrivingConfig
+
     plan = Plan(recipe, code_version("eval"), cache)
     train_code = code_version("train")
     data = {"train": _data_fingerprint(REPO / recipe.train_root, recipe.train_data, recipe.generate),
@@ -203,7 +205,7 @@ def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: 
                     "train": recipe.train, "train_root": recipe.train_root, "val_root": recipe.val_root, "data": data}
             path = cache / "train" / f"{row.variant}-{job_key(spec)}" / "job.json"
             plan.trains[row.variant] = Job("train", spec, path, None, read_cached(path, spec))
-        options = {"controller": row.controller, "safety_factor": 1.0, "threads": 1}
+        options = asdict(DrivingConfig(controller=row.controller))
         plan.ablations[row.name] = [eval_job("interfuser", options, s, r, row.variant)
                                     for s in recipe.seeds for r in routes]
     if sweep:
@@ -213,9 +215,9 @@ def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: 
         for perception in SWEEP_PERCEPTIONS:
             agent = "oracle" if perception == "oracle" else "interfuser"
             for f in recipe.factors:
-                options = {"controller": "lp", "safety_factor": float(f), "threads": 1}
+                checkpoint = PRETRAINED if perception == "model" else None
+                options = asdict(DrivingConfig(controller="lp", safety_factor=float(f), checkpoint=checkpoint))
                 if perception == "model":
-                    options["checkpoint"] = PRETRAINED
                     options["checkpoint_sha256"] = shipped
                 plan.sweep[(perception, float(f))] = [eval_job(agent, options, s, r, None)
                                                       for s in recipe.seeds for r in routes]
