@@ -39,8 +39,10 @@ test: setup
 	$(VENV)/bin/ruff check .
 	INTERFUSER_FAST=1 $(PY) -m pytest -q -ra
 
-# The training sets (offset and lapse recovery data: v1-v8, v10's phase) and the validation set
-# (about 7 + 12 minutes on 2 free cores; datasets/README.md).
+# The training sets (offset and lapse recovery data: v1-v8, v10's phase) and the validation set:
+# 42,000 frames (20,000 + 20,000 + 2,000) at 51-59 ms of CPU a frame (600 frames of each command,
+# measured), so about 20 minutes on 2 free cores, longer beside other jobs; 4.8 GB. A stopped run
+# continues where it was: run `make data` again (datasets/README.md).
 data: setup
 	$(PY) -m interfuser_lite generate --towns town01,town02,town03,town04 --weathers train \
 	    --frames 20000 --out datasets/minitown --seed 0 --workers 2 --resume --recovery-noise-hz 0.5

@@ -89,6 +89,17 @@ def test_sample_refuses_a_folder_of_other_files(tmp_path, capsys, tiny_sample):
     assert tree(out) == before
 
 
+def test_sample_refuses_a_generate_set_with_a_damaged_manifest(tmp_path, capsys, tiny_sample):
+    out = tmp_path / "ds"
+    data.generate(cfg(), out, driver=synthetic_driver, progress=False)
+    (out / data.MANIFEST).write_text("{")
+    before = tree(out)
+    assert main(["sample", "--out", str(out)]) == 2
+    line = one_line_error(capsys)
+    assert "was generated with another config" in line and "--frames 15 --seed 0" in line   # the shards say so
+    assert tree(out) == before
+
+
 def test_sample_waits_for_the_lock_before_it_looks_at_anything(tmp_path, capsys, tiny_sample, monkeypatch):
     out = tmp_path / "s"
     made_by_older_code(monkeypatch, data.make_sample, out, driver=synthetic_driver, progress=False)

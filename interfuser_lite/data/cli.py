@@ -88,8 +88,8 @@ def add_commands(subparsers) -> None:
     g.add_argument("--raw", action="store_true", help="also keep raw camera images and point clouds")
     g.add_argument("--preset", choices=tuple(PRESETS), default="lite",
                    help="input geometry (preprocess.PRESETS): lite renders 400x300 cameras, 112/64 px crops "
-                        "and a 112x112 LiDAR grid; paper 800x600, 224/128 px and 224x224 (the paper's; "
-                        "about 4x the time and disk a frame), for train --preset paper")
+                        "and a 112x112 LiDAR grid (114 KB a frame); paper: the paper's 800x600, 224/128 px "
+                        "and 224x224 (415 KB a frame), for train --preset paper")
     g.add_argument("--recovery-noise-hz", type=float, default=0.0,
                    help="recovery data: steering perturbations of the expert per second (0: the clean "
                         "expert, as in the paper; the shipped checkpoint's training set uses 0.5)")
@@ -103,8 +103,9 @@ def add_commands(subparsers) -> None:
     s = subparsers.add_parser(
         "sample", help="(re)make the small committed sample (100 frames, raw sensors)", formatter_class=fmt,
         description=f"Make the committed sample the lessons read: {SAMPLE_FRAMES} frames over the four "
-        "training towns, with raw camera images and point clouds of one frame in four (about 7 MB; "
-        "data.sample_config). Same seed, same bytes. A sample of this code is verified and finished; one "
+        "training towns, with raw camera images and point clouds of one frame in four (6.6 MB; "
+        "data.sample_config). Same seed, same frames (byte for byte on the same kind of CPU). A sample of "
+        "this code is verified and finished; one "
         "made by an older version of the code is regenerated in place (the files removed are named); any "
         "other data set in --out is refused and left as it is. "
         "Example: python -m interfuser_lite sample --out datasets/sample")
