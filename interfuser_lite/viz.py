@@ -370,10 +370,12 @@ def _mind_map_legend(ax: plt.Axes) -> None:
 
 def _mind_map_layout(fig: plt.Figure, record, views: dict | None) -> None:
     """Fill fig: camera views (left, front, right; focus below the front) beside the mind map."""
+    # Fixed margins leave room for the key below the map (constrained layout would double the drawing time).
     if not views:
-        draw_mind_map(record, fig.add_subplot(1, 1, 1))
+        draw_mind_map(record, fig.add_subplot(fig.add_gridspec(1, 1, left=0.14, right=0.96, bottom=0.24, top=0.88)[0]))
         return
-    grid = fig.add_gridspec(2, 4, width_ratios=[1, 1, 1, 2.2])
+    grid = fig.add_gridspec(2, 4, width_ratios=[1, 1, 1, 2.2], left=0.02, right=0.98, bottom=0.17, top=0.9,
+                            wspace=0.08)
     for name, cell in [("left", grid[0, 0]), ("front", grid[0, 1]), ("right", grid[0, 2]), ("focus", grid[1, 1])]:
         if views.get(name) is not None:
             a = fig.add_subplot(cell)
@@ -386,7 +388,7 @@ def _mind_map_layout(fig: plt.Figure, record, views: dict | None) -> None:
 def mind_map_figure(record, views: dict | None = None) -> plt.Figure:
     """The mind map beside the camera views when given ({"front", "left", "right", "focus"}:
     (3, H, W) uint8, as `preprocess.crop_views` returns them)."""
-    fig = plt.figure(figsize=(10, 5.6) if views else (4.5, 5.6), layout="constrained")   # room for the key
+    fig = plt.figure(figsize=(10, 5.6) if views else (4.5, 5.6))
     _mind_map_layout(fig, record, views)
     return fig
 
@@ -400,7 +402,7 @@ def animate_mind_map(records: Sequence, path: str | Path, views: Sequence[dict |
         raise ValueError("animate_mind_map needs at least one record (run the agent with keep_records=True)")
     path = Path(path)
     with_views = views is not None and any(v for v in views)
-    fig = plt.figure(figsize=(10, 5.6) if with_views else (4.5, 5.6), layout="constrained")
+    fig = plt.figure(figsize=(10, 5.6) if with_views else (4.5, 5.6))
 
     def update(k: int):
         fig.clear()

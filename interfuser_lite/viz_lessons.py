@@ -97,8 +97,11 @@ def controller_figure(block: tuple, params, log: dict, title: str) -> plt.Figure
     """Lesson 09's widget: the LP at the step `block` = (t_s, v0, s1, s2, lp) on the left (`lp_region`),
     the drive's speed and gap on the right (`speed_and_gap`; log: its keyword arrays t, speed, v_desired,
     feasible, gap)."""
-    fig = plt.figure(figsize=(13, 5.6), layout="constrained")
-    grid = fig.add_gridspec(2, 2, width_ratios=[1, 1.45])
+    # Fixed margins, not constrained layout (which doubles the redraw): the legends outside the axes are
+    # kept by the inline backend's tight bounding box.
+    fig = plt.figure(figsize=(13, 5.2))
+    grid = fig.add_gridspec(2, 2, width_ratios=[1, 1.45], left=0.05, right=0.84, bottom=0.08, top=0.9,
+                            wspace=0.18, hspace=0.3)
     t_s, v0, s1, s2, lp = block
     lp_region(fig.add_subplot(grid[:, 0]), v0, s1, s2, params, lp, t_s)
     ax_speed = fig.add_subplot(grid[0, 1])

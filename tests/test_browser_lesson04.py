@@ -3,8 +3,9 @@
 Uses the JupyterLab fixture and helpers of tests/test_browser.py (a server over a temporary
 copy of `lessons/`, fast mode): opens lesson 04, runs all cells from the Run menu, moves the
 viewer's first slider (the density-map row of the selected query) with the keyboard and
-asserts that the figure in that cell's output area changed (screenshots before and after).
-Skips like test_browser.py when Chromium or Playwright is missing, unless
+asserts that the figure in that cell's output area changed (screenshots before and after); then
+that the learner sees no flaw (test_browser._assert_learner_sees_no_flaw: labels in full, no error
+or warning printed, no toast). Skips like test_browser.py when Chromium or Playwright is missing, unless
 INTERFUSER_REQUIRE_BROWSER=1.
 """
 from __future__ import annotations
@@ -12,11 +13,13 @@ from __future__ import annotations
 import pytest
 from test_browser import (  # noqa: F401
     SERVER_START_S,
+    _assert_learner_sees_no_flaw,
     _browser_page,
     _Budget,
     _click_run_all_cells,
     _move_slider_and_capture,
     _open_lesson,
+    _wait_for_run_all_to_finish,
     _widget_cell,
     jupyter_lab,
 )
@@ -44,3 +47,5 @@ def test_lesson04_attention_viewer_redraws_in_jupyterlab(jupyter_lab, tmp_path):
         assert latency_s is not None and after != before, (
             f"the attention figure did not change after moving the row slider (screenshots in {tmp_path})")
         print(f"attention viewer: new figure {latency_s:.2f} s after the key presses (polled every {POLL_S} s)")
+        _wait_for_run_all_to_finish(page, budget, RUN_ALL_S)
+        _assert_learner_sees_no_flaw(page, cell, tmp_path)

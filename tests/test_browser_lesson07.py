@@ -7,7 +7,8 @@ sample's frames change. The widget only decodes stored maps and draws (the model
 earlier in the notebook), so the redraw should come back within about a second: the test
 measures the latency of each move, from the key press to the new readout and figure in the
 page, and prints it. Its assertion is looser than that (REDRAW_S), as a loaded CI machine
-must not fail it; the printed figure is the measurement.
+must not fail it; the printed figure is the measurement. Then the learner sees no flaw
+(test_browser._assert_learner_sees_no_flaw: labels in full, no error or warning printed, no toast).
 """
 from __future__ import annotations
 
@@ -18,11 +19,13 @@ import time
 import pytest
 from test_browser import (  # noqa: F401
     SERVER_START_S,
+    _assert_learner_sees_no_flaw,
     _browser_page,
     _Budget,
     _click_run_all_cells,
     _open_lesson,
     _screenshot,
+    _wait_for_run_all_to_finish,
     jupyter_lab,
 )
 
@@ -140,6 +143,8 @@ def test_lesson07_threshold2_slider_changes_figure_and_f1(jupyter_lab, tmp_path)
             assert state["src"] != first["src"], f"the figure did not change (screenshots in {tmp_path})"
             assert _f1(state["text"]) != _f1(first["text"]), (
                 f"the F1 readout did not change after {len(latencies)} moves of threshold2: {state['text']!r}")
+            _wait_for_run_all_to_finish(page, budget, RUN_ALL_S)
+            _assert_learner_sees_no_flaw(page, cell, tmp_path)
         except Exception:
             page.screenshot(path=str(tmp_path / "failure.png"))
             (tmp_path / "failure_cell.txt").write_text(str(page.evaluate(_DUMP_JS)))

@@ -7,6 +7,8 @@ AND the printed LP readout change. The callback re-drives a short scripted scene
 CPU), so a move should come back within about a second: the test measures the latency of each
 move, from the key press to the new readout and figure in the page, and prints it. Its assertion
 is looser (REDRAW_S), as a loaded CI machine must not fail it; the printed figure is the measurement.
+Then the learner sees no flaw (test_browser._assert_learner_sees_no_flaw: the sliders' labels in full,
+no error or warning printed by any cell, no toast over the LP's printed answer).
 """
 from __future__ import annotations
 
@@ -16,11 +18,13 @@ import time
 import pytest
 from test_browser import (  # noqa: F401
     SERVER_START_S,
+    _assert_learner_sees_no_flaw,
     _browser_page,
     _Budget,
     _click_run_all_cells,
     _keep_screenshot,
     _open_lesson,
+    _wait_for_run_all_to_finish,
     _widget_cell,
     jupyter_lab,
 )
@@ -79,3 +83,5 @@ def test_lesson09_safety_factor_slider_changes_the_lp_and_the_speed_profile(jupy
         assert state["src"] != first["src"], f"the figure did not change (screenshots in {tmp_path})"
         assert state["text"] != first["text"], (
             f"the LP readout did not change after {MOVES} moves of the safety factor: {state['text']!r}")
+        _wait_for_run_all_to_finish(page, budget, RUN_ALL_S)
+        _assert_learner_sees_no_flaw(page, cell, tmp_path)
