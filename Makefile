@@ -40,8 +40,9 @@ test: setup
 	INTERFUSER_FAST=1 $(PY) -m pytest -q -ra
 
 # The training sets (offset and lapse recovery data: v1-v8, v10's phase) and the validation set:
-# 42,000 frames (20,000 + 20,000 + 2,000) at 51-59 ms of CPU a frame (600 frames of each command,
-# measured), so about 20 minutes on 2 free cores, longer beside other jobs; 4.8 GB. A stopped run
+# 42,000 frames (20,000 + 20,000 + 2,000), 4.8 GB: at 37.5 ms of CPU a frame on an idle machine
+# (datasets/README.md) about 13 minutes on 2 free cores; 51-59 ms a frame beside other jobs
+# (load 11, 600 frames of each command), about 20 minutes. A stopped run
 # continues where it was: run `make data` again (datasets/README.md).
 data: setup
 	$(PY) -m interfuser_lite generate --towns town01,town02,town03,town04 --weathers train \
