@@ -133,12 +133,18 @@ class DecoderLayer(nn.Module):
         self.mlp = MLP(d, ffn_dim, dropout)
         self.dropout = nn.Dropout(dropout)
 
+    def self_block(self, q: torch.Tensor) -> torch.Tensor:
+        """q + SelfAttn(LN(q)): (B or 1, Q, D) -> the same shape."""
+        return q + self.dropout(self.self_attn(self.ln1(q))[0])
+
     def forward(
-        self, q: torch.Tensor, memory: torch.Tensor, need_weights: bool = False
+        self, q: torch.Tensor, memory: torch.Tensor, need_weights: bool = False, self_done: bool = False
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """q: (B, Q, D) queries, or (1, Q, D) queries shared by the whole batch; memory: (B, N, D)
-        encoder tokens. Returns q (B, Q, D) and the attention (B, Q, N) or None."""
-        q = q + self.dropout(self.self_attn(self.ln1(q))[0])
+        encoder tokens; self_done: q has been through `self_block` already (the model's cached
+        first-layer queries). Returns q (B, Q, D) and the attention (B, Q, N) or None."""
+        if not self_done:
+            q = self.self_block(q)
         # Shared queries: their self-attention was computed once for the batch; from here on
         # each sample reads its own memory.
         q = q.expand(memory.shape[0], -1, -1)
@@ -179,11 +185,12 @@ class Decoder(nn.Module):
         self.ln = nn.LayerNorm(d)
 
     def forward(
-        self, q: torch.Tensor, memory: torch.Tensor, need_weights: bool = False
+        self, q: torch.Tensor, memory: torch.Tensor, need_weights: bool = False, first_self_done: bool = False
     ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """first_self_done: q has been through the first layer's `self_block` already."""
         attention = []
-        for layer in self.layers:
-            q, weights = layer(q, memory, need_weights)
+        for i, layer in enumerate(self.layers):
+            q, weights = layer(q, memory, need_weights, self_done=first_self_done and i == 0)
             if need_weights:
                 attention.append(weights)
         return self.ln(q), attention

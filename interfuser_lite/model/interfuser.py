@@ -203,12 +203,16 @@ class InterFuserLite(nn.Module):
         """
         B = self.check_inputs(batch)
         memory = self.encoder(self.tokens(batch), self.encoder_mask)  # (B, N, D)
-        q = self.query_type_embedding(self.query_type) + self.query_position + self.query_sine  # (Q, D)
         # Every sample starts from the same learned queries, so the first decoder layer's self-attention
-        # is shared by the batch (computed once) unless dropout would make it differ between samples.
+        # is shared by the batch (computed once) unless dropout would make it differ between samples;
+        # without autograd it depends on the weights alone and is computed once for all calls.
         dropout = self.training and (self.cfg.dropout > 0 or self.cfg.attention_dropout > 0)
-        q = q.expand(B, -1, -1) if dropout else q[None]  # (B or 1, Q, D)
-        q, attention = self.decoder(q, memory, need_weights=return_attention)  # (B, Q, D)
+        if not dropout and not torch.is_grad_enabled():
+            q, done = self.first_layer_queries(), True  # (1, Q, D)
+        else:
+            q = self.query_type_embedding(self.query_type) + self.query_position + self.query_sine  # (Q, D)
+            q, done = (q.expand(B, -1, -1) if dropout else q[None]), False  # (B or 1, Q, D)
+        q, attention = self.decoder(q, memory, need_weights=return_attention, first_self_done=done)  # (B, Q, D)
         L, R = self.cfg.n_waypoints, self.cfg.density_size
         out = {
             "waypoints": self.waypoint_head(q[:, :L], self.goal_input(batch)),  # (B, L, 2)
@@ -220,6 +224,25 @@ class InterFuserLite(nn.Module):
             out["token_layout"] = self.token_layout()
             out["query_layout"] = self.query_layout()
         return out
+
+
+    def first_layer_queries(self) -> torch.Tensor:
+        """The learned queries after the first decoder layer's self-attention block, (1, Q, D):
+        input-independent, so inference computes them once and keeps them while the weights they
+        depend on stay equal to a copy taken then (compared at every call, about 80k numbers:
+        tens of microseconds against milliseconds saved; a changed weight, however it was changed,
+        recomputes them). The same arithmetic as the uncached path, so the same numbers."""
+        layer = self.decoder.layers[0]
+        sources = [self.query_type_embedding.weight, self.query_position, self.query_sine,
+                   *layer.ln1.parameters(), *layer.self_attn.parameters()]
+        cached = getattr(self, "_first_queries", None)
+        if cached is None or not all(a.shape == b.shape and a.dtype == b.dtype and a.device == b.device
+                                     and torch.equal(a, b) for a, b in zip(cached[0], sources)):
+            with torch.no_grad():
+                q = self.query_type_embedding(self.query_type) + self.query_position + self.query_sine
+                cached = ([t.detach().clone() for t in sources], layer.self_block(q[None]))
+            self._first_queries = cached
+        return cached[1]
 
 
 def count_parameters(model: nn.Module) -> int:
