@@ -374,15 +374,14 @@ def _mind_map_layout(fig: plt.Figure, record, views: dict | None) -> None:
     if not views:
         draw_mind_map(record, fig.add_subplot(fig.add_gridspec(1, 1, left=0.14, right=0.96, bottom=0.24, top=0.88)[0]))
         return
-    grid = fig.add_gridspec(2, 4, width_ratios=[1, 1, 1, 2.2], left=0.02, right=0.98, bottom=0.17, top=0.9,
-                            wspace=0.08)
+    grid = fig.add_gridspec(2, 3, left=0.02, right=0.56, bottom=0.17, top=0.9, wspace=0.08)   # the cameras
     for name, cell in [("left", grid[0, 0]), ("front", grid[0, 1]), ("right", grid[0, 2]), ("focus", grid[1, 1])]:
         if views.get(name) is not None:
             a = fig.add_subplot(cell)
             a.imshow(np.asarray(views[name]).transpose(1, 2, 0))
             a.set_title(name, fontsize=9)
             a.axis("off")
-    draw_mind_map(record, fig.add_subplot(grid[:, 3]))
+    draw_mind_map(record, fig.add_subplot(fig.add_gridspec(1, 1, left=0.63, right=0.98, bottom=0.17, top=0.9)[0]))
 
 
 def mind_map_figure(record, views: dict | None = None) -> plt.Figure:
