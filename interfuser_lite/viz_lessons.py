@@ -93,6 +93,90 @@ def speed_and_gap(ax_speed: plt.Axes, ax_gap: plt.Axes, t: np.ndarray, speed: np
         ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8)
 
 
+def sweep_figure(waypoints: np.ndarray, forecasts: list, s_primes: tuple, title: str,
+                 ego_size: tuple = (4.5, 1.9)) -> plt.Figure:
+    """The safe-distance sweep of lesson 09, ego frame, forward up: the ego footprint (gold) and a few of
+    its positions along the path (grey), the objects forecast at 0.5 s and 1 s (orange, red; forecasts:
+    two (N, 5) box arrays [x, y, yaw, length, width]), the last free footprint of each (s_primes: s1', s2'
+    [m] of arc length, light), the waypoints (L, 2) [m]. The legend goes right of the axes."""
+    from interfuser_lite.safety import sample_path
+
+    arc, xy, yaw = sample_path(waypoints)
+    fig, ax = plt.subplots(figsize=(6.5, 6))
+    for i in range(0, len(arc), 16):
+        draw_boxes(ax, [*xy[i], yaw[i], *ego_size], "0.6", lw=0.6, label="ego along the path" if i == 0 else None)
+    colours = ("tab:orange", "tab:red")
+    for k, (s, colour) in enumerate(zip(s_primes, colours)):
+        i = min(int(np.searchsorted(arc, s)), len(arc) - 1)
+        _fill_box(ax, [*xy[i], yaw[i], *ego_size], fc=colour, alpha=0.25, ec=colour,
+                  label=f"last free footprint: s{k + 1}'")
+    _fill_box(ax, [0, 0, 0, *ego_size], fc="gold", ec="k", label="ego now")
+    for boxes, colour, h in zip(forecasts, colours, (0.5, 1.0)):
+        for j, box in enumerate(np.asarray(boxes).reshape(-1, 5)):
+            _fill_box(ax, box, fc=colour, ec="k", label=f"object at t = {h} s" if j == 0 else None)
+    ax.plot(-np.r_[0, waypoints[:, 1]], np.r_[0, waypoints[:, 0]], "o-", color="tab:blue", ms=4, label="waypoints")
+    ax.set(xlim=(-8, 8), ylim=(-4, 22), aspect="equal", xlabel="metres to the right (-y)",
+           ylabel="metres ahead (x)", title=title)
+    ax.legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=8)
+    return fig
+
+
+def _fill_box(ax: plt.Axes, box, **kw) -> None:
+    """One filled ego-frame box [x, y, yaw, length, width] in the BEV plot layout."""
+    from interfuser_lite.viz import ego_to_plot
+    from interfuser_lite.world.geometry import box_corners
+
+    ax.fill(*ego_to_plot(box_corners(*box)).T, **kw)
+
+
+def pid_figure(t: np.ndarray, speed: np.ndarray, v_plan: np.ndarray, throttle: np.ndarray, brake: np.ndarray,
+               x: np.ndarray, y: np.ndarray, lane_y: np.ndarray, steer: np.ndarray) -> plt.Figure:
+    """Lesson 09's PID drive, one quantity per axis: left, speed and plan [m/s] over t [s], and below the
+    throttle and brake commands [0, 1]; right, the car's and the lane's y [m] over x [m], and below the
+    steering command [-1, 1]. All arrays (K,) per control step."""
+    fig, axes = plt.subplots(2, 2, figsize=(12, 5.6), sharex="col", gridspec_kw={"height_ratios": [1.6, 1]})
+    axes[0, 0].plot(t, v_plan, "k--", label="v_d (plan)")
+    axes[0, 0].plot(t, speed, label="speed")
+    axes[0, 0].set(ylabel="speed [m/s]", title="speed PID")
+    axes[1, 0].plot(t, throttle, color="tab:green", label="throttle")
+    axes[1, 0].plot(t, brake, color="tab:red", label="brake")
+    axes[1, 0].set(xlabel="t [s]", ylabel="command", ylim=(-0.05, 1.05))
+    axes[0, 1].plot(x, lane_y, "k--", label="lane centre")
+    axes[0, 1].plot(x, y, label="car")
+    axes[0, 1].set(ylabel="y [m]", title="heading PID: a lane change to the left")
+    axes[1, 1].plot(x, steer, color="tab:purple", label="steer command")
+    axes[1, 1].axhline(0, color="k", lw=0.5)
+    axes[1, 1].set(xlabel="x [m]", ylabel="steer")
+    for ax in axes.flat:
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8)
+    fig.subplots_adjust(left=0.06, right=0.86, wspace=0.55, hspace=0.12)
+    return fig
+
+
+def stop_sign_figure(t: np.ndarray, speed: np.ndarray, to_line: np.ndarray, sign_on: np.ndarray,
+                     states: list) -> plt.Figure:
+    """Lesson 09's stop-sign drive, one quantity per axis: the speed [m/s] (top) and the distance from
+    the car's front to the stop line [m] (below) over t [s], with the time the stop-sign output is on
+    (red band, sign_on (K,) bool) and the rule's state per step (`states`, K names) as coloured bands."""
+    fig, (ax_v, ax_d) = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
+    ax_v.plot(t, speed, label="speed")
+    ax_v.set(ylabel="speed [m/s]", ylim=(0, None), title="stop sign: brake to the line, stand 1 s, go")
+    ax_d.plot(t, to_line, color="tab:brown", label="car front to stop line")
+    ax_d.axhline(0, color="k", lw=0.5)
+    ax_d.set(xlabel="t [s]", ylabel="distance [m]", xlim=(t[0], t[-1]))
+    for ax in (ax_v, ax_d):
+        ax.fill_between(t, 0, 1, where=np.asarray(sign_on) > 0.5, transform=ax.get_xaxis_transform(),
+                        color="tab:red", alpha=0.12, label="stop-sign output on")
+    for name, colour in (("stopping", "tab:orange"), ("released", "tab:green")):
+        on = np.array([s == name for s in states])
+        ax_d.fill_between(t, 0, 0.08, where=on, transform=ax_d.get_xaxis_transform(), color=colour,
+                          label=f"rule state: {name}")
+    for ax in (ax_v, ax_d):
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8)
+    fig.subplots_adjust(right=0.78, hspace=0.12)
+    return fig
+
+
 def controller_figure(block: tuple, params, log: dict, title: str) -> plt.Figure:
     """Lesson 09's widget: the LP at the step `block` = (t_s, v0, s1, s2, lp) on the left (`lp_region`),
     the drive's speed and gap on the right (`speed_and_gap`; log: its keyword arrays t, speed, v_desired,
