@@ -654,6 +654,7 @@ def validate_checkpoint(checkpoint: str | None, data: str, batch_size: int = 50)
     model = load_pretrained(None if checkpoint is None else Path(checkpoint))
     dataset = open_dataset(data, augment=False)
     check_goal_rule(data, dataset, model.cfg)
+    verify_shards("--data", dataset)
     loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False)
     return evaluate(model, loader, torch.device("cpu"))
 

@@ -14,6 +14,7 @@ written stays the last good one.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import threading
 import time
@@ -107,7 +108,11 @@ def stop_on_interrupt(flag: StopFlag, enabled: bool = True) -> Iterator[StopFlag
         yield flag
         return
 
+    main_pid = os.getpid()
+
     def handler(signum, frame):
+        if os.getpid() != main_pid:
+            return   # a DataLoader worker forked from here (a terminal's Ctrl-C reaches them all): the loop decides
         if flag.requested:
             raise KeyboardInterrupt
         flag.requested = True
