@@ -34,3 +34,37 @@ def test_view_attention_sums_to_the_views_share():
 def test_view_attention_rejects_a_batch():
     with pytest.raises(ValueError, match="one sample"):
         viz.view_attention(np.zeros((1, 3, 12)), LAYOUT, "left", [0])
+
+
+def test_attention_viewer_draws_each_view_on_its_own_scale():
+    """One view takes nearly all the weight (as the LiDAR does in lesson 04), yet every view's overlay
+    reaches full brightness at its own highest cell, and the titles give each view's share."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from interfuser_lite import viz_lessons
+    from interfuser_lite.data import ACTOR_DTYPE
+
+    layout = {"left": {"start": 0, "stop": 5, "grid": (2, 2), "global": 4},
+              "front": {"start": 5, "stop": 10, "grid": (2, 2), "global": 9},
+              "right": {"start": 10, "stop": 15, "grid": (2, 2), "global": 14},
+              "focus": {"start": 15, "stop": 20, "grid": (2, 2), "global": 19},
+              "lidar": {"start": 20, "stop": 25, "grid": (2, 2), "global": 24}}
+    w = np.full(25, 0.001)
+    w[20:24] = [0.9, 0.02, 0.01, 0.01]                  # the LiDAR's cells take ~94 % of the weight
+    w[1] = 0.004                                         # the left view's highest cell
+    w /= w.sum()
+    batch = {v: np.zeros((1, 3, 8, 8), np.float32) for v in ("left", "front", "right", "focus")}
+    batch["lidar"] = np.zeros((1, 2, 8, 8), np.float32)
+    fig = viz_lessons.attention_viewer_figure(w, layout, batch, np.zeros((20, 20)), np.zeros((10, 2)),
+                                              np.zeros(0, dtype=ACTOR_DTYPE), "query", cell=(3, 4))
+    for ax, view in zip(fig.axes, ("left", "front", "right", "focus", "lidar")):
+        overlay = ax.images[1].get_array()                # (h, w, 4) RGBA over the picture
+        assert float(overlay[..., 3].max()) == pytest.approx(0.85), f"{view}'s overlay is not on its own scale"
+        share = w[layout[view]["start"]:layout[view]["stop"]].sum()
+        assert ax.get_title().startswith(f"{view}: {share:.0%} of the weight"), ax.get_title()
+    left = fig.axes[0].images[1].get_array()[..., 3]
+    assert left[0, 1] == pytest.approx(0.85) and left[0, 0] < 0.3     # its brightest cell, and a faint one
+    plt.close(fig)
