@@ -9,6 +9,9 @@
 - without `--resume`, a folder that holds a run (any of RUN_FILES) is refused with one line
   that gives the three ways on: `--resume`, another `--out`, or `--force`, which moves
   every file of the old run into the sibling folder `OUT.bak-<time>` (nothing is deleted).
+
+Then, before the first step, `verify_shards` checks every shard of both input sets against its
+manifest (`train` and `validate`).
 """
 from __future__ import annotations
 
@@ -95,3 +98,22 @@ def claim_run_folder(out: str | Path, resume: bool, force: bool, command: str = 
                 break
             os.rmdir(folder)
         raise
+
+
+def verify_shards(name: str, dataset) -> None:
+    """Every shard of a generated set (a MinitownDataset) against its manifest's sha256, before the first
+    step: a corrupt validation shard then costs seconds, not the epoch of steps before the first validation.
+    The set's reader has already refused an unfinished one (`complete: false`). A progress bar shows after
+    3 s (sha256 reads about 0.5 GB/s on one core)."""
+    shards = getattr(dataset, "shards", None)
+    if shards is None:
+        return   # an in-memory set (a test's): no shards to check
+    from tqdm.auto import tqdm
+
+    from interfuser_lite.data.format import check_shard
+
+    for entry in tqdm(shards, desc=f"checking the {name} shards", unit="shard", delay=3.0, dynamic_ncols=True):
+        try:
+            check_shard(dataset.root, entry, dataset.manifest)
+        except (ValueError, FileNotFoundError) as err:
+            raise type(err)(f"{name} {dataset.root}: {err}") from None

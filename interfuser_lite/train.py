@@ -25,7 +25,10 @@ the steps or the time budget run out. The CLI is built from `TrainConfig`'s fiel
 A run directory holds: `last.pt`, `best.pt` (lowest validation loss; full checkpoints;
 `--resume` continues from last.pt, mid-epoch too, with the same data order), `model.pt`
 (the best weights and config only, what `load_pretrained` reads), `metrics.json` (one
-entry per validation), `log.txt`, `curves.png`, `config.json`.
+entry per validation), `log.txt`, `curves.png`, `config.json`. `train` holds it for the whole run
+(`run_folder.py`: the folder lock; a run there is never replaced without --resume or --force) and
+checks every shard of both sets before the first step. Ctrl-C ends the step in progress, saves
+it to last.pt and exits 130; a NaN or infinite loss stops the run before its step is taken.
 
 Validation metrics: `interfuser_lite.val_metrics` (the waypoint, detection and traffic numbers
 in metrics.json).
@@ -53,7 +56,7 @@ from interfuser_lite.losses import TARGET_KEYS, total_loss
 from interfuser_lite.model import INPUT_KEYS, PRESETS, SENSOR_SUBSETS, InterFuserLite, ModelConfig, count_parameters
 from interfuser_lite.model.checkpoint import load_pretrained
 from interfuser_lite.options import add_options, cli_values, opt
-from interfuser_lite.run_folder import claim_run_folder, run_step
+from interfuser_lite.run_folder import claim_run_folder, run_step, verify_shards
 from interfuser_lite.train_sampling import (
     EpochSampler,
     label_arrays,
@@ -380,25 +383,6 @@ def open_inputs(cfg: TrainConfig, train_set, val_set, world: int, verify: bool =
         for name, ds in (("--data", train_set), ("--val", val_set)):
             verify_shards(name, ds)
     return train_set, val_set, mcfg
-
-
-def verify_shards(name: str, dataset) -> None:
-    """Every shard of a generated set (a MinitownDataset) against its manifest's sha256, before the first
-    step: a corrupt validation shard then costs seconds, not the epoch of steps before the first validation.
-    The set's reader has already refused an unfinished one (`complete: false`). A progress bar shows after
-    3 s (about 1 GB of shards)."""
-    shards = getattr(dataset, "shards", None)
-    if shards is None:
-        return   # an in-memory set (a test's): no shards to check
-    from tqdm.auto import tqdm
-
-    from interfuser_lite.data.format import check_shard
-
-    for entry in tqdm(shards, desc=f"checking the {name} shards", unit="shard", delay=3.0, dynamic_ncols=True):
-        try:
-            check_shard(dataset.root, entry, dataset.manifest)
-        except (ValueError, FileNotFoundError) as err:
-            raise type(err)(f"{name} {dataset.root}: {err}") from None
 
 
 def init_weights(model: InterFuserLite, cfg: TrainConfig, device: torch.device) -> None:

@@ -138,6 +138,15 @@ def test_a_corrupt_validation_shard_is_found_before_the_first_step(tmp_path, cap
     assert err.startswith(f"error: --val {val}: shard") and "shard-00002.npz is corrupt" in err \
         and "python -m interfuser_lite" in err   # the command that repairs it
     assert snapshot(tmp_path) == before and not out.exists()
+    # a validation set whose generate was stopped (complete: false): refused before the first step too
+    shutil.copy(SAMPLE / "shard-00002.npz", shard)
+    manifest = json.loads((val / "manifest.json").read_text())
+    (val / "manifest.json").write_text(json.dumps({**manifest, "complete": False}))
+    before = snapshot(tmp_path)
+    assert main(["train", "--data", str(SAMPLE), "--val", str(val), "--out", str(out), "--workers", "0",
+                 "--batch-size", "4"]) == 2
+    assert "incomplete" in one_line_error(capsys)
+    assert snapshot(tmp_path) == before and not out.exists()
 
 
 # ----------------------------------------------------------------------------- stopping a run
