@@ -7,7 +7,8 @@ sample's frames change. The widget only decodes stored maps and draws (the model
 earlier in the notebook), so the redraw should come back within about a second: the test
 measures the latency of each move, from the key press to the new readout and figure in the
 page, and prints it. Its assertion is looser than that (REDRAW_S), as a loaded CI machine
-must not fail it; the printed figure is the measurement. Then the learner sees no flaw
+must not fail it; the printed figure is the measurement. Then threshold1 goes to 1.00, and the
+readout must say that this switches criterion 1 off; and the learner sees no flaw
 (test_browser._assert_learner_sees_no_flaw: labels in full, no error or warning printed, no toast).
 """
 from __future__ import annotations
@@ -57,6 +58,7 @@ _STATE_JS = f"""() => {{
 _DUMP_JS = f"""() => {{ const cell = {_CELL_JS}; if (!cell) return 'no widget cell';
     const out = cell.querySelector('.jp-Cell-outputWrapper') || cell;
     return out.innerHTML.replace(/src="(data|blob):[^"]{{40}}[^"]*"/g, m => `src=[${{m.length}} chars]`); }}"""
+_NOTE_JS = f"(note) => {{ const s = ({_STATE_JS})(); return !!(s && s.text && s.text.includes(note)); }}"
 _READY_JS = f"() => {{ const s = ({_STATE_JS})(); return !!(s && s.text && s.src); }}"
 _MOVED_JS = f"(before) => {{ const s = ({_STATE_JS})(); return !!(s && s.readout !== before); }}"
 _REDRAWN_JS = f"""([text, src]) => {{ const s = ({_STATE_JS})();
@@ -143,6 +145,11 @@ def test_lesson07_threshold2_slider_changes_figure_and_f1(jupyter_lab, tmp_path)
             assert state["src"] != first["src"], f"the figure did not change (screenshots in {tmp_path})"
             assert _f1(state["text"]) != _f1(first["text"]), (
                 f"the F1 readout did not change after {len(latencies)} moves of threshold2: {state['text']!r}")
+            # threshold1 at its end, 1.00, switches criterion 1 off (no probability exceeds 1): the readout says so.
+            cell.locator(".widget-slider", has_text="threshold1").locator(".noUi-handle").first.focus()
+            for _ in range(3):
+                page.keyboard.press("ArrowRight")
+            page.wait_for_function(_NOTE_JS, arg="switches criterion 1 off", polling=100, timeout=budget.ms(REDRAW_S))
             _wait_for_run_all_to_finish(page, budget, RUN_ALL_S)
             _assert_learner_sees_no_flaw(page, cell, tmp_path)
         except Exception:
