@@ -301,6 +301,10 @@ def test_make_lab_switches_the_news_and_update_checks_off():
     schema = json.loads(schema_file.read_text())
     jsonschema.validate(lab.OVERRIDES[lab.NOTIFICATION_PLUGIN], schema)
     assert schema["properties"]["fetchNews"]["default"] == "none", "JupyterLab no longer asks by default: recheck"
+    from jupyterlab.commands import get_app_dir
+
+    # The folder make lab writes to is the one this JupyterLab reads its overrides from (app_settings_dir).
+    assert lab.settings_dir() == Path(get_app_dir()) / "settings"
 
 
 def test_lab_overrides_keep_other_settings(tmp_path):
