@@ -123,7 +123,7 @@ class InterFuserAgent:
         torch = self._torch
         batch, views = self.model_inputs(obs)
         self._last_views = views
-        with torch.no_grad():
+        with torch.inference_mode():   # no autograd bookkeeping at all: the same numbers as no_grad, faster
             out = self.model(batch)
         wp = out["waypoints"][0].double().cpu().numpy()
         dens = labels.denormalize_density(out["density"][0].float().cpu().numpy())

@@ -48,10 +48,15 @@ def _learned_agent(perception: str) -> Callable[[DrivingConfig], Agent]:
     "model", or a diagnosis mix of learned and true perception (agent.py): model waypoints + true
     objects and traffic ("model-waypoints"), true waypoints + model objects and traffic ("model-objects")."""
     def factory(driving: DrivingConfig) -> Agent:
+        import cv2
         import torch
 
         if driving.threads is not None:   # process-wide: every forward of this process (DrivingConfig.threads)
             torch.set_num_threads(driving.threads)
+            # OpenCV's pool too (the sensors' and crops' resizes and blends: the same pixels with any
+            # count): its second thread cost about 5% more CPU a frame here, and a core the budget gave
+            # another worker (benchmarks/closed_loop.py)
+            cv2.setNumThreads(driving.threads)
         return InterFuserAgent(perception, driving)
     return factory
 

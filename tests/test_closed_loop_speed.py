@@ -4,18 +4,24 @@
   `InterFuserLite.first_layer_queries`) gives the eager path's numbers bit for bit, on frames
   recorded from a drive, and recomputes the cache when a weight it depends on changes.
 - A learned drive gives the route metrics of revision 848565e (before the speed-ups) exactly.
+- The learned agents' factory gives OpenCV one thread per process, as torch: the sensors'
+  pixels do not depend on the count.
 - `compute_split.ComputeSplit` splits a drive's time into its categories and puts the timed
   functions back afterwards.
 """
 from __future__ import annotations
 
+import cv2
+import numpy as np
 import pytest
 import torch
 
 from interfuser_lite.agent import InterFuserAgent
 from interfuser_lite.compute_split import CATEGORIES, ComputeSplit
-from interfuser_lite.evaluate import sensor_rig_for
+from interfuser_lite.driving_config import DrivingConfig
+from interfuser_lite.evaluate import make_agent, sensor_rig_for
 from interfuser_lite.model import PRESETS, InterFuserLite
+from interfuser_lite.sensors import SensorRig
 from interfuser_lite.world.runner import run_route
 
 STEPS = 160   # 8 simulated s of town05 short-03 (dusk, seed 0): 80 perception steps
@@ -113,3 +119,22 @@ def test_compute_split_covers_the_drive_and_restores(drive):
     import interfuser_lite.sensors as sensors
 
     assert not hasattr(sensors.SensorRig.__call__, "__wrapped__"), "ComputeSplit left its timer in place"
+
+
+def test_opencv_threads_follow_the_agent_and_keep_the_pixels():
+    from interfuser_lite.world.simulation import World
+
+    before, torch_before = cv2.getNumThreads(), torch.get_num_threads()
+    try:
+        cv2.setNumThreads(2)
+        make_agent("interfuser", DrivingConfig(threads=1))
+        assert cv2.getNumThreads() == 1
+        scene = World("town05", "short-03", seed=0, weather="dusk").scene()
+        one = SensorRig(seed=0)(scene)
+        cv2.setNumThreads(2)
+        two = SensorRig(seed=0)(scene)
+        for key in one:
+            assert np.array_equal(one[key], two[key]), key
+    finally:
+        cv2.setNumThreads(before)
+        torch.set_num_threads(torch_before)
