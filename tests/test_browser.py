@@ -235,8 +235,9 @@ _TRUNCATED_LABELS_JS = """(cell) => [...cell.querySelectorAll('.widget-label')]
 _ERROR_OUTPUTS_JS = """() => [...document.querySelectorAll(
         '[data-mime-type="application/vnd.jupyter.stderr"], [data-mime-type="application/vnd.jupyter.error"]')]
     .map(o => { const cell = o.closest('.jp-Cell');
-                const src = cell ? (cell.querySelector('.jp-InputArea-editor') || cell).textContent : '';
-                return `cell "${src.trim().split('\\n')[0].slice(0, 60)}": ${o.textContent.trim().slice(0, 300)}`; })"""
+                const line = cell && cell.querySelector('.cm-line');
+                const text = o.textContent.trim().slice(0, 300);
+                return `cell "${line ? line.textContent.slice(0, 60) : '?'}": ${text}`; })"""
 _TOASTS_JS = "() => [...document.querySelectorAll('.Toastify__toast')].map(t => t.textContent.trim())"
 # Run All has finished: no cell waits or runs ([*]) and the kernel is idle.
 _RUN_ALL_DONE_JS = """() => document.querySelector(".jp-Notebook-ExecutionIndicator[data-status='idle']") !== null
