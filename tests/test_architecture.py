@@ -16,6 +16,7 @@ FLOW = ("world", "sensors", "bev", "preprocess", "labels", "data", "model", "los
         "train", "tracker", "safety", "safety_lp", "control", "driving_config", "agent", "time_budget",
         "evaluate", "reproduce")
 PART_OF = {"train_state": "train", "train_sampling": "train", "distributed": "train",   # the trainer's modules
+           "run_folder": "train",
            "viz_lessons": "viz"}                                                    # the lessons' figures
 FREE = ("viz", "checks", "course", "__main__", "__init__", "atomic", "options")   # outside the chain
 
