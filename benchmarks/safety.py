@@ -116,13 +116,14 @@ def bench_agent(steps: int = 30, threads: int = 2) -> dict:
 
     from interfuser_lite.agent import InterFuserAgent
     from interfuser_lite.driving_config import DrivingConfig
-    from interfuser_lite.model import PRESETS, PRETRAINED_PATH, InterFuserLite, load_pretrained
+    from interfuser_lite.model import PRESETS, PRETRAINED_PATH, InterFuserLite
     from interfuser_lite.world.agent_api import Observation
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    model = load_pretrained() if PRETRAINED_PATH.exists() else InterFuserLite(PRESETS["lite"])
-    agent = InterFuserAgent("model", DrivingConfig(controller="lp"), model=model)
+    pretrained = PRETRAINED_PATH.exists()
+    agent = InterFuserAgent("model", DrivingConfig(checkpoint=str(PRETRAINED_PATH) if pretrained else None),
+                            model=None if pretrained else InterFuserLite(PRESETS["lite"]))
     rng = np.random.default_rng(0)
     sensors = {k: rng.integers(0, 256, (300, 400, 3), dtype=np.uint8) for k in ("rgb_front", "rgb_left", "rgb_right")}
     sensors["lidar"] = np.column_stack([rng.uniform(-40, 40, (20000, 2)), rng.uniform(-0.5, 3, 20000),
@@ -136,7 +137,7 @@ def bench_agent(steps: int = 30, threads: int = 2) -> dict:
     n = torch.get_num_threads()
     return {f"agent_perception_step_ms_{n}_threads": round(1e3 * float(np.median(perception[2:])), 2),
             f"agent_control_only_step_ms_{n}_threads": round(1e3 * float(np.median(control[2:])), 3),
-            "agent_weights": "pretrained" if isinstance(model, str) else "random (no checkpoint yet)"}
+            "agent_weights": "pretrained" if pretrained else "random (no checkpoint yet)"}
 
 
 def main() -> dict:
