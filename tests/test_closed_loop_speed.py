@@ -7,9 +7,14 @@
 - The learned agents' factory gives OpenCV one thread per process, as torch: the sensors'
   pixels do not depend on the count.
 - `compute_split.ComputeSplit` splits a drive's time into its categories and puts the timed
-  functions back afterwards.
+  functions back afterwards; benchmarks/closed_loop.py reports it per simulated second.
 """
 from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -23,6 +28,8 @@ from interfuser_lite.evaluate import make_agent, sensor_rig_for
 from interfuser_lite.model import PRESETS, InterFuserLite
 from interfuser_lite.sensors import SensorRig
 from interfuser_lite.world.runner import run_route
+
+REPO = Path(__file__).resolve().parents[1]
 
 STEPS = 160   # 8 simulated s of town05 short-03 (dusk, seed 0): 80 perception steps
 # Measured at 848565e with torch.set_num_threads(1): run_route("town05", "short-03", InterFuserAgent(),
@@ -138,3 +145,25 @@ def test_opencv_threads_follow_the_agent_and_keep_the_pixels():
     finally:
         cv2.setNumThreads(before)
         torch.set_num_threads(torch_before)
+
+
+def test_closed_loop_benchmark_reports_throughput_and_split():
+    """The benchmark end to end on a few steps of one route (its --against runs this same path per tree)."""
+    out = subprocess.run([sys.executable, str(REPO / "benchmarks" / "closed_loop.py"), "--routes", "short-03",
+                          "--max-steps", "20", "--runs", "1"], capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    here = json.loads(out.stdout)["here"]
+    split = here["split_cpu_ms_per_sim_s"]
+    assert set(split) == set(CATEGORIES) and not here["untimed"]
+    assert here["sim_s_per_cpu_s"] > 0 and here["routes_per_core_hour"] > 0
+    # the split adds up to the CPU time of the run: ms per simulated s x 1 simulated s (20 steps)
+    assert sum(split.values()) / 1000 == pytest.approx(here["cpu_s"][0], rel=0.02)
+
+
+def test_closed_loop_benchmark_refuses_bad_arguments():
+    out = subprocess.run([sys.executable, str(REPO / "benchmarks" / "closed_loop.py"), "--max-steps", "-1"],
+                         capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert out.returncode == 2 and "--max-steps must be >= 0" in out.stderr
+    out = subprocess.run([sys.executable, str(REPO / "benchmarks" / "closed_loop.py"), "--against", "no-such-rev"],
+                         capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert out.returncode == 2 and "not a git revision" in out.stderr
