@@ -48,9 +48,9 @@ import torch
 from tqdm import tqdm
 
 from interfuser_lite import fast_mode
-from interfuser_lite.losses import total_loss
 from interfuser_lite.model import PAPER_PARAMETERS, PRESETS, InterFuserLite, ModelConfig, count_parameters
-from interfuser_lite.train import parameter_groups, train_step
+from interfuser_lite.training.losses import total_loss
+from interfuser_lite.training.recipe import parameter_groups, train_step
 
 THREADS = 2  # the course's laptop budget
 BATCH = 32  # training batch for the step time
@@ -119,8 +119,8 @@ def end_to_end(root: str, variants: list[str], steps: int, rounds: int) -> dict:
     from torch.utils.data import DataLoader
 
     from interfuser_lite.data import MinitownDataset
-    from interfuser_lite.train_sampling import EpochSampler, prefetched
-    from interfuser_lite.val_metrics import to_device
+    from interfuser_lite.training.sampling import EpochSampler, prefetched
+    from interfuser_lite.training.validation import to_device
 
     cfg = PRESETS["lite"]
     data = MinitownDataset(root, augment=True, seed=0)

@@ -4,7 +4,7 @@ A junction's entry is a goal point (the leaderboard's downsampling keeps the poi
 road option changes), so while the car approaches a junction the paper's target point is the
 stop line, straight ahead, and nothing the paper's model reads says which way the route turns
 after it - yet the 20 m of labelled waypoints already do. This splits the L1 (the validation
-metric, `val_metrics`: mean over waypoints of |dx| + |dy| [m]) over three kinds of frame:
+metric, `training.validation`: mean over waypoints of |dx| + |dy| [m]) over three kinds of frame:
 
 - straight: the last (20 m) waypoint of the label within TURN_M of the heading's line;
 - turning, goal shows it: a turning plan, the goal more than GOAL_AHEAD_RAD off the heading;
@@ -32,7 +32,7 @@ from interfuser_lite import atomic
 from interfuser_lite.data import MinitownDataset
 from interfuser_lite.model import INPUT_KEYS, load_pretrained
 
-# Looser than the trainer's TURN_LATERAL_M (4 m, train_sampling): this counts gentle turns as turning too.
+# Looser than the trainer's TURN_LATERAL_M (4 m, training.sampling): this counts gentle turns as turning too.
 TURN_M = 2.0             # [m] the 20 m waypoint further aside than this: the plan turns
 GOAL_AHEAD_RAD = 0.2     # [rad] (about 11 deg) the goal's bearing within this: straight ahead
 KINDS = ("straight", "turning, goal shows it", "turning, goal straight ahead")

@@ -1,7 +1,7 @@
 """interfuser_lite: the InterFuser driving system (Shao et al., CoRL 2022), CPU-sized.
 
-Data flows one way: world -> sensors -> bev/preprocess -> labels -> data -> model -> losses
--> decode -> val_metrics -> train -> tracker -> safety -> safety_lp -> control -> agent -> evaluate
+Data flows one way: world -> sensors -> bev/preprocess -> labels -> data -> model -> decode
+-> training -> tracker -> safety -> safety_lp -> control -> agent -> evaluate
 (docs/ARCHITECTURE.md; viz draws beside it). The contract: docs/DESIGN.md.
 """
 from __future__ import annotations

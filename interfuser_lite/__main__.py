@@ -9,10 +9,10 @@ import sys
 
 _COMMAND_MODULES = (
     "interfuser_lite.data",         # generate, sample
-    "interfuser_lite.train",        # train, validate
+    "interfuser_lite.training.cli", # train, validate
     "interfuser_lite.evaluate",     # drive, evaluate
     "interfuser_lite.reproduce",    # reproduce (a package)
-    "interfuser_lite.course.build", # course build
+    "interfuser_lite.course.cli",   # course build, workspace, run, progress
 )
 
 

@@ -246,7 +246,7 @@ def contact_sheet(frame: dict[str, np.ndarray], path: str | Path | None = None, 
 
 
 # ---------------------------------------------------------------------------------------------
-# Training curves (docs/DESIGN.md section 5; owner: train.py)
+# Training curves (docs/DESIGN.md section 5; owner: training/trainer.py)
 # ---------------------------------------------------------------------------------------------
 def plot_training_curves(history: dict, path: str | Path) -> None:
     """A run's curves.png: training loss per log interval, validation loss and metrics per epoch

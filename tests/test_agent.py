@@ -198,11 +198,11 @@ def test_model_input_goal_follows_the_models_goal_rule():
 
 
 def test_driving_with_the_pretrained_model_never_imports_the_trainer():
-    """Checkpoint loading lives in model/checkpoint.py: the agent and evaluate do not need train.py."""
+    """Checkpoint loading lives in model/checkpoint.py: the agent and evaluate do not need training/."""
     import os
     import subprocess
     import sys
 
     code = ("import sys\nimport interfuser_lite.evaluate\nfrom interfuser_lite.agent import InterFuserAgent\n"
-            "InterFuserAgent()\nassert 'interfuser_lite.train' not in sys.modules, 'train imported'\n")
+            "InterFuserAgent()\nassert 'interfuser_lite.training' not in sys.modules, 'training imported'\n")
     subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ, "OMP_NUM_THREADS": "1"})

@@ -12,8 +12,8 @@ import torch
 import torch.nn.functional as F
 from check_diagnosis import assert_diagnosed
 
-from interfuser_lite import losses
 from interfuser_lite.checks import lesson05
+from interfuser_lite.training import losses
 
 torch.set_num_threads(1)
 check = lesson05.check

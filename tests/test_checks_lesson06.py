@@ -13,10 +13,10 @@ import math
 import pytest
 import torch
 
-from interfuser_lite import train
 from interfuser_lite.checks import lesson06
-from interfuser_lite.losses import TARGET_KEYS, total_loss, waypoint_loss
 from interfuser_lite.model import INPUT_KEYS
+from interfuser_lite.training import recipe
+from interfuser_lite.training.losses import TARGET_KEYS, total_loss, waypoint_loss
 
 
 @pytest.fixture(autouse=True)
@@ -127,7 +127,7 @@ def _groups(kind):
 
 
 CASES = {
-    "lr_factor": (train.lr_factor, [
+    "lr_factor": (recipe.lr_factor, [
         (_lr_factor("from_zero"), "wrong_values", "warm-up starts at 0"),
         (_lr_factor("no_warmup"), "wrong_values", "no warm-up"),
         (_lr_factor("cosine_from_zero"), "wrong_values", "where the warm-up ends"),
@@ -135,7 +135,7 @@ CASES = {
         (_lr_factor("linear"), "wrong_values", "decays linearly"),
         (_lr_factor("no_cap"), "wrong_values", "cap the progress"),
     ]),
-    "train_step": (train.train_step, [
+    "train_step": (recipe.train_step, [
         (_train_step("no_clip"), "wrong_values", "were not clipped"),
         (_train_step("clip_after_step"), "wrong_values", "Clip BEFORE"),
         (_train_step("no_zero_grad"), "wrong_values", "zero_grad"),
@@ -146,7 +146,7 @@ CASES = {
         (_train_step("tensor_loss"), "wrong_type", "Python float"),
         (_train_step("returns_loss"), "wrong_type", "should be a dict"),
     ]),
-    "parameter_groups": (train.parameter_groups, [
+    "parameter_groups": (recipe.parameter_groups, [
         (_groups("swapped"), "wrong_values", "swapped"),
         (_groups("same_lr"), "wrong_values", "should get lr * backbone_lr_ratio"),
         (_groups("camera_only"), "wrong_values", "lidar_backbone are backbone parameters too"),
@@ -163,7 +163,7 @@ def test_the_train_step_check_is_fast_and_leaves_torch_settings_alone():
 
     torch.set_num_threads(2)
     start = time.perf_counter()
-    assert lesson06.check.train_step(train.train_step).passed
+    assert lesson06.check.train_step(recipe.train_step).passed
     assert time.perf_counter() - start < 20.0
     assert torch.get_num_threads() == 2
 

@@ -6,7 +6,7 @@ import math
 import pytest
 import torch
 
-from interfuser_lite import losses
+from interfuser_lite.training import losses
 
 
 def density(B=1, R=4):

@@ -83,7 +83,8 @@ def test_another_code_version_never_uses_the_cache(fast_run, monkeypatch):
 
 def test_each_stage_is_versioned_by_the_modules_its_jobs_import():
     train, evaluate = R.stage_modules("train"), R.stage_modules("eval")
-    assert "train.py" in train and "losses.py" in train and any(f.startswith("model/") for f in train)
+    assert "training/trainer.py" in train and "training/losses.py" in train
+    assert any(f.startswith("model/") for f in train)
     assert "safety_lp.py" not in train and "control.py" not in train       # a controller fix keeps the models
     assert {"safety_lp.py", "control.py", "agent.py", "preprocess.py", "bev.py"} <= set(evaluate)
     assert any(f.startswith("sensors/") for f in evaluate) and any(f.startswith("data") for f in train)

@@ -16,8 +16,9 @@ import pytest
 import torch
 
 from interfuser_lite import atomic
-from interfuser_lite import train as T
 from interfuser_lite.__main__ import main
+from interfuser_lite.training import cli, recipe, state
+from interfuser_lite.training import trainer as T
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_train import SyntheticDataset, tiny_config  # noqa: E402
@@ -154,7 +155,7 @@ def test_a_loss_that_turns_nan_stops_the_run_and_keeps_the_last_good_checkpoint(
                                                                                   monkeypatch):
     kept = {name: digest for name, digest in snapshot(finished_run).items()
             if name in ("last.pt", "best.pt", "model.pt", "metrics.json")}
-    real = T.total_loss
+    real = recipe.total_loss
     calls = {"n": 0}
 
     def turns_nan(*args):
@@ -164,7 +165,7 @@ def test_a_loss_that_turns_nan_stops_the_run_and_keeps_the_last_good_checkpoint(
             loss, parts = loss * float("nan"), {**parts, "total": float("nan")}
         return loss, parts
 
-    monkeypatch.setattr(T, "total_loss", turns_nan)
+    monkeypatch.setattr(recipe, "total_loss", turns_nan)
     with pytest.raises(ValueError) as err:
         T.train(tiny_config(tmp_path, epochs=3, max_steps=6, resume=True), SyntheticDataset(8))
     message = str(err.value)
@@ -191,7 +192,8 @@ def test_ctrl_c_finishes_the_step_saves_it_and_resume_ends_where_a_straight_run_
         return real(*args)
 
     monkeypatch.setattr(T, "train_step", interrupted_step)
-    with pytest.raises(T.TrainingStopped, match=r"stopped at step 2 .*last\.pt saved\); resume with --resume") as err:
+    with pytest.raises(state.TrainingStopped,
+                       match=r"stopped at step 2 .*last\.pt saved\); resume with --resume") as err:
         T.train(tiny_config(tmp_path / "b", epochs=2), data)
     assert err.value.step == 2
     run = tmp_path / "b" / "run"
@@ -233,7 +235,7 @@ def test_validate_checks_its_out_folder_before_the_work(tmp_path, capsys, monkey
     def no_work(*args, **kw):
         raise AssertionError("validated before checking --out")
 
-    monkeypatch.setattr(T, "validate_checkpoint", no_work)
+    monkeypatch.setattr(cli, "validate_checkpoint", no_work)
     missing = tmp_path / "missing" / "dir" / "x.json"
     assert main(["validate", "--data", str(SAMPLE), "--out", str(missing)]) == 2
     assert f"no folder {missing.parent}; create it" in one_line_error(capsys)

@@ -12,10 +12,18 @@ import numpy as np
 import pytest
 import torch
 
-from interfuser_lite import train as T
 from interfuser_lite.labels import cell_centres
 from interfuser_lite.model import CHECKPOINT_FORMAT, PRESETS, PRETRAINED_PATH, InterFuserLite, load_pretrained
-from interfuser_lite.val_metrics import evaluate, match_count, matched_truth, target_objects, target_objects_and_kinds
+from interfuser_lite.training import cli, fine_tune, recipe, sampling
+from interfuser_lite.training import trainer as T
+from interfuser_lite.training.config import TrainConfig
+from interfuser_lite.training.validation import (
+    match_count,
+    matched_truth,
+    target_objects,
+    target_objects_and_kinds,
+    validation_metrics,
+)
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]
@@ -77,16 +85,16 @@ class SyntheticDataset(torch.utils.data.Dataset):
 exec(SYNTHETIC_SOURCE)  # the same class the torchrun subprocess test imports from a file
 
 
-def tiny_config(tmp_path: Path, **kw) -> T.TrainConfig:
+def tiny_config(tmp_path: Path, **kw) -> TrainConfig:
     base = dict(out=str(tmp_path / "run"), epochs=1, batch_size=4, workers=0, log_every=2, lr=2e-3,
                 model_overrides=dict(TINY_OVERRIDES), device="cpu")
     base.update(kw)
-    return T.TrainConfig(**base)
+    return TrainConfig(**base)
 
 
 def test_parameter_groups_give_backbones_0_4x_the_lr():
     model = InterFuserLite(TINY)
-    groups = T.parameter_groups(model, lr=1e-3, backbone_lr_ratio=0.4, weight_decay=0.05)
+    groups = recipe.parameter_groups(model, lr=1e-3, backbone_lr_ratio=0.4, weight_decay=0.05)
     by_name = {g["name"]: g for g in groups}
     assert by_name["backbone"]["lr"] == pytest.approx(4e-4)
     assert by_name["transformer"]["lr"] == pytest.approx(1e-3)
@@ -99,11 +107,11 @@ def test_parameter_groups_give_backbones_0_4x_the_lr():
 
 def test_lr_schedule_warms_up_linearly_then_decays_by_cosine():
     total, warm = 100, 10
-    f = [T.lr_factor(s, total, warm) for s in range(total)]
+    f = [recipe.lr_factor(s, total, warm) for s in range(total)]
     assert f[0] == pytest.approx(0.1) and f[9] == pytest.approx(1.0)
     assert all(a < b for a, b in zip(f[:10], f[1:10]))
     assert all(a >= b for a, b in zip(f[10:], f[11:]))
-    assert f[-1] < 0.02 and T.lr_factor(total, total, warm) == pytest.approx(T.MIN_LR_FRACTION)
+    assert f[-1] < 0.02 and recipe.lr_factor(total, total, warm) == pytest.approx(recipe.MIN_LR_FRACTION)
 
 
 def test_batch_of_8_overfits_to_near_zero_loss():
@@ -111,12 +119,12 @@ def test_batch_of_8_overfits_to_near_zero_loss():
     data = SyntheticDataset(8)
     batch = torch.utils.data.default_collate([data[i] for i in range(8)])
     model = InterFuserLite(TINY)
-    optimizer = torch.optim.AdamW(T.parameter_groups(model, 1e-2, 0.4, 0.0))
+    optimizer = torch.optim.AdamW(recipe.parameter_groups(model, 1e-2, 0.4, 0.0))
     steps = 250  # ~20 s of CPU: per-step overhead, not image size, dominates at this width
     for step in range(steps):
         for g in optimizer.param_groups:  # the trainer's schedule: warm-up, cosine
-            g["lr"] = g["base_lr"] * T.lr_factor(step, steps, 10)
-        parts = T.train_step(model, batch, optimizer, grad_clip=10.0)
+            g["lr"] = g["base_lr"] * recipe.lr_factor(step, steps, 10)
+        parts = recipe.train_step(model, batch, optimizer, grad_clip=10.0)
         if step == 0:
             first = parts
     print(f"overfit: loss {first['total']:.3f} -> {parts['total']:.4f}", parts)
@@ -152,7 +160,7 @@ def test_target_objects_and_matching():
 def test_evaluate_reports_driving_metrics():
     model = InterFuserLite(TINY)
     loader = torch.utils.data.DataLoader(SyntheticDataset(6), batch_size=3)
-    m = evaluate(model, loader, torch.device("cpu"), progress=False)
+    m = validation_metrics(model, loader, torch.device("cpu"), progress=False)
     for key in ("total", "waypoint_l1_m", "waypoint_mae_m", "waypoint_ade_m", "detection_precision",
                 "detection_recall", "detection_f1", "light_accuracy", "stop_accuracy", "junction_accuracy"):
         assert key in m and np.isfinite(m[key])
@@ -181,7 +189,7 @@ class OracleModel(torch.nn.Module):
 def test_evaluate_on_the_ground_truth_scores_perfectly():
     data = SyntheticDataset(10)
     loader = torch.utils.data.DataLoader(data, batch_size=5)
-    m = evaluate(OracleModel(data), loader, torch.device("cpu"), progress=False)
+    m = validation_metrics(OracleModel(data), loader, torch.device("cpu"), progress=False)
     assert m["waypoint_l1_m"] == 0 and m["waypoint_ade_m"] == 0
     assert m["light_accuracy"] == m["stop_accuracy"] == m["junction_accuracy"] == 1
     assert m["detection_recall"] == 1 and m["detection_precision"] >= 0.5  # two cells > 0.9 count twice
@@ -189,7 +197,7 @@ def test_evaluate_on_the_ground_truth_scores_perfectly():
     kinds = ("vehicle", "bicycle", "pedestrian")
     assert sum(m[f"objects_{k}"] for k in kinds) == m["objects"]
     assert all(m[f"detection_recall_{k}"] == 1 for k in kinds if m[f"objects_{k}"])
-    wrong = evaluate(OracleModel(data, flip_traffic=True), loader, torch.device("cpu"), progress=False)
+    wrong = validation_metrics(OracleModel(data, flip_traffic=True), loader, torch.device("cpu"), progress=False)
     assert wrong["light_accuracy"] == 0 and wrong["light_balanced_accuracy"] == 0
     rate = np.mean([float(data[i]["traffic"][0]) for i in range(10)])
     assert wrong["light_positive_rate"] == pytest.approx(rate)
@@ -209,7 +217,7 @@ def test_train_writes_run_dir_and_checkpoint_round_trip(tmp_path):
     model = load_pretrained(out / "model.pt")
     assert not model.training and model.cfg == PRESETS["lite"].replace(**TINY_OVERRIDES)
     loader = torch.utils.data.DataLoader(SyntheticDataset(4, seed=1), batch_size=4)
-    again = evaluate(model, loader, torch.device("cpu"), progress=False)
+    again = validation_metrics(model, loader, torch.device("cpu"), progress=False)
     assert again["total"] == pytest.approx(metrics[0]["total"], rel=1e-5)
     ckpt = torch.load(out / "last.pt", weights_only=True)
     for k, v in model.state_dict().items():
@@ -256,7 +264,7 @@ def test_same_seed_same_metrics_and_resume_mid_epoch_continues(tmp_path, monkeyp
 
 def test_speed_switches_change_no_result(tmp_path):
     """The prefetching thread: the same weights and metrics as without it."""
-    from interfuser_lite.train_sampling import prefetch_helps
+    from interfuser_lite.training.sampling import prefetch_helps
 
     if not prefetch_helps(1):
         pytest.skip("one core: no core is free for the prefetching thread")
@@ -276,7 +284,7 @@ def test_speed_switches_change_no_result(tmp_path):
 def test_prefetch_only_where_a_core_is_free():
     import os
 
-    from interfuser_lite.train_sampling import prefetch_helps
+    from interfuser_lite.training.sampling import prefetch_helps
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     assert not prefetch_helps(cores)       # every core steps: a loading thread would stall them
@@ -284,7 +292,7 @@ def test_prefetch_only_where_a_core_is_free():
 
 
 def test_prefetched_keeps_order_stops_early_and_raises_errors():
-    from interfuser_lite.train_sampling import prefetched
+    from interfuser_lite.training.sampling import prefetched
 
     assert list(prefetched(range(50), depth=2)) == list(range(50))
     before = {t.name for t in __import__("threading").enumerate()}
@@ -302,25 +310,26 @@ def test_prefetched_keeps_order_stops_early_and_raises_errors():
 
 
 def test_epoch_sampler_splits_ranks_and_skips():
-    full = list(T.EpochSampler(20, 3, seed=0))
+    full = list(sampling.EpochSampler(20, 3, seed=0))
     assert len(full) == 18 and len(set(full)) == 18  # 6 whole batches of a permutation
-    s = T.EpochSampler(20, 3, seed=0)
+    s = sampling.EpochSampler(20, 3, seed=0)
     s.set_epoch(0, skip_batches=2)
     assert list(s) == full[6:]
     s.set_epoch(1)
     assert list(s) != full  # a new order each epoch
-    r0, r1 = list(T.EpochSampler(20, 3, 0, rank=0, world=2)), list(T.EpochSampler(20, 3, 0, rank=1, world=2))
+    r0 = list(sampling.EpochSampler(20, 3, 0, rank=0, world=2))
+    r1 = list(sampling.EpochSampler(20, 3, 0, rank=1, world=2))
     assert len(r0) == len(r1) == 9 and not set(r0) & set(r1)
 
 
 def test_weighted_epoch_sampler_draws_heavy_frames_more_and_is_seeded():
     w = np.ones(1000)
     w[:100] = 5.0                                  # 10% of the frames, drawn 5x as often: ~36% of draws
-    a, b = list(T.EpochSampler(1000, 10, 0, weights=w)), list(T.EpochSampler(1000, 10, 0, weights=w))
+    a, b = list(sampling.EpochSampler(1000, 10, 0, weights=w)), list(sampling.EpochSampler(1000, 10, 0, weights=w))
     assert a == b and len(a) == 1000
     share = np.mean(np.asarray(a) < 100)
     assert 0.30 < share < 0.42, share
-    s = T.EpochSampler(1000, 10, 0, weights=w)
+    s = sampling.EpochSampler(1000, 10, 0, weights=w)
     s.set_epoch(0, skip_batches=3)
     assert list(s) == a[30:]
 
@@ -331,10 +340,10 @@ def test_turn_weights_and_traffic_pos_weight():
     wp[1, -1, 1] = 5.0          # turns left
     wp[2, -1, 1] = -4.5         # turns right
     traffic = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 0], [0, 1, 1]], np.float32)   # frame 3 in a junction
-    assert T.turn_weights(wp, traffic, 4.0).tolist() == [1.0, 4.0, 4.0, 4.0]
-    pw = T.traffic_pos_weight(traffic)
+    assert sampling.turn_weights(wp, traffic, 4.0).tolist() == [1.0, 4.0, 4.0, 4.0]
+    pw = sampling.traffic_pos_weight(traffic)
     assert pw.tolist() == pytest.approx([3.0, 3.0, 3.0])
-    assert T.traffic_pos_weight(np.zeros((5, 3))).tolist() == pytest.approx([100.0] * 3)   # capped, never inf
+    assert sampling.traffic_pos_weight(np.zeros((5, 3))).tolist() == pytest.approx([100.0] * 3)   # capped, never inf
 
 
 def test_recipe_switches_train_and_are_logged(tmp_path):
@@ -352,8 +361,8 @@ def test_recipe_switches_train_and_are_logged(tmp_path):
 
 def test_map_loss_switches_reach_the_loss_of_every_step(tmp_path, monkeypatch):
     seen = []
-    real = T.total_loss
-    monkeypatch.setattr(T, "total_loss", lambda *a: seen.append(a[3:5]) or real(*a))
+    real = recipe.total_loss
+    monkeypatch.setattr(recipe, "total_loss", lambda *a: seen.append(a[3:5]) or real(*a))
     T.train(tiny_config(tmp_path, max_steps=2, map_object_power=0.5, map_negative_weight=10.0), SyntheticDataset(8))
     assert seen == [(0.5, 10.0), (0.5, 10.0)]
     log = (tmp_path / "run" / "log.txt").read_text()
@@ -394,7 +403,7 @@ def test_init_from_a_one_goal_checkpoint_adds_the_next_goal_at_zero_weight(tmp_p
     ckpt = Path(T.train(tiny_config(tmp_path / "a", max_steps=1), SyntheticDataset(8))["out"]) / "model.pt"
     one = load_pretrained(ckpt)
     two = InterFuserLite(TINY.replace(goal_points=2))
-    T.init_weights(two, tiny_config(tmp_path / "b", init_from=str(ckpt)), torch.device("cpu"))
+    fine_tune.init_weights(two, tiny_config(tmp_path / "b", init_from=str(ckpt)), torch.device("cpu"))
     two.eval()
     batch = torch.utils.data.default_collate([SyntheticDataset(4)[i] for i in range(4)])
     batch["goal_next"] = torch.randn(4, 2) * 40
@@ -404,7 +413,7 @@ def test_init_from_a_one_goal_checkpoint_adds_the_next_goal_at_zero_weight(tmp_p
     ckpt_two = tmp_path / "two.pt"
     torch.save({"format": CHECKPOINT_FORMAT, "config": two.cfg.to_dict(), "model": two.state_dict()}, ckpt_two)
     with pytest.raises(ValueError, match="more goal points: 2"):
-        T.init_weights(InterFuserLite(TINY), tiny_config(tmp_path / "c", init_from=str(ckpt_two)),
+        fine_tune.init_weights(InterFuserLite(TINY), tiny_config(tmp_path / "c", init_from=str(ckpt_two)),
                        torch.device("cpu"))
 
 
@@ -514,7 +523,7 @@ def test_cli_registers_train_command():
     args = build_parser().parse_args(["train", "--data", "d", "--val", "v", "--epochs", "2", "--out", "runs/x",
                                       "--resume", "--batch-size", "8", "--lr", "1e-4", "--max-steps", "7",
                                       "--workers", "0", "--view-mask", "--sensors", "F+LR"])
-    assert args.func is T._run_cli and args.epochs == 2 and args.max_steps == 7 and args.view_mask
+    assert args.func is cli._run_cli and args.epochs == 2 and args.max_steps == 7 and args.view_mask
 
 
 def test_cli_reports_missing_data_in_one_line(capsys):
@@ -532,9 +541,10 @@ def test_torchrun_two_cpu_processes(tmp_path):
         import json, os, sys
         import torch
         import torch.distributed as dist
-        from interfuser_lite import train as T
-        cfg = T.TrainConfig(out={str(tmp_path / 'run')!r}, epochs=1, batch_size=2, workers=0, log_every=1,
-                            max_steps=3, device="cpu", model_overrides={TINY_OVERRIDES!r})
+        from interfuser_lite.training import trainer as T
+        from interfuser_lite.training.config import TrainConfig
+        cfg = TrainConfig(out={str(tmp_path / 'run')!r}, epochs=1, batch_size=2, workers=0, log_every=1,
+                          max_steps=3, device="cpu", model_overrides={TINY_OVERRIDES!r})
         seen = []
         orig = T.train_step
         def spy(model, batch, opt, clip, *rest):
@@ -604,11 +614,12 @@ def test_data_with_another_goal_rule_is_refused_with_the_fix(tmp_path):
 
 def test_time_budget_ends_the_run_on_time(tmp_path):
     # the clock-driven run asks the one schedule at the step its clock has reached (a float)
-    warm = int(T.WARMUP_FRACTION * 700)
-    assert T.lr_factor(warm - 1.0, 700, warm) == pytest.approx(1.0) and T.lr_factor(0.5 * warm, 700, warm) < 0.6
-    assert T.lr_factor(700.0, 700, warm) == pytest.approx(T.MIN_LR_FRACTION)
-    assert T.schedule_progress(10, 100, elapsed_s=30, budget_s=60) == 0.5  # the clock is further along
-    assert T.schedule_progress(80, 100, elapsed_s=30, budget_s=60) == 0.8
+    warm = int(recipe.WARMUP_FRACTION * 700)
+    assert recipe.lr_factor(warm - 1.0, 700, warm) == pytest.approx(1.0)
+    assert recipe.lr_factor(0.5 * warm, 700, warm) < 0.6
+    assert recipe.lr_factor(700.0, 700, warm) == pytest.approx(recipe.MIN_LR_FRACTION)
+    assert recipe.schedule_progress(10, 100, elapsed_s=30, budget_s=60) == 0.5  # the clock is further along
+    assert recipe.schedule_progress(80, 100, elapsed_s=30, budget_s=60) == 0.8
     result = T.train(tiny_config(tmp_path, epochs=1000, time_budget_min=0.05), SyntheticDataset(8))
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert 0 < result["steps"] < 2000 and metrics[-1]["time_s"] < 3 * 60 * 0.05 + 5

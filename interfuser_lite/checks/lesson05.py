@@ -1,7 +1,7 @@
 """Checks for lesson 05, heads and losses.
 
 References: `interfuser_lite.model.heads.WaypointHead` (the GRU that accumulates
-displacements from the goal point) and `interfuser_lite.losses` (`density_loss`, the
+displacements from the goal point) and `interfuser_lite.training.losses` (`density_loss`, the
 balanced density-map loss, and `total_loss` with the paper's weights).
 
     from interfuser_lite.checks.lesson05 import check, hint, solution
@@ -14,10 +14,10 @@ import itertools
 import torch
 import torch.nn.functional as F
 
-from interfuser_lite import losses
 from interfuser_lite.checks._core import CheckFailure, Diagnosis, Lesson, call, crash_diagnoses, expect
 from interfuser_lite.checks._torch import expect_tensor, seeded
 from interfuser_lite.model.heads import WaypointHead
+from interfuser_lite.training import losses
 
 lesson = Lesson(5)
 check, hint, solution = lesson.check, lesson.hint, lesson.solution

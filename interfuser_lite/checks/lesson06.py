@@ -1,4 +1,4 @@
-"""Checks for lesson 06, training InterFuserLite (reference: `interfuser_lite.train`).
+"""Checks for lesson 06, training InterFuserLite (reference: `interfuser_lite.training.recipe`).
 
     from interfuser_lite.checks.lesson06 import check, hint, solution
     check.lr_factor(lr_factor)
@@ -14,10 +14,10 @@ import math
 import numpy as np
 import torch
 
-from interfuser_lite import train
 from interfuser_lite.checks._core import CheckFailure, Diagnosis, Lesson, call, expect, expect_array, expect_type
 from interfuser_lite.checks._torch import seeded
 from interfuser_lite.model import PRESETS, InterFuserLite
+from interfuser_lite.training import recipe
 
 lesson = Lesson(6)
 check, hint, solution = lesson.check, lesson.hint, lesson.solution
@@ -60,7 +60,7 @@ def tiny_batch(seed: int = 0, B: int = 2) -> dict[str, torch.Tensor]:
 # ---------------------------------------------------------------- task 3
 def _factor_with(step, total, warmup, kind):
     """lr factor as a known variant computes it (for diagnoses only)."""
-    lo = train.MIN_LR_FRACTION
+    lo = recipe.MIN_LR_FRACTION
     if kind == "warmup_from_zero" and step < warmup:
         return step / warmup
     if kind == "no_warmup":
@@ -96,7 +96,7 @@ def _factor_with(step, total, warmup, kind):
     ],
     success="This is the schedule of the paper's appendix C (5 warm-up epochs of 35, then a cosine): a gentle "
             "start while AdamW's moment estimates are still poor, a long high plateau, and a slow landing.",
-    reference=train.lr_factor,
+    reference=recipe.lr_factor,
 )
 def _check_lr_factor(fn):
     for total, warmup in ((100, 14), (35, 5), (7, 1), (1000, 143), (10, 3)):
@@ -108,7 +108,7 @@ def _check_lr_factor(fn):
             if not isinstance(value, (int, float, np.floating, np.integer)) or isinstance(value, bool):
                 expect_type(value, float, f"lr_factor({s}, {total}, {warmup})", "Return one number (a float).")
         got = got.astype(np.float64)
-        want = np.array([train.lr_factor(s, total, warmup) for s in steps])
+        want = np.array([recipe.lr_factor(s, total, warmup) for s in steps])
         variant = {k: np.array([_factor_with(s, total, warmup, k) for s in steps])
                    for k in ("warmup_from_zero", "no_warmup", "progress_from_zero", "linear", "no_floor", "no_half",
                              "warmup_one_step_long", "progress_over_total", "degrees")}
@@ -164,7 +164,7 @@ def _run_steps(step_fn, what: str):
     torch settings and their numbers compare bitwise.
     """
     model = tiny_model()
-    optimizer = torch.optim.AdamW(train.parameter_groups(model, STEP_LR, 0.4, 0.05))
+    optimizer = torch.optim.AdamW(recipe.parameter_groups(model, STEP_LR, 0.4, 0.05))
     batch = tiny_batch()
     parts, params, grads = [], [_flat(model)], []
     for k in range(STEPS):
@@ -187,14 +187,14 @@ def _run_steps(step_fn, what: str):
     ],
     success="That is one step of the paper's recipe: forward, the three-term loss, backward, the gradient norm "
             "clipped at 10 so one bad batch cannot throw the weights far, and an AdamW update.",
-    reference=train.train_step,
+    reference=recipe.train_step,
 )
 def _check_train_step(fn):
     what = f"train_step(model, batch, optimizer, grad_clip={STEP_CLIP})"
     torch_threads = torch.get_num_threads()
     torch.set_num_threads(1)      # bitwise-comparable runs (and fast on a small model)
     try:
-        _, ref_parts, ref_params, _ = _run_steps(train.train_step, "the reference train_step")
+        _, ref_parts, ref_params, _ = _run_steps(recipe.train_step, "the reference train_step")
         model, parts, params, grads = _run_steps(fn, what)
     finally:
         torch.set_num_threads(torch_threads)
@@ -299,7 +299,7 @@ def _groups_by_param(groups, model, what: str) -> dict[str, tuple[float, float]]
     ],
     success="The CNN backbones now learn at 0.4x the transformer's rate (the paper's 1e-4 vs 2.5e-4), and weight "
             "decay shrinks only the weight matrices and kernels, never the biases, norms or embeddings.",
-    reference=train.parameter_groups,
+    reference=recipe.parameter_groups,
 )
 def _check_parameter_groups(fn):
     model = tiny_model(1)
@@ -308,7 +308,7 @@ def _check_parameter_groups(fn):
         groups = call(fn, model, lr, ratio, wd, what=what)
         got = _groups_by_param(groups, model, what)
         want = {}
-        for g in train.parameter_groups(model, lr, ratio, wd):
+        for g in recipe.parameter_groups(model, lr, ratio, wd):
             for p in g["params"]:
                 want[next(n for n, q in model.named_parameters() if q is p)] = (g["lr"], g["weight_decay"])
         names = [n for n, _ in model.named_parameters()]

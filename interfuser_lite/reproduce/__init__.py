@@ -67,7 +67,7 @@ def reproduce(out: str | Path | None = None, cache: str | Path = "runs/reproduce
               dashboard: str = DASHBOARD) -> dict:
     """Run (or continue) the whole plan; returns {"plan": counts and cost, "written": paths}. `out`
     None: FULL_OUT, or FAST_OUT for the fast plan."""
-    from interfuser_lite.run_folder import check_out_path
+    from interfuser_lite.training.run_folder import check_out_path
 
     out, cache = Path(out if out is not None else FAST_OUT if fast else FULL_OUT), Path(cache)
     check_out_path(out, "--out")

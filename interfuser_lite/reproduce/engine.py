@@ -17,7 +17,8 @@ def run_train_job(spec: dict, cache: str) -> dict:
     """Train one variant; returns {"checkpoint": path, "best": validation metrics, "wall_s"}."""
     import torch
 
-    from interfuser_lite.train import TrainConfig, train
+    from interfuser_lite.training.config import TrainConfig
+    from interfuser_lite.training.trainer import train
 
     torch.set_num_threads(int(spec["train"].get("threads") or 1))
     out = Path(cache) / "train" / f"{spec['variant']}-{job_key(spec)}"

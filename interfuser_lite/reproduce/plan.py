@@ -27,7 +27,7 @@ class Recipe:
     val_data: dict             # ... and of the validation set
     train_root: str            # where they live (relative to the repository)
     val_root: str
-    train: dict                # train.TrainConfig fields shared by every variant
+    train: dict                # training.config.TrainConfig fields shared by every variant
     town: str = "town05"       # held out: no training frame comes from it
     routes: str = "short"
     seeds: tuple[int, ...] = (0, 1, 2)
@@ -67,7 +67,7 @@ def recipe_for(fast: bool) -> Recipe:
 # ----------------------------------------------------------------------------- versions and keys
 # What each stage's jobs import (with what they import lazily, inside functions: the data set,
 # the sensors, preprocessing): a change to any of these modules is a new version of that stage.
-STAGE_IMPORTS = {"train": ("interfuser_lite.train", "interfuser_lite.data", "interfuser_lite.preprocess",
+STAGE_IMPORTS = {"train": ("interfuser_lite.training.cli", "interfuser_lite.data", "interfuser_lite.preprocess",
                            "interfuser_lite.bev"),
                  "eval": ("interfuser_lite.evaluate", "interfuser_lite.agent", "interfuser_lite.model",
                           "interfuser_lite.sensors", "interfuser_lite.preprocess", "interfuser_lite.bev")}

@@ -1,5 +1,5 @@
 """A training run's state (`TrainState`: what the loop changes, saved for --resume) and its
-fixed setup (`Run`: what the loop reads), for `interfuser_lite.train`.
+fixed setup (`Run`: what the loop reads), for `interfuser_lite.training.trainer`.
 
 `TrainState.save` writes the full checkpoint (`last.pt`, `best.pt`: weights, optimizer,
 epoch, step within it, best entry, history, torch's RNG state) and `load` continues from
@@ -30,10 +30,10 @@ import torch.nn as nn
 from interfuser_lite import atomic
 from interfuser_lite.model import InterFuserLite, ModelConfig
 from interfuser_lite.model.checkpoint import CHECKPOINT_FORMAT, read_checkpoint
-from interfuser_lite.train_sampling import EpochSampler
+from interfuser_lite.training.sampling import EpochSampler
 
 if TYPE_CHECKING:
-    from interfuser_lite.train import TrainConfig
+    from interfuser_lite.training.config import TrainConfig
 
 
 @dataclass
@@ -197,7 +197,7 @@ def stopped(state: TrainState, run: Run) -> TrainingStopped:
 def non_finite(err: NonFiniteLoss, state: TrainState, run: Run) -> ValueError:
     """A loss that is not finite: the one line that says so, where the last good checkpoint is and what
     to change (also in the log); returns the exception to raise."""
-    from interfuser_lite.run_folder import run_step
+    from interfuser_lite.training.run_folder import run_step
 
     last = run.out / "last.pt"
     kept = f"the last good checkpoint is {last} ({run_step(run.out)})" if last.is_file() else \

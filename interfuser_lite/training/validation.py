@@ -33,8 +33,8 @@ from tqdm.auto import tqdm
 
 from interfuser_lite.decode import KIND_NAMES, MERGE_RADIUS_M, classify, decode_density
 from interfuser_lite.labels import SAME_OBJECT_M, denormalize_density, density_objects
-from interfuser_lite.losses import TARGET_KEYS, total_loss
 from interfuser_lite.model import INPUT_KEYS
+from interfuser_lite.training.losses import TARGET_KEYS, total_loss
 
 MATCH_RADIUS_M = 1.5  # a detection matches a ground-truth object within this distance
 
@@ -82,7 +82,7 @@ def match_count(pred_xy: np.ndarray, true_xy: np.ndarray, radius_m: float = MATC
 
 
 @torch.no_grad()
-def evaluate(model: nn.Module, loader, device: torch.device, progress: bool = True) -> dict[str, float]:
+def validation_metrics(model: nn.Module, loader, device: torch.device, progress: bool = True) -> dict[str, float]:
     """Validation loss parts and driving metrics (module docstring) over a whole loader."""
     was_training = model.training
     model.eval()
