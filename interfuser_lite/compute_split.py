@@ -6,8 +6,9 @@ the model and the safety controller, the rest (the world, the metrics, the agent
     print(split.text())           # sensors 41% (12.3 ms per simulated s) ...
 
 It times the public functions of `TIMED` wherever they are called from, by wrapping them for the
-duration of the `with` block (the original functions come back on exit). A function another
-timed one calls is counted once, by the outer one. `benchmarks/closed_loop.py` applies this same
+duration of the `with` block (the original functions come back on exit), in this process only
+(the workers of `evaluate --workers N` time nothing back). A function another timed one calls is
+counted once, by the outer one. `benchmarks/closed_loop.py` applies this same
 file to another revision's package, so a name that tree lacks is skipped (`untimed`).
 """
 from __future__ import annotations
