@@ -12,12 +12,10 @@ from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "interfuser_lite"
 # docs/ARCHITECTURE.md, left to right; a name is a top-level module or package of interfuser_lite.
-FLOW = ("world", "sensors", "bev", "preprocess", "labels", "data", "model", "losses", "decode", "val_metrics",
-        "train", "tracker", "safety", "safety_lp", "control", "driving_config", "agent", "time_budget",
+FLOW = ("world", "sensors", "bev", "preprocess", "labels", "data", "model", "decode", "training",
+        "tracker", "safety", "safety_lp", "control", "driving_config", "agent", "time_budget",
         "evaluate", "reproduce")
-PART_OF = {"train_state": "train", "train_sampling": "train", "distributed": "train",   # the trainer's modules
-           "run_folder": "train",
-           "viz_lessons": "viz"}                                                    # the lessons' figures
+PART_OF = {"viz_lessons": "viz"}   # the lessons' figures
 FREE = ("viz", "checks", "course", "__main__", "__init__", "atomic", "options")   # outside the chain
 
 
@@ -25,8 +23,9 @@ def _component(name: str) -> str:
     return PART_OF.get(name, name)
 
 
-def _imports(path: Path):
-    """(component imported, at module level?) for every interfuser_lite import in `path`."""
+def _imported_modules(path: Path):
+    """(dotted name, at module level?) for every interfuser_lite import in `path`, lazy ones included;
+    `from package import name` also names `package.name` (a submodule, when it is one)."""
     rel = path.relative_to(PKG).with_suffix("")
     tree = ast.parse(path.read_text())
     top = {id(n) for n in tree.body}
@@ -38,13 +37,20 @@ def _imports(path: Path):
                 module = ".".join(base + ([node.module] if node.module else []))
             else:
                 module = node.module or ""
-            names = [module] + ([f"{module}.{a.name}" for a in node.names] if module == "interfuser_lite" else [])
+            names = [module] + [f"{module}.{a.name}" for a in node.names]
         elif isinstance(node, ast.Import):
             names = [a.name for a in node.names]
         for name in names:
-            parts = name.split(".")
-            if parts[0] == "interfuser_lite" and len(parts) > 1 and parts[1] != "fast_mode":
-                yield _component(parts[1]), id(node) in top
+            if name.split(".")[0] == "interfuser_lite":
+                yield name, id(node) in top
+
+
+def _imports(path: Path):
+    """(component imported, at module level?) for every interfuser_lite import in `path`."""
+    for name, at_top in _imported_modules(path):
+        parts = name.split(".")
+        if len(parts) > 1 and parts[1] != "fast_mode":
+            yield _component(parts[1]), at_top
 
 
 def test_every_import_follows_the_documented_flow():
@@ -70,3 +76,33 @@ def test_every_import_follows_the_documented_flow():
 def test_viz_needs_only_the_world_at_import():
     tops = {other for other, at_top in _imports(PKG / "viz.py") if at_top}
     assert tops <= {"world", "atomic"}, tops
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(PKG.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def test_no_import_circle_between_modules():
+    """No module reaches itself through imports (lazy ones included): each edge is a dependency, so a
+    circle means two modules that cannot be read, or changed, one without the other."""
+    files = {_module_name(p): p for p in PKG.rglob("*.py")}
+    graph = {name: sorted({m for m, _ in _imported_modules(path) if m in files and m != name})
+             for name, path in files.items()}
+    done, on_path, circles = set(), [], []
+
+    def visit(name: str) -> None:
+        if name in on_path:
+            circles.append(" -> ".join(on_path[on_path.index(name):] + [name]))
+            return
+        if name in done:
+            return
+        on_path.append(name)
+        for other in graph[name]:
+            visit(other)
+        on_path.pop()
+        done.add(name)
+
+    for name in sorted(graph):
+        visit(name)
+    assert not circles, "import circles:\n" + "\n".join(circles)

@@ -16,6 +16,7 @@ import pytest
 import torch
 
 from interfuser_lite import data, labels
+from interfuser_lite.data import cli as data_cli
 from interfuser_lite.data import generation
 
 torch.set_num_threads(1)
@@ -328,9 +329,9 @@ def test_cli_registers_commands():
 
     args = build_parser().parse_args(["generate", "--towns", "town05", "--weathers", "test", "--frames", "7",
                                       "--out", "x", "--workers", "1", "--resume", "--raw"])
-    assert args.func is data._cmd_generate and args.frames == 7 and args.resume and args.raw
+    assert args.func is data_cli._cmd_generate and args.frames == 7 and args.resume and args.raw
     args = build_parser().parse_args(["sample", "--out", "y"])
-    assert args.func is data._cmd_sample
+    assert args.func is data_cli._cmd_sample
 
 
 def test_contact_sheet_png(synthetic_set, tmp_path):

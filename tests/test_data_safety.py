@@ -20,6 +20,7 @@ from test_data import cfg, shas, synthetic_driver
 
 from interfuser_lite import atomic, data
 from interfuser_lite.__main__ import main
+from interfuser_lite.data import config as data_config
 from interfuser_lite.data import generation
 
 
@@ -50,8 +51,9 @@ def follow(command: str, monkeypatch) -> int:
 def tiny_sample(monkeypatch):
     """The sample's options at a few frames and no raw sensors (`make_sample` and `is_sample_config`
     read `sample_config`), so the sample's own logic runs in milliseconds."""
-    small = replace(generation.sample_config(), frames=7, raw=False, compress_level=0, max_chunk_frames=4)
-    monkeypatch.setattr(generation, "sample_config", lambda: small)
+    small = replace(data_config.sample_config(), frames=7, raw=False, compress_level=0, max_chunk_frames=4)
+    for module in (generation, data_config):   # make_sample's module and is_sample_config's
+        monkeypatch.setattr(module, "sample_config", lambda: small)
     return small
 
 

@@ -370,8 +370,9 @@ class Exercise:
     def solution_source(self) -> str:
         """The solved cell from solutions/NN_*.ipynb (markers removed), else the reference's source."""
         from interfuser_lite.course import build
+        from interfuser_lite.course.paths import SOLUTIONS_DIR
 
-        for path in sorted(build.SOLUTIONS_DIR.glob(f"{self.lesson:02d}_*.ipynb")):
+        for path in sorted(SOLUTIONS_DIR.glob(f"{self.lesson:02d}_*.ipynb")):
             nb = build.read_notebook(path)
             for task in build.find_tasks(nb, self.lesson, str(path)):
                 if task.number == self.task:
@@ -381,7 +382,7 @@ class Exercise:
         if self.reference is not None:
             return inspect.getsource(self.reference)
         raise FileNotFoundError(f"no solution found for lesson {self.lesson:02d} task {self.task} "
-                                f"(looked in {build.SOLUTIONS_DIR})")
+                                f"(looked in {SOLUTIONS_DIR})")
 
 
 class _Namespace:

@@ -36,10 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from interfuser_lite import atomic
-
-REPO_ROOT = Path(__file__).resolve().parents[2]
-SOLUTIONS_DIR = REPO_ROOT / "solutions"
-LESSONS_DIR = REPO_ROOT / "lessons"
+from interfuser_lite.course.paths import LESSONS_DIR, SOLUTIONS_DIR
 
 NOTEBOOK_NAME = re.compile(r"^(\d\d)_[a-z0-9_]+\.ipynb$")
 BEGIN = re.compile(r'^(?P<indent>[ \t]*)### BEGIN SOLUTION(?P<rest>.*)$')
@@ -288,22 +285,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
     return 0
 
 
-COURSE_HELP = """\
-The course's notebooks: solutions/ is their single source, lessons/ is generated from it, and
-work/ holds your own copies (`make lab` opens it), which no command overwrites.
-
-examples:
-  python -m interfuser_lite course build              # lessons/ from solutions/ (--check: is it stale?)
-  python -m interfuser_lite course workspace          # copy new or updated lessons into work/
-  python -m interfuser_lite course progress           # per lesson: exercises passed, attempted, not started
-  python -m interfuser_lite course run lessons/01_*.ipynb   # execute notebooks in fresh kernels
-"""
-
-
-def add_commands(subparsers) -> None:
-    course = subparsers.add_parser("course", help="build the course notebooks", description=COURSE_HELP,
-                                   formatter_class=argparse.RawDescriptionHelpFormatter)
-    course_sub = course.add_subparsers(dest="course_command", metavar="SUBCOMMAND")
+def add_build_command(course_sub) -> None:
+    """Register `course build` (solutions/ -> lessons/) under the `course` group (course/cli.py)."""
     b = course_sub.add_parser("build", help="generate lessons/ from solutions/ (the single source)")
     b.add_argument("--check", action="store_true", help="write nothing; exit 1 if lessons/ is stale")
     b.add_argument("--solutions", default=str(SOLUTIONS_DIR), help="the solved notebooks (source)")
@@ -311,11 +294,3 @@ def add_commands(subparsers) -> None:
     b.add_argument("--force", action="store_true",
                    help="also overwrite lessons edited by hand, keeping a NAME.ipynb.bak copy of each")
     b.set_defaults(func=_cmd_build)
-    from interfuser_lite.course.execute import add_run_command
-    from interfuser_lite.course.progress import add_progress_command
-    from interfuser_lite.course.workspace import add_workspace_command
-
-    add_run_command(course_sub)
-    add_workspace_command(course_sub)
-    add_progress_command(course_sub)
-    course.set_defaults(func=lambda args: (course.print_help(), 2)[1])

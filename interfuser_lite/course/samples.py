@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from interfuser_lite.course.build import REPO_ROOT
+from interfuser_lite.course.paths import REPO_ROOT
 
 SAMPLE_DIR = REPO_ROOT / "datasets" / "sample"
 MANIFEST = "manifest.json"

@@ -22,9 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from interfuser_lite import atomic
-from interfuser_lite.course.build import LESSONS_DIR, REPO_ROOT
+from interfuser_lite.course.paths import LESSONS_DIR, WORK_DIR
 
-WORK_DIR = REPO_ROOT / "work"
 STATE_FILE = ".workspace.json"
 UPDATED_SUFFIX = ".updated.ipynb"
 

@@ -1,9 +1,10 @@
 """The minitown data set, a package: the shard format, generation, the torch Dataset, the CLI.
 
-docs/DESIGN.md section 3; the data card is `datasets/README.md`. Modules: `format.py` (shards,
+docs/DESIGN.md section 3; the data card is `datasets/README.md`. Modules: `config.py` (`GenerateConfig`,
+its checks and defaults, the sample's config, the repair command), `format.py` (shards,
 manifest, their checks), `generation.py` (chunks, worker processes, the folder lock, resume, `make_sample`;
 `CODE_MODULES`, the code fingerprint), `dataset.py` (`MinitownDataset`, augmentation, the
-sampler, single frames), `cli.py` (`generate`, `sample`). Every name is importable from
+sampler, single frames), `cli.py` (`generate`, `sample`). Every public name is importable from
 `interfuser_lite.data`; the contact sheet is drawn by `viz.contact_sheet` (also here).
 
 In short: the expert drives training routes, every 10th step (2 Hz) is saved; chunk k (one
@@ -15,14 +16,29 @@ the fields and their shapes are listed).
 from __future__ import annotations
 
 from interfuser_lite.data.cli import (  # noqa: F401
-    _cmd_generate,
-    _cmd_sample,
     add_commands,
     parse_towns,
     parse_weathers,
 )
+from interfuser_lite.data.config import (  # noqa: F401
+    CLI_OPTIONS,
+    COMPRESS_LEVEL,
+    FORMAT,
+    FORMAT_VERSION,
+    MAX_CHUNK_FRAMES,
+    SAMPLE_CHUNK_FRAMES,
+    SAMPLE_FRAMES,
+    SAMPLE_RAW_EVERY,
+    SAVE_EVERY_STEPS,
+    GenerateConfig,
+    check_config,
+    fix_hint,
+    is_sample_config,
+    rebuild_hint,
+    repair_command,
+    sample_config,
+)
 from interfuser_lite.data.dataset import (  # noqa: F401
-    _ITEM_KEYS,
     BRIGHTNESS,
     CONTRAST,
     LAMP_TOLERANCE,
@@ -40,19 +56,12 @@ from interfuser_lite.data.dataset import (  # noqa: F401
 )
 from interfuser_lite.data.format import (  # noqa: F401
     ACTOR_DTYPE,
-    COMPRESS_LEVEL,
     COUNT_SATURATION,
-    FORMAT,
-    FORMAT_VERSION,
     MANIFEST,
-    MAX_CHUNK_FRAMES,
     RAW_IMAGE_KEYS,
-    SAVE_EVERY_STEPS,
     SHARD_PATTERN,
     SHARD_SCALARS,
     ZIP_DATE,
-    _fix_hint,
-    _rebuild_hint,
     actor_records,
     check_fields,
     check_shard,
@@ -68,29 +77,16 @@ from interfuser_lite.data.format import (  # noqa: F401
     write_shard,
 )
 from interfuser_lite.data.generation import (  # noqa: F401
-    CLI_OPTIONS,
     CODE_MODULES,
-    SAMPLE_CHUNK_FRAMES,
-    SAMPLE_FRAMES,
-    SAMPLE_RAW_EVERY,
     Chunk,
-    GenerateConfig,
-    _generate_locked,
-    _new_manifest,
-    _round_robin,
-    _run_chunk,
-    check_config,
     chunk_plan,
     chunk_seed,
     code_fingerprint,
     drive_chunk,
     generate,
-    is_sample_config,
     make_sample,
     recover_shards,
-    repair_command,
     route_list,
-    sample_config,
 )
 from interfuser_lite.labels import density_objects  # noqa: F401
 from interfuser_lite.world.weather import WEATHER_SPLITS, WEATHERS  # noqa: F401

@@ -7,12 +7,8 @@ import time
 from pathlib import Path
 
 from interfuser_lite import fast_mode
-from interfuser_lite.data.generation import (
-    SAMPLE_FRAMES,
-    GenerateConfig,
-    generate,
-    make_sample,
-)
+from interfuser_lite.data.config import SAMPLE_FRAMES, GenerateConfig
+from interfuser_lite.data.generation import generate, make_sample
 from interfuser_lite.preprocess import PRESETS
 from interfuser_lite.world.expert import NOISE_MODES
 from interfuser_lite.world.weather import WEATHER_SPLITS, WEATHERS

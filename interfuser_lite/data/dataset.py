@@ -11,18 +11,17 @@ import cv2
 import numpy as np
 
 from interfuser_lite import labels
+from interfuser_lite.data.config import fix_hint, repair_command
 from interfuser_lite.data.format import (
     MANIFEST,
     RAW_IMAGE_KEYS,
     SHARD_SCALARS,
-    _fix_hint,
     check_fields,
     check_shard,
     load_manifest,
     open_shard,
     read_shard,
 )
-from interfuser_lite.data.generation import repair_command
 
 try:
     import torch
@@ -76,11 +75,11 @@ class MinitownDataset(Dataset):
                              f"{repair_command(self.root, config or None)}")
         self.shards = [s for s in self.manifest["shards"] if s["frames"] > 0]
         if not self.shards:
-            raise ValueError(f"{self.root} has no frames; {_fix_hint(self.root, self.manifest.get('config'))}")
+            raise ValueError(f"{self.root} has no frames; {fix_hint(self.root, self.manifest.get('config'))}")
         for key in _ITEM_KEYS:
             if key not in self.manifest["fields"]:
                 raise ValueError(f"{self.root / MANIFEST} lists no field {key!r}; "
-                                 f"{_fix_hint(self.root, self.manifest.get('config'))}")
+                                 f"{fix_hint(self.root, self.manifest.get('config'))}")
         self.augment = (split == "train") if augment is None else augment
         if not 0.0 <= night <= 1.0:
             raise ValueError(f"night is the share of augmented frames darkened, in [0, 1]; got {night}")
@@ -125,7 +124,7 @@ class MinitownDataset(Dataset):
             arrays = open_shard(path, _ITEM_KEYS)
         except (zipfile.BadZipFile, KeyError, ValueError, OSError, EOFError) as err:
             raise ValueError(f"shard {path} cannot be read ({type(err).__name__}: {err}); "
-                             f"{_fix_hint(self.root, self.manifest.get('config'))}") from None
+                             f"{fix_hint(self.root, self.manifest.get('config'))}") from None
         fields = {k: v for k, v in self.manifest["fields"].items() if k in _ITEM_KEYS}
         check_fields(self.root, entry, fields, arrays, self.manifest.get("config"))
         self._open[s] = arrays

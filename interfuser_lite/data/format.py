@@ -37,19 +37,19 @@ import numpy as np
 
 from interfuser_lite import atomic, labels
 from interfuser_lite.atomic import atomic_path
+from interfuser_lite.data.config import (
+    COMPRESS_LEVEL,
+    FORMAT,
+    FORMAT_VERSION,
+    fix_hint,
+    rebuild_hint,
+    repair_command,
+)
 from interfuser_lite.world.geometry import world_to_ego, wrap_angle
 from interfuser_lite.world.scene import ACTOR_KINDS, Scene
 
-FORMAT = "interfuser_lite.minitown"
-FORMAT_VERSION = 1
-SAVE_EVERY_STEPS = 10           # 20 Hz simulation -> frames at 2 Hz (docs/DESIGN.md section 3)
-MAX_CHUNK_FRAMES = 200          # [frames] per route run (100 s of driving): many short
-                                # drives give more towns/weathers/events per 1000 frames
 COUNT_SATURATION = 255          # LiDAR counts per cell stored as uint8
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # fixed member timestamp: same arrays -> same shard bytes
-COMPRESS_LEVEL = 0              # 0: members stored uncompressed, so the Dataset memory-maps
-                                # frames (random access costs no decompression; ~115 KB a
-                                # frame on disk); 1-9: deflate at that zlib level (the sample)
 MANIFEST = "manifest.json"
 SHARD_PATTERN = "shard-{:05d}.npz"
 
@@ -227,24 +227,8 @@ def write_manifest(path: str | Path, manifest: dict) -> None:
     atomic.write_text(path, json.dumps(manifest, indent=1, sort_keys=True, allow_nan=False) + "\n")
 
 
-def _fix_hint(root: Path, config: dict | None = None) -> str:
-    """How to repair or finish data set `root`: the command that made it (every option), with --resume."""
-    from interfuser_lite.data.generation import repair_command
-
-    return f"repair it (shards that verify are kept) with: {repair_command(root, config)}"
-
-
-def _rebuild_hint(root: Path) -> str:
-    from interfuser_lite.data.generation import repair_command
-
-    return ("rebuild it, keeping the shards that verify, by running the command that made the data set again "
-            f"with --resume (e.g. `make data`, or {repair_command(root, None)})")
-
-
 def load_manifest(root: str | Path) -> dict:
     """The manifest of data set `root`, checked for format and fields."""
-    from interfuser_lite.data.generation import repair_command
-
     root = Path(root)
     path = root / MANIFEST
     if not path.is_file():
@@ -254,11 +238,11 @@ def load_manifest(root: str | Path) -> dict:
     try:
         manifest = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ValueError(f"{path} is not valid JSON ({err}); {_rebuild_hint(root)}") from None
+        raise ValueError(f"{path} is not valid JSON ({err}); {rebuild_hint(root)}") from None
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT or manifest.get("version") != FORMAT_VERSION:
         got = (manifest.get("format"), manifest.get("version")) if isinstance(manifest, dict) else (None, None)
         raise ValueError(f"{path} is format {got[0]!r} version {got[1]!r}; this code reads {FORMAT!r} "
-                         f"version {FORMAT_VERSION}; {_rebuild_hint(root)}")
+                         f"version {FORMAT_VERSION}; {rebuild_hint(root)}")
     return manifest
 
 
@@ -266,7 +250,7 @@ def check_shard(root: Path, entry: dict, manifest: dict) -> None:
     """Raise FileNotFoundError/ValueError naming the shard when it is missing or its sha256
     differs from the manifest's (corrupt, truncated, or from another run); else return."""
     path = root / entry["file"]
-    hint = _fix_hint(root, manifest.get("config"))
+    hint = fix_hint(root, manifest.get("config"))
     if not path.is_file():
         raise FileNotFoundError(f"shard {entry['file']} listed in {root / MANIFEST} is missing; {hint}")
     digest = sha256_file(path)
@@ -280,7 +264,7 @@ def check_fields(root: Path, entry: dict, fields: dict, arrays: dict[str, np.nda
     {name: {"shape", "dtype"}}) is absent from `arrays` or has another shape or dtype."""
     path = root / entry["file"]
     n = entry["frames"]
-    hint = _fix_hint(root, config)
+    hint = fix_hint(root, config)
     for name, spec in fields.items():
         if name not in arrays:
             raise ValueError(f"shard {path} has no array {name!r}; {hint}")
