@@ -612,15 +612,15 @@ def test_data_with_another_goal_rule_is_refused_with_the_fix(tmp_path):
     assert "--data" in str(err.value) and not (tmp_path / "run").exists()
 
 
-def test_time_budget_ends_the_run_on_time(tmp_path):
+def test_stop_after_min_ends_the_run_on_time(tmp_path):
     # the clock-driven run asks the one schedule at the step its clock has reached (a float)
     warm = int(recipe.WARMUP_FRACTION * 700)
     assert recipe.lr_factor(warm - 1.0, 700, warm) == pytest.approx(1.0)
     assert recipe.lr_factor(0.5 * warm, 700, warm) < 0.6
     assert recipe.lr_factor(700.0, 700, warm) == pytest.approx(recipe.MIN_LR_FRACTION)
-    assert recipe.schedule_progress(10, 100, elapsed_s=30, budget_s=60) == 0.5  # the clock is further along
-    assert recipe.schedule_progress(80, 100, elapsed_s=30, budget_s=60) == 0.8
-    result = T.train(tiny_config(tmp_path, epochs=1000, time_budget_min=0.05), SyntheticDataset(8))
+    assert recipe.schedule_progress(10, 100, elapsed_s=30, stop_after_s=60) == 0.5  # the clock is further along
+    assert recipe.schedule_progress(80, 100, elapsed_s=30, stop_after_s=60) == 0.8
+    result = T.train(tiny_config(tmp_path, epochs=1000, stop_after_min=0.05), SyntheticDataset(8))
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert 0 < result["steps"] < 2000 and metrics[-1]["time_s"] < 3 * 60 * 0.05 + 5
 

@@ -53,8 +53,9 @@ class TrainConfig:
                          flag="--no-prefetch")
     compile: bool = opt(False, "torch.compile the model: faster steps after a first step of about two minutes "
                                "(needs a C++ compiler)")
-    time_budget_min: float | None = opt(None, "stop after this many minutes; the lr schedule follows the clock "
-                                              "(not step-reproducible)")
+    stop_after_min: float | None = opt(None, "stop after this many minutes of wall-clock time, or at the end of "
+                                             "--epochs / --max-steps if sooner; the lr schedule then follows the "
+                                             "clock, so that its cosine ends on time (not step-reproducible)")
     model_overrides: dict = opt({}, "ModelConfig fields (ablations)", flag="")
     # Not in the paper (defaults = the paper's recipe); see datasets/pretrained/README.md for their effect.
     balance_traffic: bool = opt(False, "weight each traffic output's positives by the training set's "
@@ -87,7 +88,7 @@ class TrainConfig:
 LIMITS = (("epochs", 1, True, None), ("batch_size", 1, True, None), ("max_steps", 1, True, None),
           ("workers", 0, True, None), ("log_every", 1, True, None), ("val_every", 0, True, None),
           ("threads", 1, True, None), ("lr", 0, False, None), ("backbone_lr_ratio", 0, True, None),
-          ("weight_decay", 0, True, None), ("grad_clip", 0, False, None), ("time_budget_min", 0, False, None),
+          ("weight_decay", 0, True, None), ("grad_clip", 0, False, None), ("stop_after_min", 0, False, None),
           ("turn_weight", 0, False, None), ("map_object_power", 0, True, None),
           ("map_negative_weight", 0, True, None), ("night_augment", 0, True, 1))
 

@@ -40,7 +40,7 @@ def parameter_groups(model: InterFuserLite, lr: float, backbone_lr_ratio: float,
 
 def lr_factor(step: float, total_steps: int, warmup_steps: int) -> float:
     """Learning-rate multiplier at optimizer step `step` (0-based): linear warm-up, then cosine
-    down to MIN_LR_FRACTION at `total_steps`. The run's one schedule: a time-budget run asks it
+    down to MIN_LR_FRACTION at `total_steps`. The run's one schedule: a --stop-after-min run asks it
     at the step its clock has reached, `schedule_progress(...) * total_steps` (a float)."""
     if step < warmup_steps:
         return (step + 1) / warmup_steps
@@ -48,15 +48,16 @@ def lr_factor(step: float, total_steps: int, warmup_steps: int) -> float:
     return MIN_LR_FRACTION + (1 - MIN_LR_FRACTION) * 0.5 * (1 + math.cos(math.pi * progress))
 
 
-def schedule_progress(step: int, total_steps: int, elapsed_s: float, budget_s: float | None) -> float:
-    """Fraction of the run done: by steps, or by wall time when a budget is set (whichever is further).
+def schedule_progress(step: int, total_steps: int, elapsed_s: float, stop_after_s: float | None) -> float:
+    """Fraction of the run done: by steps, or by wall time when the run stops after `stop_after_s`
+    seconds (--stop-after-min), whichever is further.
 
-    With a time budget the learning rate follows the clock, so the cosine ends on time
+    With a stop-after limit the learning rate follows the clock, so the cosine ends on time
     whatever the machine's load - at the price of step-exact reproducibility.
     """
     progress = step / total_steps
-    if budget_s:
-        progress = max(progress, elapsed_s / budget_s)
+    if stop_after_s:
+        progress = max(progress, elapsed_s / stop_after_s)
     return min(progress, 1.0)
 
 

@@ -155,14 +155,15 @@ class Run:
         return self.sampler.batches_per_epoch
 
     @property
-    def budget_s(self) -> float | None:
-        return 60 * self.cfg.time_budget_min if self.cfg.time_budget_min else None
+    def stop_after_s(self) -> float | None:
+        """--stop-after-min in seconds (None: the run ends by its epochs and steps only)."""
+        return 60 * self.cfg.stop_after_min if self.cfg.stop_after_min else None
 
     def out_of_time(self) -> bool:
         """Rank 0's clock decides for every rank (a split decision would hang DDP)."""
-        if self.budget_s is None:
+        if self.stop_after_s is None:
             return False
-        stop = torch.tensor([float(time.time() - self.t_start >= self.budget_s)])
+        stop = torch.tensor([float(time.time() - self.t_start >= self.stop_after_s)])
         if self.world > 1:
             import torch.distributed as dist
 

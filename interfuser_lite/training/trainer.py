@@ -20,7 +20,7 @@ The loop, top to bottom: `train` seeds, opens and checks the inputs (`open_input
 the model and a `TrainState` (`training.state`: what the loop changes, saved and loaded for
 --resume), fixes the `Run` (`start_run`: DDP, sampler and loaders from `training.sampling`,
 step counts), then alternates `run_epoch` and `validate_and_checkpoint` until the epochs,
-the steps or the time budget run out. The CLI (`training.cli`) is built from
+the steps or the --stop-after-min limit run out. The CLI (`training.cli`) is built from
 `TrainConfig`'s fields (`training.config`); the optimizer, its schedule and one step are
 `training.recipe`; --init-from and --train-only are `training.fine_tune`.
 
@@ -235,8 +235,8 @@ def start_run(cfg: TrainConfig, state: TrainState, train_set, val_set, out: Path
                  f"{n_params:,} parameters{f' ({n_trained:,} trained)' if n_trained < n_params else ''}, "
                  f"{len(train_set)} training frames, "
                  f"{run.steps_per_epoch} steps/epoch x {cfg.epochs} epochs -> {total_steps} steps "
-                 + (f"(warm-up {warmup_steps}), " if not cfg.time_budget_min else
-                    f"or {cfg.time_budget_min:g} min, whichever ends first (the schedule follows the "
+                 + (f"(warm-up {warmup_steps}), " if not cfg.stop_after_min else
+                    f"or {cfg.stop_after_min:g} min, whichever ends first (the schedule follows the "
                     f"clock: warm-up over the first {WARMUP_FRACTION:.0%}), ")
                  + f"{world} process(es) on {device}, {torch.get_num_threads()} threads"
                  + (", the next batch loading in a thread" if prefetch else ""))
@@ -294,8 +294,9 @@ def run_epoch(state: TrainState, run: Run) -> None:
     bar = tqdm(batches, desc=f"epoch {state.epoch + 1}/{cfg.epochs}", disable=not run.main_process,
                initial=state.batches_done, total=run.steps_per_epoch, mininterval=5.0, dynamic_ncols=True)
     for batch in bar:
-        at = state.step if run.budget_s is None else (   # a time budget: the clock's share of the run, as a step
-            schedule_progress(state.step, run.total_steps, time.time() - run.t_start, run.budget_s) * run.total_steps)
+        at = state.step if run.stop_after_s is None else (   # --stop-after-min: the clock's share of the run, as a step
+            schedule_progress(state.step, run.total_steps, time.time() - run.t_start, run.stop_after_s)
+            * run.total_steps)
         factor = lr_factor(at, run.total_steps, run.warmup_steps)
         for g in state.optimizer.param_groups:
             g["lr"] = g["base_lr"] * factor
