@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.util
 import sys
 
 _COMMAND_MODULES = (
@@ -58,10 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_CommandParser)
     for name in _COMMAND_MODULES:
-        if importlib.util.find_spec(name) is None:  # a module not written yet offers no command
-            continue
-        module = importlib.import_module(name)
-        module.add_commands(sub)
+        importlib.import_module(name).add_commands(sub)
     return parser
 
 

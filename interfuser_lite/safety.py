@@ -25,18 +25,6 @@ S_BAR_M = 2.0          # [m] paper appendix: augmented distance for extra safety
 SAFE_HORIZONS_S = (0.5, 1.0)   # [s] the forecasts s1' and s2' are swept against
 
 
-def box_corners_batch(boxes: np.ndarray) -> np.ndarray:
-    """boxes: (N, 5) [x, y, yaw, length, width]. Returns (N, 4, 2) corners, CCW from front-left."""
-    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 5)
-    c, s = np.cos(boxes[:, 2]), np.sin(boxes[:, 2])
-    hl, hw = 0.5 * boxes[:, 3], 0.5 * boxes[:, 4]
-    local = np.stack(
-        [np.stack([hl, hw], -1), np.stack([-hl, hw], -1), np.stack([-hl, -hw], -1), np.stack([hl, -hw], -1)], axis=1
-    )  # (N, 4, 2)
-    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], axis=1)  # (N, 2, 2)
-    return np.einsum("nij,nkj->nki", rot, local) + boxes[:, None, :2]
-
-
 def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Pairwise overlap of oriented boxes (separating axis theorem, touching counts).
 

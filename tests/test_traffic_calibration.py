@@ -1,16 +1,15 @@
-"""benchmarks/traffic_calibration.py: ranking (AUC) against threshold (balanced accuracy at logit 0), per weather."""
+"""training.diagnosis (benchmarks/traffic_calibration.py): ranking (AUC) against threshold (balanced
+accuracy at logit 0), per weather."""
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "benchmarks"))
+from interfuser_lite.training import diagnosis as tc
 
-import traffic_calibration as tc  # noqa: E402 - a script of benchmarks/, importable once its folder is on the path
+REPO = Path(__file__).resolve().parents[1]
 
 
 def test_auc_and_balanced_accuracy_on_known_cases():
@@ -32,7 +31,7 @@ def test_a_shifted_weather_is_told_apart_from_a_blind_one():
     logits[n:] = rng.normal(-3.0, 1.0, (n, 3))
     weather = np.array(["night"] * n + ["fog"] * n)
     logits[:n] -= 3.0                                                  # night: every logit 3 lower
-    out = tc.calibration(logits, truth, weather)
+    out = tc.traffic_calibration(logits, truth, weather)
     for name in tc.OUTPUTS:
         night, fog = out[name]["by_weather"]["night"], out[name]["by_weather"]["fog"]
         assert night["auc"] > 0.99 and night["balanced_accuracy_at_0"] < 0.6 and night["positive_logit_median"] < 0
@@ -43,5 +42,5 @@ def test_a_shifted_weather_is_told_apart_from_a_blind_one():
 def test_runs_on_the_committed_sample_with_the_shipped_checkpoint():
     arrays = tc.traffic_logits(None, str(REPO / "datasets" / "sample"), batch_size=25)
     assert arrays["logits"].shape == arrays["truth"].shape == (100, 3)
-    out = tc.calibration(arrays["logits"], arrays["truth"], arrays["weather"])
+    out = tc.traffic_calibration(arrays["logits"], arrays["truth"], arrays["weather"])
     assert set(out) == set(tc.OUTPUTS) and set(out["light"]["by_weather"]) == set(arrays["weather"].tolist())

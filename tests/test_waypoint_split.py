@@ -1,17 +1,15 @@
-"""benchmarks/waypoint_split.py: the validation waypoint L1 split by frame kind (straight, turning)."""
+"""training.diagnosis (benchmarks/waypoint_split.py): the validation waypoint L1 split by frame kind."""
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "benchmarks"))
+from interfuser_lite.training import diagnosis as ws
 
-import waypoint_split as ws  # noqa: E402 - a script of benchmarks/, importable once its folder is on the path
+REPO = Path(__file__).resolve().parents[1]
 
 
 def test_frame_kinds_from_the_labels():
@@ -25,7 +23,7 @@ def test_frame_kinds_from_the_labels():
 
 def test_split_shares_add_up_to_the_overall_l1():
     l1 = np.array([0.2, 0.4, 3.0, 1.0])
-    out = ws.split(l1, np.array([0, 0, 2, 1]))
+    out = ws.waypoint_split(l1, np.array([0, 0, 2, 1]))
     assert out["waypoint_l1_m"] == pytest.approx(l1.mean())
     kinds = out["kinds"]
     assert sum(k["share"] for k in kinds.values()) == pytest.approx(1.0)
