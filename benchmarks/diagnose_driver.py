@@ -9,6 +9,8 @@ and the oracle (all true) as the upper bound. Prints one JSON object (per mix: D
 means and std over seeds, end reasons, infractions per km) and, with --out, writes
 diagnosis.json and diagnosis.md there.
 
+The logic: `interfuser_lite.driver_diagnosis`.
+
 Usage:
   python benchmarks/diagnose_driver.py --checkpoint datasets/pretrained/interfuser_lite.pt \
       --routes short --seeds 0 --weather dusk --workers 2 --out runs/diagnosis
@@ -16,50 +18,14 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import collections
 import json
 import os
 import time
 from pathlib import Path
 
 from interfuser_lite import atomic
-from interfuser_lite.driving_config import DrivingConfig
-from interfuser_lite.evaluate import evaluate, parse_seeds, results_table
-
-MIXES = (("model", "interfuser"), ("model waypoints + true objects", "interfuser-waypoints"),
-         ("true waypoints + model objects", "interfuser-objects"), ("oracle (all true)", "oracle"))
-
-
-def diagnose(checkpoint: str | None, routes: str = "short", seeds: list[int] | None = None, weather: str = "dusk",
-             controller: str = "lp", workers: int = 1, max_routes: int | None = None,
-             max_steps: int | None = None, progress: bool = True, agents: list[str] | None = None) -> dict:
-    """{"mixes": [{"mix", "agent", "aggregate", "end_reasons", "results"}...], ...} (see module docstring).
-
-    agents: run only these of MIXES' agents (e.g. the two mixes, when the model and the oracle
-    rows were measured by `evaluate` already); None: all four."""
-    seeds = [0] if seeds is None else seeds
-    out = {"checkpoint": checkpoint or "datasets/pretrained/interfuser_lite.pt", "routes": routes, "seeds": seeds,
-           "weather": weather, "controller": controller, "mixes": []}
-    for label, agent in MIXES:
-        if agents is not None and agent not in agents:
-            continue
-        driving = DrivingConfig(checkpoint=checkpoint, controller=controller)   # (the oracle reads no checkpoint)
-        rep = evaluate(agent, "town05", routes, seeds, None, weather=weather, driving=driving,
-                       progress=progress, workers=workers, max_routes=max_routes, max_steps=max_steps)
-        rep["label"] = label
-        ends = collections.Counter(r["end_reason"] for r in rep["results"])
-        out["mixes"].append({"mix": label, "agent": agent, "aggregate": rep["aggregate"],
-                             "end_reasons": dict(sorted(ends.items())), "report": rep})
-    return out
-
-
-def markdown(result: dict) -> str:
-    table = results_table([m["report"] for m in result["mixes"]])
-    ends = ["", "| Mix | end reasons (routes) |", "| --- | --- |"]
-    ends += [f"| {m['mix']} | " + ", ".join(f"{k} {v}" for k, v in m["end_reasons"].items()) + " |"
-             for m in result["mixes"]]
-    return (f"Checkpoint `{result['checkpoint']}`, controller {result['controller']}.\n\n" + table
-            + "\n".join(ends) + "\n")
+from interfuser_lite.driver_diagnosis import MIXES, diagnose, markdown
+from interfuser_lite.evaluate import parse_seeds
 
 
 def main() -> None:

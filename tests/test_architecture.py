@@ -14,7 +14,7 @@ PKG = Path(__file__).resolve().parents[1] / "interfuser_lite"
 # docs/ARCHITECTURE.md, left to right; a name is a top-level module or package of interfuser_lite.
 FLOW = ("world", "sensors", "bev", "preprocess", "labels", "data", "model", "decode", "training",
         "tracker", "safety", "safety_lp", "control", "driving_config", "agent", "time_budget",
-        "evaluate", "reproduce")
+        "evaluate", "driver_diagnosis", "reproduce")
 PART_OF = {"viz_lessons": "viz"}   # the lessons' figures
 FREE = ("viz", "checks", "course", "__main__", "__init__", "atomic", "options")   # outside the chain
 
