@@ -18,6 +18,7 @@ from matplotlib.collections import PolyCollection
 from interfuser_lite.atomic import atomic_path
 from interfuser_lite.world.geometry import box_corners
 from interfuser_lite.world.scene import BICYCLE, GREEN, PEDESTRIAN, RED, TRUCK, YELLOW, Scene, StaticMap
+from interfuser_lite.world.vehicle import EGO_LENGTH_M, EGO_WIDTH_M
 
 
 def ego_to_plot(xy: np.ndarray) -> np.ndarray:
@@ -204,7 +205,6 @@ def contact_sheet(frame: dict[str, np.ndarray], path: str | Path | None = None, 
     ax.add_patch(plt.Rectangle((-half, near), 2 * half, labels.GRID_SIZE * labels.CELL_M, fill=False,
                                ec="cyan", lw=0.8, ls="--"))
     from interfuser_lite.world.geometry import box_corners
-    from interfuser_lite.world.vehicle import EGO_LENGTH_M, EGO_WIDTH_M
 
     for o in density_objects(dm):
         c = box_corners(o["x"], o["y"], o["heading"], 2 * o["half_length"], 2 * o["half_width"])
@@ -299,7 +299,7 @@ def _box_polys(boxes: np.ndarray) -> list[np.ndarray]:
     return [ego_to_plot(box_corners(*b)) for b in np.asarray(boxes, dtype=np.float64).reshape(-1, 5)]
 
 
-def draw_mind_map(record, ax: plt.Axes | None = None, ego_length: float = 4.5, ego_width: float = 1.9,
+def draw_mind_map(record, ax: plt.Axes | None = None, ego_length: float = EGO_LENGTH_M, ego_width: float = EGO_WIDTH_M,
                   legend: bool = True) -> plt.Axes:
     """The BEV "safety mind map" of one controller step (a `control.StepRecord`), ego frame,
     forward up, ticks in metres: ego (yellow), detected objects now (white), their forecasts at t0,

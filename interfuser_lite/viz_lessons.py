@@ -12,6 +12,8 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 
+from interfuser_lite.world.vehicle import EGO_LENGTH_M, EGO_WIDTH_M
+
 # ipywidgets' style that shows a control's description in full (the default box is 80 px wide).
 FULL_LABEL = {"description_width": "initial"}
 
@@ -94,7 +96,7 @@ def speed_and_gap(ax_speed: plt.Axes, ax_gap: plt.Axes, t: np.ndarray, speed: np
 
 
 def sweep_figure(waypoints: np.ndarray, forecasts: list, s_primes: tuple, title: str,
-                 ego_size: tuple = (4.5, 1.9)) -> plt.Figure:
+                 ego_size: tuple = (EGO_LENGTH_M, EGO_WIDTH_M)) -> plt.Figure:
     """The safe-distance sweep of lesson 09, ego frame, forward up: the ego footprint (gold) and a few of
     its positions along the path (grey), the objects forecast at 0.5 s and 1 s (orange, red; forecasts:
     two (N, 5) box arrays [x, y, yaw, length, width]), the last free footprint of each (s_primes: s1', s2'

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from interfuser_lite.course.paths import REPO_ROOT
+from interfuser_lite.data.config import SAVE_EVERY_STEPS  # frames at 2 Hz, as the data set saves them
 
 SAMPLE_DIR = REPO_ROOT / "datasets" / "sample"
 MANIFEST = "manifest.json"
@@ -23,7 +24,6 @@ RAW_KEYS = ("rgb_front", "rgb_left", "rgb_right")
 DRIVE_TOWN, DRIVE_ROUTE, DRIVE_SEED, DRIVE_WEATHER = "town02", "short-01", 0, "clear_noon"
 CLEAR_WEATHERS = ("clear_noon", "cloudy")
 BUSY_SEARCH_FRAMES = 16   # frames searched for the busiest one when no index is given
-SAVE_EVERY_STEPS = 10     # 20 Hz simulation -> frames at 2 Hz, as the data set saves them
 KIND_COLOURS = {"car": "#4fc3f7", "truck": "#ba68c8", "bicycle": "#ffb74d", "pedestrian": "#f06292"}
 
 

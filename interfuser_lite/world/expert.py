@@ -61,6 +61,8 @@ CORRIDOR_MARGIN_M = 0.45  # [m] beyond the ego's half width
 REACH_SLACK_M = 12.0      # [m] a forecast intrusion counts if the ego could be there by then (+ slack)
 REACH_SPEED_MPS = 4.0     # [m/s] floor of the ego speed in that test, so slowing down does not hide it
 EXPERT_T_S = 1.2          # [s] time gap kept to a leader
+EXPERT_A_MAX_MPS2 = 2.0   # [m/s2] the expert's IDM acceleration (traffic's: behaviour.IDM_A_MAX)
+EXPERT_B_MPS2 = 3.0       # [m/s2] the expert's IDM comfortable deceleration (traffic's: behaviour.IDM_B)
 EXPERT_S0_M = 3.0         # [m] standstill gap to an actor
 LINE_S0_M = 0.8           # [m] standstill gap to a stop line
 NAIVE_SPEED_MPS = 6.0     # [m/s]
@@ -202,8 +204,8 @@ class ExpertAgent:
         if g_a < gap:
             gap, v_obs, reason = g_a, v_a, "actor"
         self.last_reason = reason
-        a = idm_acceleration(v, max(v_target, 0.5), max(gap, 0.05), v - v_obs, a_max=2.0, b=3.0,
-                             t_headway=EXPERT_T_S, s0=LINE_S0_M)
+        a = idm_acceleration(v, max(v_target, 0.5), max(gap, 0.05), v - v_obs, a_max=EXPERT_A_MAX_MPS2,
+                             b=EXPERT_B_MPS2, t_headway=EXPERT_T_S, s0=LINE_S0_M)
         if gap < 0.3 and v < 0.5:
             a = -BRAKE_MAX_MPS2   # hold still at the line
         return float(a)
