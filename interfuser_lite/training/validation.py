@@ -81,6 +81,87 @@ def match_count(pred_xy: np.ndarray, true_xy: np.ndarray, radius_m: float = MATC
     return int(matched_truth(pred_xy, true_xy, radius_m).sum())
 
 
+def _f1(precision: float, recall: float) -> float:
+    return 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+
+
+class DetectionCounts:
+    """Running detection counts over a validation pass: the paper's decode matched to the ground
+    truth, the merged decode (`MERGE_RADIUS_M`), and the merged hits per kind of true object."""
+
+    def __init__(self) -> None:
+        self.tp = self.n_pred = self.n_true = 0
+        self.tp_merged = self.n_pred_merged = 0
+        self.kind_hits, self.kind_counts = np.zeros(len(KIND_NAMES)), np.zeros(len(KIND_NAMES))
+
+    def add(self, pred_si: np.ndarray, true_si: np.ndarray) -> None:
+        """pred_si, true_si: (B, 20, 20, 7) density maps in SI units (`labels.denormalize_density`)."""
+        for b in range(len(pred_si)):
+            det = decode_density(pred_si[b])
+            truth, kinds = target_objects_and_kinds(true_si[b])
+            self.tp += match_count(det.xy, truth)
+            self.n_pred += len(det)
+            self.n_true += len(truth)
+            merged = decode_density(pred_si[b], merge_m=MERGE_RADIUS_M)
+            hit = matched_truth(merged.xy, truth)
+            self.tp_merged += int(hit.sum())
+            self.n_pred_merged += len(merged)
+            np.add.at(self.kind_hits, kinds, hit)
+            np.add.at(self.kind_counts, kinds, 1)
+
+    def totals(self) -> dict[str, float]:
+        """Precision, recall and F1, merged and not, and the detection and object counts."""
+        precision = self.tp / self.n_pred if self.n_pred else 0.0
+        recall = self.tp / self.n_true if self.n_true else 0.0
+        precision_m = self.tp_merged / self.n_pred_merged if self.n_pred_merged else 0.0
+        recall_m = self.tp_merged / self.n_true if self.n_true else 0.0
+        return dict(
+            detection_precision_merged=precision_m,
+            detection_recall_merged=recall_m,
+            detection_f1_merged=_f1(precision_m, recall_m),
+            detection_precision=precision,
+            detection_recall=recall,
+            detection_f1=_f1(precision, recall),
+            detections=self.n_pred,
+            objects=self.n_true,
+        )
+
+    def per_kind(self) -> dict[str, float]:
+        """The merged recall and the object count per kind (NaN recall for a kind with no object)."""
+        out = {}
+        for k, name in enumerate(KIND_NAMES):
+            count = self.kind_counts[k]
+            out[f"detection_recall_{name}"] = self.kind_hits[k] / count if count else float("nan")
+            out[f"objects_{name}"] = self.kind_counts[k]
+        return out
+
+
+class TrafficCounts:
+    """Running counts of the traffic outputs (light not green, stop sign, junction; logit > 0 vs label)."""
+
+    def __init__(self) -> None:
+        self.correct, self.tp, self.pos, self.tn = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
+
+    def add(self, said: np.ndarray, truth: np.ndarray) -> None:
+        """said, truth: (B, 3) bool."""
+        self.correct += (said == truth).sum(0)
+        self.tp += (said & truth).sum(0)
+        self.tn += (~said & ~truth).sum(0)
+        self.pos += truth.sum(0)
+
+    def metrics(self, n: int) -> dict[str, float]:
+        """Accuracy, and balanced accuracy (mean of the recall on positives and on negatives: stop signs
+        and junctions are rare, so "always no" already scores a high accuracy), and the label rate."""
+        out = {}
+        for k, name in enumerate(("light", "stop", "junction")):
+            recall_pos = self.tp[k] / self.pos[k] if self.pos[k] else float("nan")
+            recall_neg = self.tn[k] / (n - self.pos[k]) if n - self.pos[k] else float("nan")
+            out[f"{name}_accuracy"] = self.correct[k] / n
+            out[f"{name}_balanced_accuracy"] = 0.5 * (recall_pos + recall_neg)
+            out[f"{name}_positive_rate"] = self.pos[k] / n
+        return out
+
+
 @torch.no_grad()
 def validation_metrics(model: nn.Module, loader, device: torch.device, progress: bool = True) -> dict[str, float]:
     """Validation loss parts and driving metrics (module docstring) over a whole loader."""
@@ -88,11 +169,7 @@ def validation_metrics(model: nn.Module, loader, device: torch.device, progress:
     model.eval()
     sums: dict[str, float] = {}
     n = 0
-    tp = n_pred = n_true = 0
-    tp_merged = n_pred_merged = 0
-    kind_hits, kind_counts = np.zeros(len(KIND_NAMES)), np.zeros(len(KIND_NAMES))
-    traffic_correct = np.zeros(3)
-    traffic_tp, traffic_pos, traffic_tn = np.zeros(3), np.zeros(3), np.zeros(3)
+    detection, traffic = DetectionCounts(), TrafficCounts()
     for batch in tqdm(loader, desc="validate", leave=False, disable=not progress):
         batch = to_device(batch, device)
         pred = model({k: batch[k] for k in INPUT_KEYS if k in batch})
@@ -105,54 +182,14 @@ def validation_metrics(model: nn.Module, loader, device: torch.device, progress:
         for k, v in parts.items():
             sums[k] = sums.get(k, 0.0) + v * B
         n += B
-        said = (pred["traffic"] > 0).cpu().numpy()
-        truth_tf = batch["traffic"].cpu().numpy() > 0.5
-        traffic_correct += (said == truth_tf).sum(0)
-        traffic_tp += (said & truth_tf).sum(0)
-        traffic_tn += (~said & ~truth_tf).sum(0)
-        traffic_pos += truth_tf.sum(0)
-        pred_si = denormalize_density(pred["density"].float()).cpu().numpy()
-        true_si = denormalize_density(batch["density"].float()).cpu().numpy()
-        for b in range(B):
-            det = decode_density(pred_si[b])
-            truth, kinds = target_objects_and_kinds(true_si[b])
-            tp += match_count(det.xy, truth)
-            n_pred += len(det)
-            n_true += len(truth)
-            merged = decode_density(pred_si[b], merge_m=MERGE_RADIUS_M)
-            hit = matched_truth(merged.xy, truth)
-            tp_merged += int(hit.sum())
-            n_pred_merged += len(merged)
-            np.add.at(kind_hits, kinds, hit)
-            np.add.at(kind_counts, kinds, 1)
+        traffic.add((pred["traffic"] > 0).cpu().numpy(), batch["traffic"].cpu().numpy() > 0.5)
+        detection.add(denormalize_density(pred["density"].float()).cpu().numpy(),
+                      denormalize_density(batch["density"].float()).cpu().numpy())
     model.train(was_training)
     if n == 0:
         raise ValueError("the validation set is empty")
     metrics = {k: v / n for k, v in sums.items()}
-    precision = tp / n_pred if n_pred else 0.0
-    recall = tp / n_true if n_true else 0.0
-    precision_m = tp_merged / n_pred_merged if n_pred_merged else 0.0
-    recall_m = tp_merged / n_true if n_true else 0.0
-    metrics.update(
-        detection_precision_merged=precision_m,
-        detection_recall_merged=recall_m,
-        detection_f1_merged=2 * precision_m * recall_m / (precision_m + recall_m) if precision_m + recall_m else 0.0,
-        detection_precision=precision,
-        detection_recall=recall,
-        detection_f1=2 * precision * recall / (precision + recall) if precision + recall else 0.0,
-        detections=n_pred,
-        objects=n_true,
-        frames=n,
-    )
-    for k, name in enumerate(KIND_NAMES):
-        metrics[f"detection_recall_{name}"] = kind_hits[k] / kind_counts[k] if kind_counts[k] else float("nan")
-        metrics[f"objects_{name}"] = kind_counts[k]
-    # Accuracy, and balanced accuracy (mean of the recall on positives and on negatives):
-    # stop signs and junctions are rare, so "always no" already scores a high accuracy.
-    for k, name in enumerate(("light", "stop", "junction")):
-        recall_pos = traffic_tp[k] / traffic_pos[k] if traffic_pos[k] else float("nan")
-        recall_neg = traffic_tn[k] / (n - traffic_pos[k]) if n - traffic_pos[k] else float("nan")
-        metrics[f"{name}_accuracy"] = traffic_correct[k] / n
-        metrics[f"{name}_balanced_accuracy"] = 0.5 * (recall_pos + recall_neg)
-        metrics[f"{name}_positive_rate"] = traffic_pos[k] / n
+    metrics.update(detection.totals(), frames=n)
+    metrics.update(detection.per_kind())
+    metrics.update(traffic.metrics(n))
     return {k: float(v) for k, v in metrics.items()}
