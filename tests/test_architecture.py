@@ -15,7 +15,7 @@ PKG = Path(__file__).resolve().parents[1] / "interfuser_lite"
 FLOW = ("world", "sensors", "bev", "preprocess", "labels", "data", "model", "decode", "training",
         "tracker", "safety", "safety_lp", "control", "driving_config", "agent", "time_budget",
         "evaluate", "driver_diagnosis", "reproduce")
-PART_OF = {"viz_lessons": "viz"}   # the lessons' figures
+PART_OF = {"viz_lessons": "viz", "viz_frames": "viz"}   # the lessons' figures, a data set frame's sheet
 FREE = ("viz", "checks", "course", "__main__", "__init__", "atomic", "options")   # outside the chain
 
 

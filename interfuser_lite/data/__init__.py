@@ -5,7 +5,7 @@ its checks and defaults, the sample's config, the repair command), `format.py` (
 manifest, their checks), `generation.py` (chunks, worker processes, the folder lock, resume, `make_sample`;
 `CODE_MODULES`, the code fingerprint), `dataset.py` (`MinitownDataset`, augmentation, the
 sampler, single frames), `cli.py` (`generate`, `sample`). Every public name is importable from
-`interfuser_lite.data`; the contact sheet is drawn by `viz.contact_sheet` (also here).
+`interfuser_lite.data`; the contact sheet is drawn by `viz_frames.contact_sheet` (also here).
 
 In short: the expert drives training routes, every 10th step (2 Hz) is saved; chunk k (one
 route run, its seed from (seed, k) only) becomes shard `shard-{k:05d}.npz`, so a data set's bytes
@@ -93,9 +93,10 @@ from interfuser_lite.world.weather import WEATHER_SPLITS, WEATHERS  # noqa: F401
 
 
 def __getattr__(name: str):
-    """`contact_sheet` lives in viz (it draws); imported on first use so that reading data needs no matplotlib."""
+    """`contact_sheet` lives in viz_frames (it draws); imported on first use so that reading data needs no
+    matplotlib."""
     if name == "contact_sheet":
-        from interfuser_lite.viz import contact_sheet
+        from interfuser_lite.viz_frames import contact_sheet
 
         return contact_sheet
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
