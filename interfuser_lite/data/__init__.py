@@ -2,7 +2,8 @@
 
 docs/DESIGN.md section 3; the data card is `datasets/README.md`. Modules: `config.py` (`GenerateConfig`,
 its checks and defaults, the sample's config, the repair command), `format.py` (shards,
-manifest, their checks), `generation.py` (chunks, worker processes, the folder lock, resume, `make_sample`;
+manifest, their checks), `chunks.py` (what chunk k drives, the drive), `generation.py`
+(chunks in worker processes, the folder lock, resume, `make_sample`;
 `CODE_MODULES`, the code fingerprint), `dataset.py` (`MinitownDataset`, augmentation, the
 sampler, single frames), `cli.py` (`generate`, `sample`). Every public name is importable from
 `interfuser_lite.data`; the contact sheet is drawn by `viz_frames.contact_sheet` (also here).
@@ -15,6 +16,7 @@ the fields and their shapes are listed).
 """
 from __future__ import annotations
 
+from interfuser_lite.data.chunks import Chunk, chunk_plan, chunk_seed, drive_chunk, route_list  # noqa: F401
 from interfuser_lite.data.cli import (  # noqa: F401
     add_commands,
     parse_towns,
@@ -78,15 +80,10 @@ from interfuser_lite.data.format import (  # noqa: F401
 )
 from interfuser_lite.data.generation import (  # noqa: F401
     CODE_MODULES,
-    Chunk,
-    chunk_plan,
-    chunk_seed,
     code_fingerprint,
-    drive_chunk,
     generate,
     make_sample,
     recover_shards,
-    route_list,
 )
 from interfuser_lite.labels import density_objects  # noqa: F401
 from interfuser_lite.world.weather import WEATHER_SPLITS, WEATHERS  # noqa: F401

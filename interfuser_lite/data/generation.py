@@ -2,7 +2,7 @@
 
 Generation. The expert drives training routes (random traffic and adversarial events
 come with each route); every 10th step of the 20 Hz simulation (2 Hz) is saved. Work is
-cut into *chunks*: chunk k is one route run = one shard `shard-{k:05d}.npz`, with its
+cut into *chunks* (`chunks.py`): chunk k is one route run = one shard `shard-{k:05d}.npz`, with its
 town/route/weather chosen by cycling and its seed derived from (seed, k) only, so the
 bytes of a data set do not depend on the number of worker processes. Chunks are taken in
 order until `frames` are saved (the last shard is cut to make the total exact).
@@ -24,13 +24,14 @@ import multiprocessing
 import os
 import re
 import zipfile
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from itertools import count
 from pathlib import Path
 
 import numpy as np
 
-from interfuser_lite import atomic, labels
+from interfuser_lite import atomic
+from interfuser_lite.data.chunks import Chunk, chunk_plan, drive_chunk, route_list
 from interfuser_lite.data.config import (
     FORMAT,
     FORMAT_VERSION,
@@ -42,11 +43,8 @@ from interfuser_lite.data.config import (
 )
 from interfuser_lite.data.format import (
     ACTOR_DTYPE,
-    COUNT_SATURATION,
     MANIFEST,
-    RAW_IMAGE_KEYS,
     SHARD_PATTERN,
-    actor_records,
     check_fields,
     check_shard,
     frame_fields,
@@ -73,112 +71,6 @@ def code_fingerprint() -> str:
         for f in sorted((pkg / name).rglob("*.py")) if (pkg / name).is_dir() else [pkg / name]:
             h.update(f.relative_to(pkg).as_posix().encode() + b"\0" + f.read_bytes())
     return h.hexdigest()[:16]
-
-
-@dataclass(frozen=True)
-class Chunk:
-    """One route run of the expert = one shard."""
-
-    index: int
-    town: str
-    route: str
-    weather: str
-    seed: int
-
-
-def chunk_seed(seed: int, index: int) -> int:
-    """Seed of chunk `index`: a function of (seed, index) only (not of the worker count)."""
-    return int(np.random.SeedSequence([seed, index]).generate_state(1, dtype=np.uint32)[0])
-
-
-def chunk_plan(cfg: GenerateConfig, index: int, routes: list[tuple[str, str]]) -> Chunk:
-    """Chunk `index`: routes cycle fastest, the weather shifts by one every pass over them,
-    so consecutive passes drive each route in another weather."""
-    P, W = len(routes), len(cfg.weathers)
-    town, route = routes[index % P]
-    weather = cfg.weathers[(index + index // P) % W]
-    return Chunk(index, town, route, weather, chunk_seed(cfg.seed, index))
-
-
-def route_list(cfg: GenerateConfig) -> list[tuple[str, str]]:
-    """(town, route name) pairs, interleaved across towns and route kinds so early chunks see all."""
-    from interfuser_lite.world import routes
-
-    per_town = [_round_robin([[(t, r) for r in routes.route_names(t, kind)] for kind in cfg.route_kinds])
-                for t in cfg.towns]
-    for t, names in zip(cfg.towns, per_town):
-        if not names:
-            raise ValueError(f"town {t} has no {cfg.route_kinds} routes")
-    return _round_robin(per_town)
-
-
-def _round_robin(lists: list[list]) -> list:
-    """[a0, b0, c0, a1, b1, ...] of lists of any lengths."""
-    out = []
-    for i in range(max(len(x) for x in lists)):
-        out += [x[i] for x in lists if i < len(x)]
-    return out
-
-
-def drive_chunk(cfg: GenerateConfig, chunk: Chunk) -> dict[str, np.ndarray]:
-    """Run the expert over one route and collect a shard's arrays (see the module docstring)."""
-    from interfuser_lite.bev import bev_counts
-    from interfuser_lite.preprocess import crop_views, get_preset
-    from interfuser_lite.sensors import SensorRig
-    from interfuser_lite.world import runner
-    from interfuser_lite.world.expert import ExpertAgent, NoisyExpert
-
-    preset = get_preset(cfg.preset)
-    grid = preset.bev_grid
-    rig = SensorRig(seed=chunk.seed, width=preset.camera_hw[1], height=preset.camera_hw[0])
-    frames: dict[str, list] = {k: [] for k in frame_fields(cfg.preset)}
-    images: dict[str, list] = {k: [] for k in RAW_IMAGE_KEYS}
-    actors, points, raw_frame = [], [], []
-
-    def on_step(world, obs, control) -> None:
-        if world.steps % cfg.save_every_steps:
-            return
-        scene = obs.scene
-        i = len(frames["t_s"])
-        raw = rig(scene)
-        for k, v in crop_views(raw, cfg.preset).items():
-            frames[k].append(v)
-        counts = bev_counts(raw["lidar"], grid, cfg.split_height_m)
-        frames["lidar_counts"].append(np.minimum(counts, COUNT_SATURATION).astype(np.uint8))
-        lab = labels.make_labels(scene, cfg.goal_lookahead_m)
-        for k in ("waypoints", "goal", "goal_next", "speed", "density_map", "traffic"):
-            frames[k].append(lab[k])
-        frames["ego_pose"].append(np.array([scene.ego.x, scene.ego.y, scene.ego.yaw_rad]))
-        frames["t_s"].append(scene.t_s)
-        actors.append(actor_records(scene, i))
-        if cfg.raw and i % cfg.raw_every == 0:
-            for key in RAW_IMAGE_KEYS:
-                images[key].append(raw[key])
-            points.append(raw["lidar"].astype(cfg.raw_points_dtype))
-            raw_frame.append(i)
-
-    # max_steps ends the run right after the last frame this chunk may hold (a data set of
-    # fewer frames than a chunk never needs more: the world is deterministic, so a shorter
-    # run is the start of the longer one).
-    limit = min(cfg.max_chunk_frames, cfg.frames)
-    # Recovery data: the perturbed expert drifts off the lane centre and steers back, while the
-    # labels stay the route seen from where the car is (world/expert.py, NoisyExpert).
-    expert = (NoisyExpert(cfg.recovery_noise_hz, chunk.seed, cfg.recovery_noise_mode)
-              if cfg.recovery_noise_hz > 0 else ExpertAgent())
-    runner.run_route(chunk.town, chunk.route, expert, seed=chunk.seed, weather=chunk.weather,
-                     on_step=on_step, max_steps=(limit - 1) * cfg.save_every_steps + 1)
-    specs = frame_fields(cfg.preset)
-    out = {k: np.asarray(v, dtype=specs[k][1]).reshape(len(v), *specs[k][0]) for k, v in frames.items()}
-    out["actors"] = np.concatenate(actors) if actors else np.zeros(0, ACTOR_DTYPE)
-    if cfg.raw:
-        for k, (shape, dtype) in raw_fields(cfg.preset).items():
-            out[k] = np.asarray(images[k], dtype=dtype).reshape(len(images[k]), *shape)
-        out["raw_frame"] = np.asarray(raw_frame, dtype=np.int32)
-        out["lidar_points"] = (np.concatenate(points) if points else np.zeros((0, 4))).astype(cfg.raw_points_dtype)
-        out["lidar_offsets"] = np.concatenate([[0], np.cumsum([len(p) for p in points])]).astype(np.int64)
-    out.update(town=np.array(chunk.town), route=np.array(chunk.route), weather=np.array(chunk.weather),
-               chunk=np.array(chunk.index, dtype=np.int64), seed=np.array(chunk.seed, dtype=np.int64))
-    return out
 
 
 def _run_chunk(cfg: GenerateConfig, chunk: Chunk, out_dir: str, driver=None) -> tuple[int, str, int]:
