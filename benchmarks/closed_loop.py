@@ -39,7 +39,7 @@ import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-METRIC_KEYS = ("DS", "RC", "IS", "duration_s", "completed_m", "end_reason")
+METRIC_KEYS = ("DS", "RC", "IS", "duration_s", "completed_m", "driven_m", "outside_pct", "end_reason")
 
 
 def _compute_split():
@@ -83,7 +83,8 @@ def worker(args: argparse.Namespace) -> dict:
     return {"cpu_s": sum(split.cpu_s.values()), "wall_s": sum(split.wall_s.values()), "sim_s": sim_s,
             "routes": len(results), "split_cpu_s": split.cpu_s, "split_wall_s": split.wall_s, "untimed": split.untimed,
             "load_average_1min_before": load,
-            "metrics": [{k: r.get(k) for k in ("route", "seed", *METRIC_KEYS)} for r in results]}
+            "metrics": [{k: r.get(k) for k in ("route", "seed", *METRIC_KEYS)} | {"infractions": len(r["events"])}
+                        for r in results]}
 
 
 def measure(root: Path, args: argparse.Namespace) -> dict:
