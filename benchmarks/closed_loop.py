@@ -57,7 +57,7 @@ def worker(args: argparse.Namespace) -> dict:
     """One measurement in this process, with the interfuser_lite that PYTHONPATH gives."""
     import torch
 
-    import interfuser_lite.agent  # noqa: F401 - evaluate imports these lazily: not timed as a drive's cost
+    import interfuser_lite.driving.agent  # noqa: F401 - evaluate imports these lazily: not timed as a drive's cost
     import interfuser_lite.model  # noqa: F401
     from interfuser_lite.__main__ import main as cli
 

@@ -1,4 +1,4 @@
-"""Benchmark: the safety controller (safety_lp.py, control.py, agent.py).
+"""Benchmark: the safety controller (safety_lp.py, safety_controller.py, agent.py).
 
 Prints one JSON object (medians):
 - the paper's LP: closed form vs cvxpy (DPP, built once, CLARABEL) time per solve (target
@@ -37,7 +37,7 @@ def instances(n: int, seed: int = 0) -> np.ndarray:
 
 
 def bench_lp() -> dict:
-    from interfuser_lite.safety_lp import build_cvxpy, closed_form_batch, desired_speed
+    from interfuser_lite.driving.safety_lp import build_cvxpy, closed_form_batch, desired_speed
 
     inst = instances(N_INSTANCES)
     build_cvxpy()  # canonicalised once, outside the timing (as in the driving loop)
@@ -95,7 +95,7 @@ def busy_scene():
 
 
 def bench_controller(steps: int = 400) -> dict:
-    from interfuser_lite.control import SafetyController
+    from interfuser_lite.driving.safety_controller import SafetyController
     from interfuser_lite.labels import density_map
 
     dens = density_map(busy_scene())
@@ -114,8 +114,8 @@ def bench_controller(steps: int = 400) -> dict:
 def bench_agent(steps: int = 30, threads: int = 2) -> dict:
     import torch
 
-    from interfuser_lite.agent import InterFuserAgent
-    from interfuser_lite.driving_config import DrivingConfig
+    from interfuser_lite.driving.agent import InterFuserAgent
+    from interfuser_lite.driving.config import DrivingConfig
     from interfuser_lite.model import PRESETS, PRETRAINED_PATH, InterFuserLite
     from interfuser_lite.world.agent_api import Observation
 

@@ -24,8 +24,8 @@ TIMED = (
     ("preprocess", "interfuser_lite.preprocess", "lidar_bev"),
     ("preprocess", "interfuser_lite.preprocess", "to_model_input"),
     ("model", "interfuser_lite.model.interfuser", "InterFuserLite.forward"),
-    ("controller", "interfuser_lite.control", "SafetyController.plan_speed"),
-    ("controller", "interfuser_lite.control", "SafetyController.act"),
+    ("controller", "interfuser_lite.driving.safety_controller", "SafetyController.plan_speed"),
+    ("controller", "interfuser_lite.driving.safety_controller", "SafetyController.act"),
 )
 CATEGORIES = ("sensors", "preprocess", "model", "controller", "rest")
 

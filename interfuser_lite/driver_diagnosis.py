@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import collections
 
-from interfuser_lite.driving_config import DrivingConfig
+from interfuser_lite.driving.config import DrivingConfig
 from interfuser_lite.evaluate import evaluate, results_table
 
 MIXES = (("model", "interfuser"), ("model waypoints + true objects", "interfuser-waypoints"),

@@ -8,7 +8,7 @@ CLI:
 
 Agents come from the `AGENTS` registry (name -> factory(DrivingConfig) -> Agent); other modules
 add theirs with `register_agent(name, factory)`. The driving options of `drive` and `evaluate`
-(controller, safety factor, checkpoint, ...) are the fields of `driving_config.DrivingConfig`,
+(controller, safety factor, checkpoint, ...) are the fields of `driving.config.DrivingConfig`,
 generated from it (`options.add_options`); the expert and naive agents drive without them.
 """
 from __future__ import annotations
@@ -22,8 +22,8 @@ from typing import Callable
 from tqdm.auto import tqdm
 
 from interfuser_lite import atomic, fast_mode
-from interfuser_lite.agent import InterFuserAgent
-from interfuser_lite.driving_config import DrivingConfig
+from interfuser_lite.driving.agent import InterFuserAgent
+from interfuser_lite.driving.config import DrivingConfig
 from interfuser_lite.options import add_options, cli_values
 from interfuser_lite.world.agent_api import BOTH, SENSORS, Agent
 from interfuser_lite.world.expert import ExpertAgent, NaiveAgent
@@ -250,7 +250,7 @@ def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds
     report = {"agent": agent_name, "label": label, "town": town, "routes": names, "seeds": seeds, "weather": weather,
               "events": events, "aggregate": aggregate(results), "results": results}
     if time_budget:
-        from interfuser_lite.time_budget import report as budget_report
+        from interfuser_lite.driving.time_budget import report as budget_report
 
         budget = budget_report(results, label, town, weather)
         report["time_budget_s"] = budget["total_s"]                       # seconds per category
@@ -280,8 +280,8 @@ def row_label(agent_name: str, driving: DrivingConfig) -> str:
 
 def write_time_budget(report: dict, out: str | Path) -> dict:
     """time_budget.json, time_budget.md and time_budget.png of an evaluation made with time_budget=True."""
-    from interfuser_lite import time_budget as tb
     from interfuser_lite import viz
+    from interfuser_lite.driving import time_budget as tb
 
     budget = tb.report(report["results"], report.get("label", report["agent"]), report["town"], report["weather"])
     out = Path(out)
@@ -301,7 +301,7 @@ def run_one(agent_name: str, driving: DrivingConfig, town: str, route: str, seed
     agent = make_agent(agent_name, driving)
     meter = None
     if time_budget:
-        from interfuser_lite.time_budget import TimeMeter
+        from interfuser_lite.driving.time_budget import TimeMeter
 
         meter = TimeMeter(agent)
     r = run_route(town, route, agent, seed, weather, sensor_rig=sensor_rig_for(agent), events=events,

@@ -36,7 +36,7 @@ half-width 1 m, speed 5 m/s - so every meta channel of a typical actor is O(1).
 Traffic labels (3,) float32 in {0, 1}:
 - light_not_green: the light controlling the ego's lane is red or yellow AND its stop
   line is within LIGHT_LABEL_RANGE_M = 15 m along the route. The controller brakes as
-  soon as this label fires (control.TrafficRules), so the range decides where the car
+  soon as this label fires (safety_controller.TrafficRules), so the range decides where the car
   comes to rest: 15 m leaves room to stop from 6.5 m/s at a comfortable 2 m/s^2 (10.6 m)
   without halting half a block early;
 - stop_sign_ahead: a stop sign ahead on the route not yet served, its stop line within

@@ -3,7 +3,7 @@
 A field made with `opt(default, help, ...)` carries its CLI flag, help text and argparse keywords
 (choices, metavar, ...) in its metadata; `add_options` turns every such field of a dataclass into
 one `add_argument`, and `cli_values` reads the parsed values back by field name. `train.TrainConfig`
-(`train`) and `driving_config.DrivingConfig` (`drive`, `evaluate`) are built this way, as cleanrl's
+(`train`) and `driving.config.DrivingConfig` (`drive`, `evaluate`) are built this way, as cleanrl's
 `Args`. `check_names` turns a misspelled option given in Python into an error that lists the valid
 ones. Standard library only: anyone may import this module (docs/ARCHITECTURE.md).
 """

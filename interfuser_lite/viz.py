@@ -197,7 +197,7 @@ def plot_training_curves(history: dict, path: str | Path) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
-# The safety mind map (docs/DESIGN.md section 8; owner: the safety controller, control.py / agent.py)
+# The safety mind map (docs/DESIGN.md section 8; owner: the safety controller, safety_controller.py / agent.py)
 # ---------------------------------------------------------------------------------------------
 MIND_BG_RGB = (0.05, 0.05, 0.08)
 MIND_NOW_RGB = (1.0, 1.0, 1.0)          # detected objects now
@@ -213,13 +213,13 @@ def _box_polys(boxes: np.ndarray) -> list[np.ndarray]:
 
 def draw_mind_map(record, ax: plt.Axes | None = None, ego_length: float = EGO_LENGTH_M, ego_width: float = EGO_WIDTH_M,
                   legend: bool = True) -> plt.Axes:
-    """The BEV "safety mind map" of one controller step (a `control.StepRecord`), ego frame,
+    """The BEV "safety mind map" of one controller step (a `safety_controller.StepRecord`), ego frame,
     forward up, ticks in metres: ego (yellow), detected objects now (white), their forecasts at t0,
     t1, t2 = 0.5, 1, 2 s (grey, fainter further ahead), the waypoints (blue), the safe distances s1',
     s2' along the path (green: the stretch free at t1; tick at s2'), the decision in the title and,
     with `legend`, a key below the axes.
     """
-    from interfuser_lite.safety import sample_path
+    from interfuser_lite.driving.safe_distance import sample_path
 
     if ax is None:
         _fig, ax = plt.subplots(figsize=(4, 4.5))

@@ -101,7 +101,7 @@ def sweep_figure(waypoints: np.ndarray, forecasts: list, s_primes: tuple, title:
     its positions along the path (grey), the objects forecast at 0.5 s and 1 s (orange, red; forecasts:
     two (N, 5) box arrays [x, y, yaw, length, width]), the last free footprint of each (s_primes: s1', s2'
     [m] of arc length, light), the waypoints (L, 2) [m]. The legend goes right of the axes."""
-    from interfuser_lite.safety import sample_path
+    from interfuser_lite.driving.safe_distance import sample_path
 
     arc, xy, yaw = sample_path(waypoints)
     fig, ax = plt.subplots(figsize=(6.5, 6))
@@ -402,7 +402,7 @@ def pr_curve(ax: plt.Axes, sweep: np.ndarray, threshold1: float, paper: tuple, y
 # ---------------------------------------------------------------------------------------------
 def drive_overview(scenes: list, records: list, adversarial_events: list, title: str) -> plt.Figure:
     """Three top-down snapshots of a drive (first, middle, last of `scenes`: world.scene.Scene) and its
-    speed and desired speed [m/s] from the controller's `records` (control.StepRecord), red where a rule
+    speed and desired speed [m/s] from the controller's `records` (safety_controller.StepRecord), red where a rule
     stopped the car, a purple line at each adversarial event's trigger (`adversarial_events`: the world's
     metrics entries, with "t_trigger_s"). The speed plot's legend sits below it."""
     from interfuser_lite.viz import draw_topdown

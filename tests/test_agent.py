@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from interfuser_lite.agent import InterFuserAgent
-from interfuser_lite.driving_config import DrivingConfig
+from interfuser_lite.driving.agent import InterFuserAgent
+from interfuser_lite.driving.config import DrivingConfig
 from interfuser_lite.world.agent_api import PRIVILEGED, SENSORS, Control, Observation
 
 
@@ -203,6 +203,6 @@ def test_driving_with_the_pretrained_model_never_imports_the_trainer():
     import subprocess
     import sys
 
-    code = ("import sys\nimport interfuser_lite.evaluate\nfrom interfuser_lite.agent import InterFuserAgent\n"
+    code = ("import sys\nimport interfuser_lite.evaluate\nfrom interfuser_lite.driving.agent import InterFuserAgent\n"
             "InterFuserAgent()\nassert 'interfuser_lite.training' not in sys.modules, 'training imported'\n")
     subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ, "OMP_NUM_THREADS": "1"})

@@ -12,15 +12,22 @@ from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "interfuser_lite"
 # docs/ARCHITECTURE.md, left to right; a name is a top-level module or package of interfuser_lite.
-FLOW = ("world", "sensors", "bev", "preprocess", "labels", "data", "model", "decode", "training",
-        "tracker", "safety", "safety_lp", "control", "driving_config", "agent", "time_budget",
-        "evaluate", "driver_diagnosis", "reproduce")
+# driving/'s modules stand in the flow one by one: the trainer's validation metrics read
+# driving/decode.py, and nothing else of the room.
+FLOW = ("world", "sensors", "bev", "preprocess", "labels", "data", "model", "driving.decode", "training",
+        "driving.tracker", "driving.safe_distance", "driving.safety_lp", "driving.safety_controller",
+        "driving.config", "driving.agent", "driving.time_budget", "evaluate", "driver_diagnosis", "reproduce")
+ROOMS_IN_FLOW = ("driving",)   # packages whose modules are placed in FLOW one by one
 PART_OF = {"viz_lessons": "viz", "viz_frames": "viz"}   # the lessons' figures, a data set frame's sheet
 FREE = ("viz", "checks", "course", "__main__", "__init__", "atomic", "options")   # outside the chain
 
 
-def _component(name: str) -> str:
-    return PART_OF.get(name, name)
+def _component(parts: tuple[str, ...] | list[str]) -> str:
+    """The flow's name for interfuser_lite.<parts>: a top-level module or package, or driving.<module>."""
+    if parts[0] in ROOMS_IN_FLOW:
+        inner = len(parts) > 1 and parts[1] != "__init__"
+        return ".".join(parts[:2]) if inner else "__init__"   # the room's __init__ imports nothing
+    return PART_OF.get(parts[0], parts[0])
 
 
 def _imported_modules(path: Path):
@@ -50,13 +57,13 @@ def _imports(path: Path):
     for name, at_top in _imported_modules(path):
         parts = name.split(".")
         if len(parts) > 1 and parts[1] != "fast_mode":
-            yield _component(parts[1]), at_top
+            yield _component(parts[1:]), at_top
 
 
 def test_every_import_follows_the_documented_flow():
     wrong = []
     for path in sorted(PKG.rglob("*.py")):
-        me = _component(path.relative_to(PKG).parts[0].removesuffix(".py"))
+        me = _component(path.relative_to(PKG).with_suffix("").parts)
         for other, at_top in _imports(path):
             if other == me or other in ("atomic", "options", "__init__", "__main__"):   # __main__: run as a script
                 continue
@@ -71,6 +78,12 @@ def test_every_import_follows_the_documented_flow():
             if other in FREE or FLOW.index(other) > FLOW.index(me):
                 wrong.append(f"{path.relative_to(PKG)}: {me} -> {other} goes against the flow")
     assert not wrong, "\n".join(sorted(set(wrong)))
+
+
+def test_the_rooms_init_imports_nothing():
+    """driving/__init__ stands outside the flow (as a name for its modules), so it must import none."""
+    for room in ROOMS_IN_FLOW:
+        assert not list(_imported_modules(PKG / room / "__init__.py")), f"{room}/__init__.py imports modules"
 
 
 def test_viz_needs_only_the_world_at_import():

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from interfuser_lite import decode
 from interfuser_lite.checks import lesson07
+from interfuser_lite.driving import decode
 
 
 # ---------------------------------------------------------------- local maxima

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from interfuser_lite import tracker
 from interfuser_lite.checks import lesson08
-from interfuser_lite.decode import Detections
-from interfuser_lite.tracker import Track, Tracker
+from interfuser_lite.driving import tracker
+from interfuser_lite.driving.decode import Detections
+from interfuser_lite.driving.tracker import Track, Tracker
 from interfuser_lite.world.geometry import ego_to_world, wrap_angle
 
 

@@ -9,18 +9,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from interfuser_lite import safety
 from interfuser_lite.checks import lesson09
-from interfuser_lite.safety_lp import LPParams, desired_speed
+from interfuser_lite.driving import safe_distance, safety_lp
+from interfuser_lite.driving.safety_lp import LPParams, desired_speed
 
 
 # ---------------------------------------------------------------- safe distances
 def _safe_distances(waypoints, boxes_t1, boxes_t2, s_bar=2.0, ego_length=4.5, ego_width=1.9, kind="ok"):
-    arc, xy, yaw = safety.sample_path(waypoints)
+    arc, xy, yaw = safe_distance.sample_path(waypoints)
     ego = np.column_stack([xy, yaw, np.full_like(yaw, ego_length), np.full_like(yaw, ego_width)])
     out = []
     for boxes in (boxes_t2, boxes_t1) if kind == "swapped" else (boxes_t1, boxes_t2):
-        blocked = safety.boxes_overlap(ego, boxes).any(axis=1) if len(boxes) else np.zeros(len(arc), bool)
+        blocked = safe_distance.boxes_overlap(ego, boxes).any(axis=1) if len(boxes) else np.zeros(len(arc), bool)
         if not blocked.any():
             s = np.inf if kind == "inf" else arc[-1]
         else:
@@ -110,7 +110,7 @@ CASES = {
         (_sd("swapped"), "wrong_values", "swapped"),
         (_sd("inf"), "wrong_values", "not infinity"),
     ]),
-    "build_lp": (lambda **k: __import__("interfuser_lite.safety_lp", fromlist=["x"]).build_cvxpy(LPParams(**k)), [
+    "build_lp": (lambda **k: safety_lp.build_cvxpy(LPParams(**k)), [
         (_bl("no_first_step"), "wrong_values", "lost its first step"),
         (_bl("no_dv1"), "wrong_values", "|v1 - v0| T <= a_max, is missing"),
         (_bl("max_v2"), "wrong_values", "other than v1"),
@@ -126,12 +126,12 @@ CASES = {
 
 
 def test_scenes_cover_blocked_free_and_overlapping_paths():
-    s = np.array([safety.safe_distances(wp, (b1, b2)) for wp, b1, b2, _ in lesson09._scenes()])
+    s = np.array([safe_distance.safe_distances(wp, (b1, b2)) for wp, b1, b2, _ in lesson09._scenes()])
     assert (s == 0).any() and (s >= 19.9).any() and ((s > 0) & (s < 19.9)).any()
 
 
 def test_lp_instances_mix_feasible_and_infeasible():
-    from interfuser_lite.safety_lp import closed_form_batch
+    from interfuser_lite.driving.safety_lp import closed_form_batch
 
     inst = lesson09._instances()
     _, feasible = closed_form_batch(inst[:, 0], inst[:, 1], inst[:, 2])

@@ -58,7 +58,7 @@ def test_drive_and_evaluate_options_are_generated_from_the_driving_config(comman
     """Every flagged DrivingConfig field is an option of drive and evaluate, with its help and default."""
     from dataclasses import fields
 
-    from interfuser_lite.driving_config import DrivingConfig
+    from interfuser_lite.driving.config import DrivingConfig
     from interfuser_lite.options import flag_of
 
     text = " ".join(_help([command], capsys).split())

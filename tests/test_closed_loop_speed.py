@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 import torch
 
-from interfuser_lite.agent import InterFuserAgent
 from interfuser_lite.compute_split import CATEGORIES, ComputeSplit
-from interfuser_lite.driving_config import DrivingConfig
+from interfuser_lite.driving.agent import InterFuserAgent
+from interfuser_lite.driving.config import DrivingConfig
 from interfuser_lite.evaluate import make_agent, sensor_rig_for
 from interfuser_lite.model import PRESETS, InterFuserLite
 from interfuser_lite.sensors import SensorRig

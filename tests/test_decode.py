@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from interfuser_lite.decode import (
+from interfuser_lite.driving.decode import (
     KIND_BICYCLE,
     KIND_PEDESTRIAN,
     KIND_VEHICLE,

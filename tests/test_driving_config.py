@@ -1,4 +1,4 @@
-"""DrivingConfig (driving_config.py): one validated config, its CLI options and its dict form."""
+"""DrivingConfig (driving/config.py): one validated config, its CLI options and its dict form."""
 from __future__ import annotations
 
 import math
@@ -6,9 +6,9 @@ from dataclasses import asdict, fields
 
 import pytest
 
-from interfuser_lite.driving_config import DrivingConfig
-from interfuser_lite.safety import S_BAR_M
-from interfuser_lite.safety_lp import V_MAX_MPS
+from interfuser_lite.driving.config import DrivingConfig
+from interfuser_lite.driving.safe_distance import S_BAR_M
+from interfuser_lite.driving.safety_lp import V_MAX_MPS
 
 
 def test_defaults_are_the_papers_controller():

@@ -6,7 +6,7 @@ import json
 import pytest
 
 from interfuser_lite import evaluate as ev
-from interfuser_lite.driving_config import DrivingConfig
+from interfuser_lite.driving.config import DrivingConfig
 from interfuser_lite.world.expert import NaiveAgent
 
 

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from interfuser_lite import decode
 from interfuser_lite.__main__ import main
 from interfuser_lite.checks.lesson07 import check
 from interfuser_lite.course import progress, workspace
+from interfuser_lite.driving import decode
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -85,8 +85,10 @@ def test_each_stage_is_versioned_by_the_modules_its_jobs_import():
     train, evaluate = R.stage_modules("train"), R.stage_modules("eval")
     assert "training/trainer.py" in train and "training/losses.py" in train
     assert any(f.startswith("model/") for f in train)
-    assert "safety_lp.py" not in train and "control.py" not in train       # a controller fix keeps the models
-    assert {"safety_lp.py", "control.py", "agent.py", "preprocess.py", "bev.py"} <= set(evaluate)
+    # a controller fix keeps the models
+    assert "driving/safety_lp.py" not in train and "driving/safety_controller.py" not in train
+    assert {"driving/safety_lp.py", "driving/safety_controller.py", "driving/agent.py", "preprocess.py",
+            "bev.py"} <= set(evaluate)
     assert any(f.startswith("sensors/") for f in evaluate) and any(f.startswith("data") for f in train)
     assert not any(f.startswith(("course/", "checks/")) or f == "reproduce.py" for f in train + evaluate)
     v = R.code_version("train")

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from interfuser_lite.safety_lp import (
+from interfuser_lite.driving.safety_lp import (
     V_MAX_MPS,
     LPParams,
     build_cvxpy,
@@ -65,7 +65,7 @@ finite = dict(allow_nan=False, allow_infinity=False)
     f=st.floats(0.5, 2.0, **finite), form=st.sampled_from(["paper", "consistent"]),
 )
 def test_answer_satisfies_every_constraint_and_is_maximal(v0, s1, s2, f, form):
-    params = LPParams(v_max=V_MAX_MPS / f)   # a safety factor's speed limit (driving_config.DrivingConfig)
+    params = LPParams(v_max=V_MAX_MPS / f)   # a safety factor's speed limit (driving.config.DrivingConfig)
     r = desired_speed(v0, s1, s2, params, form=form)
     if r.feasible:
         assert (violations(v0, r.v1, r.v2, s1, s2, params, form) <= 1e-9).all()

@@ -7,12 +7,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from interfuser_lite import time_budget as TB
-from interfuser_lite.control import StepRecord
-from interfuser_lite.decode import KIND_PEDESTRIAN, KIND_VEHICLE, Detections
-from interfuser_lite.driving_config import DrivingConfig
+from interfuser_lite.driving import time_budget as TB
+from interfuser_lite.driving.config import DrivingConfig
+from interfuser_lite.driving.decode import KIND_PEDESTRIAN, KIND_VEHICLE, Detections
+from interfuser_lite.driving.safety_controller import StepRecord
+from interfuser_lite.driving.tracker import HORIZONS_S, Forecast
 from interfuser_lite.evaluate import run_one
-from interfuser_lite.tracker import HORIZONS_S, Forecast
 from interfuser_lite.world.scene import GREEN, PEDESTRIAN, RED, ActorState, EgoTraffic
 from interfuser_lite.world.vehicle import DT_S
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from interfuser_lite.decode import KIND_VEHICLE, Detections
-from interfuser_lite.tracker import Tracker
+from interfuser_lite.driving.decode import KIND_VEHICLE, Detections
+from interfuser_lite.driving.tracker import Tracker
 from interfuser_lite.world.geometry import world_to_ego
 
 

@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from interfuser_lite import viz, viz_lessons  # noqa: E402
-from interfuser_lite.safety_lp import LPParams, desired_speed  # noqa: E402
+from interfuser_lite.driving.safety_lp import LPParams, desired_speed  # noqa: E402
 
 
 def _bbox(artist, fig):
@@ -93,8 +93,8 @@ def test_pr_curve_labels_points_with_threshold2_without_overlap():
 
 
 def test_mind_map_has_a_key_a_metre_scale_and_a_readable_title():
-    from interfuser_lite.control import StepRecord
-    from interfuser_lite.decode import decode_density
+    from interfuser_lite.driving.decode import decode_density
+    from interfuser_lite.driving.safety_controller import StepRecord
 
     waypoints = np.stack([2.0 * np.arange(1, 11), np.zeros(10)], axis=1)
     record = StepRecord(3.5, decode_density(np.zeros((20, 20, 7))), None, waypoints, (12.0, 8.0), (10.0, 6.0),

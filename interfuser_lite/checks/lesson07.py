@@ -1,4 +1,4 @@
-"""Checks for lesson 07, decoding the object density map (reference: `interfuser_lite.decode`).
+"""Checks for lesson 07, decoding the object density map (reference: `interfuser_lite.driving.decode`).
 
     from interfuser_lite.checks.lesson07 import check, hint, solution
     check.local_maxima(local_maxima)
@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from interfuser_lite import decode
 from interfuser_lite.checks._core import Diagnosis, Lesson, call, expect, expect_array
+from interfuser_lite.driving import decode
 
 lesson = Lesson(7)
 check, hint, solution = lesson.check, lesson.hint, lesson.solution

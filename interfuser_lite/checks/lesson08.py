@@ -1,5 +1,5 @@
 """Checks for lesson 08, tracking and forecasting (references: `interfuser_lite.world.geometry.ego_to_world`,
-`interfuser_lite.tracker.associate`, `interfuser_lite.tracker.Track`).
+`interfuser_lite.driving.tracker.associate`, `interfuser_lite.driving.tracker.Track`).
 
     from interfuser_lite.checks.lesson08 import check, hint, solution
     check.to_world(to_world)
@@ -10,9 +10,9 @@ import math
 
 import numpy as np
 
-from interfuser_lite import tracker
 from interfuser_lite.checks._core import CheckFailure, Diagnosis, Lesson, call, expect, expect_array, expect_type
-from interfuser_lite.tracker import Track
+from interfuser_lite.driving import tracker
+from interfuser_lite.driving.tracker import Track
 from interfuser_lite.world.geometry import ego_to_world, wrap_angle
 
 lesson = Lesson(8)

@@ -1,4 +1,5 @@
-"""Checks for lesson 09, the safety controller (reference: `interfuser_lite.safety`, `interfuser_lite.safety_lp`).
+"""Checks for lesson 09, the safety controller (reference: `interfuser_lite.driving.safe_distance`,
+`interfuser_lite.driving.safety_lp`).
 
     from interfuser_lite.checks.lesson09 import check, hint, solution
     check.safe_distances(safe_distances)
@@ -9,7 +10,6 @@ from typing import Callable
 
 import numpy as np
 
-from interfuser_lite import safety, safety_lp
 from interfuser_lite.checks._core import (
     CheckFailure,
     Diagnosis,
@@ -20,12 +20,13 @@ from interfuser_lite.checks._core import (
     expect_array,
     expect_type,
 )
-from interfuser_lite.safety_lp import LPParams
+from interfuser_lite.driving import safe_distance, safety_lp
+from interfuser_lite.driving.safety_lp import LPParams
 
 lesson = Lesson(9)
 check, hint, solution = lesson.check, lesson.hint, lesson.solution
 
-EGO_L, EGO_W = safety.EGO_LENGTH_M, safety.EGO_WIDTH_M
+EGO_L, EGO_W = safe_distance.EGO_LENGTH_M, safe_distance.EGO_WIDTH_M
 
 
 # ---------------------------------------------------------------- small scenes
@@ -74,12 +75,12 @@ def _scenes() -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
 
 def _free(wp: np.ndarray, boxes: np.ndarray, *, first_hit: bool = False, no_path_end: bool = False) -> float:
     """free_distance, or a known mistake of it (for diagnoses only)."""
-    arc, xy, yaw = safety.sample_path(wp)
+    arc, xy, yaw = safe_distance.sample_path(wp)
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 5)
     if len(boxes) == 0:
         return np.inf if no_path_end else float(arc[-1])
     ego = np.column_stack([xy, yaw, np.full_like(yaw, EGO_L), np.full_like(yaw, EGO_W)])
-    blocked = safety.boxes_overlap(ego, boxes).any(axis=1)
+    blocked = safe_distance.boxes_overlap(ego, boxes).any(axis=1)
     if not blocked.any():
         return np.inf if no_path_end else float(arc[-1])
     first = int(np.argmax(blocked))
@@ -101,7 +102,7 @@ def _free(wp: np.ndarray, boxes: np.ndarray, *, first_hit: bool = False, no_path
     ],
     success="These two numbers are all the LP will know of the world: how far the car may go along its own path "
             "before it touches an object where the tracker expects it at 0.5 s and at 1 s, minus a margin.",
-    reference=safety.safe_distances,
+    reference=safe_distance.safe_distances,
 )
 def _check_safe_distances(fn):
     scenes = _scenes()
@@ -117,13 +118,13 @@ def _check_safe_distances(fn):
             got.append([float(out[0]), float(out[1])])
         except (TypeError, ValueError):
             raise CheckFailure("wrong_type", f"{what} should return two numbers, got {out!r}.") from None
-        sp = safety.safe_distances(wp, (b1, b2))
-        want.append(safety.apply_margin(np.array(sp), s_bar).tolist())
+        sp = safe_distance.safe_distances(wp, (b1, b2))
+        want.append(safe_distance.apply_margin(np.array(sp), s_bar).tolist())
         fh = np.array([_free(wp, b1, first_hit=True), _free(wp, b2, first_hit=True)])
         variants["first_hit"].append(np.maximum(fh - s_bar, 0.0))
         variants["no_margin"].append(np.array(sp))
         variants["no_clip"].append(np.array(sp) - s_bar)
-        variants["swapped"].append(safety.apply_margin(np.array(sp[::-1]), s_bar))
+        variants["swapped"].append(safe_distance.apply_margin(np.array(sp[::-1]), s_bar))
         inf = np.array([_free(wp, b1, no_path_end=True), _free(wp, b2, no_path_end=True)])
         variants["inf"].append(np.maximum(inf - s_bar, 0.0))
     got, want = np.array(got), np.array(want)

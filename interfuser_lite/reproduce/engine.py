@@ -40,7 +40,7 @@ def run_train_job(spec: dict, cache: str) -> dict:
 def run_eval_job(spec: dict, cache: str, trained: dict | None = None) -> dict:
     """Drive one route on one seed; returns the route's metrics (world.metrics), where its time went
     (`time_budget`: every row of the tables can say why it scores what it does) and the wall time."""
-    from interfuser_lite.driving_config import DrivingConfig
+    from interfuser_lite.driving.config import DrivingConfig
     from interfuser_lite.evaluate import run_one
 
     options = {k: v for k, v in spec["agent_options"].items() if k != "checkpoint_sha256"}

@@ -69,7 +69,7 @@ def recipe_for(fast: bool) -> Recipe:
 # the sensors, preprocessing): a change to any of these modules is a new version of that stage.
 STAGE_IMPORTS = {"train": ("interfuser_lite.training.cli", "interfuser_lite.data", "interfuser_lite.preprocess",
                            "interfuser_lite.bev"),
-                 "eval": ("interfuser_lite.evaluate", "interfuser_lite.agent", "interfuser_lite.model",
+                 "eval": ("interfuser_lite.evaluate", "interfuser_lite.driving.agent", "interfuser_lite.model",
                           "interfuser_lite.sensors", "interfuser_lite.preprocess", "interfuser_lite.bev")}
 
 
@@ -178,7 +178,7 @@ def _generate_config(fields: dict):
 
 def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: bool = True) -> Plan:
     """Every job of the recipe, each with its cache path and any result already there."""
-    from interfuser_lite.driving_config import DrivingConfig
+    from interfuser_lite.driving.config import DrivingConfig
 
     plan = Plan(recipe, code_version("eval"), cache)
     train_code = code_version("train")

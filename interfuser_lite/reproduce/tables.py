@@ -91,7 +91,7 @@ def time_budget_table(rows: dict[str, dict]) -> str:
     """Markdown: each row's share of simulated time per `time_budget` category and its collisions
     by cause, over all its drives ("" when the drives carry no time budget, as in results made
     before it existed)."""
-    from interfuser_lite.time_budget import CATEGORIES, COLLISION_CAUSES, report
+    from interfuser_lite.driving.time_budget import CATEGORIES, COLLISION_CAUSES, report
 
     lines = []
     for row in ROWS:
@@ -105,7 +105,7 @@ def time_budget_table(rows: dict[str, dict]) -> str:
         return ""
     columns = [*CATEGORIES, *(f"collisions: {c}" for c in COLLISION_CAUSES)]
     head = ("## Where the time goes (% of simulated time) and why it collided (counts; "
-            "`interfuser_lite/time_budget.py`)\n\n| | " + " | ".join(columns) + " |\n| --- |"
+            "`interfuser_lite/driving/time_budget.py`)\n\n| | " + " | ".join(columns) + " |\n| --- |"
             + " ---: |" * len(columns))
     return "\n".join([head, *lines]) + "\n"
 

@@ -31,7 +31,7 @@ import torch
 import torch.nn as nn
 from tqdm.auto import tqdm
 
-from interfuser_lite.decode import KIND_NAMES, MERGE_RADIUS_M, classify, decode_density
+from interfuser_lite.driving.decode import KIND_NAMES, MERGE_RADIUS_M, classify, decode_density
 from interfuser_lite.labels import SAME_OBJECT_M, denormalize_density, density_objects
 from interfuser_lite.model import INPUT_KEYS
 from interfuser_lite.training.losses import TARGET_KEYS, total_loss

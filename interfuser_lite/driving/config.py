@@ -19,11 +19,11 @@ import typing
 from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
-from interfuser_lite.control import SPEED_RULES, ControllerConfig
+from interfuser_lite.driving.safe_distance import S_BAR_M
+from interfuser_lite.driving.safety_controller import SPEED_RULES, ControllerConfig
+from interfuser_lite.driving.safety_lp import V_MAX_MPS, Form, LPParams, Solver
 from interfuser_lite.options import check_names, flag_of, opt
 from interfuser_lite.preprocess import PRESETS
-from interfuser_lite.safety import S_BAR_M
-from interfuser_lite.safety_lp import V_MAX_MPS, Form, LPParams, Solver
 
 DRIVING = "driving (DrivingConfig): how interfuser, oracle and the diagnosis mixes drive"
 
@@ -37,7 +37,7 @@ class DrivingConfig:
     checkpoint: str | None = opt(None, "model checkpoint of the learned agents (None: the committed pretrained "
                                        "file); the oracle reads none", group=DRIVING)
     controller: str = opt("lp", "speed rule of the safety controller: lp (the paper's LP), reference (after the "
-                                "reference agent, which has no LP), none (no safety controller; control.py)",
+                                "reference agent, which has no LP), none (no safety controller; safety_controller.py)",
                           choices=SPEED_RULES, group=DRIVING)
     safety_factor: float = opt(1.0, "f of the paper's appendix: margin s_bar = 2 f m, speed limit v_max = 6.5 / f "
                                     "m/s", group=DRIVING)
@@ -47,7 +47,7 @@ class DrivingConfig:
     lp_solver: str = opt("closed", "the LP's exact closed form (about a microsecond) or cvxpy (about a "
                                    "millisecond; the same answer)", choices=typing.get_args(Solver), group=DRIVING)
     deadlock_timeouts: bool = opt(True, "without the reference agent's escapes from a standstill (pushed forward "
-                                        "after 60 s stopped; a light 'red' for 50 s ignored 4 s; control.py) "
+                                        "after 60 s stopped; a light 'red' for 50 s ignored 4 s; safety_controller.py) "
                                         "(deadlock_timeouts: %(default)s without the flag)",
                                   flag="--no-deadlock-timeouts", group=DRIVING)
     curve_lat_acc: float | None = opt(None, "cap the desired speed on curves of the predicted path so that the "
@@ -57,7 +57,8 @@ class DrivingConfig:
     threads: int | None = opt(1, "torch threads per process of the learned agents (1: a batch-1 forward gains "
                                  "little from more, and threads that spin on a core another process holds slow it "
                                  "down badly)", group=DRIVING)
-    keep_records: bool = opt(False, "keep one control.StepRecord per step in agent.records (the safety mind map)",
+    keep_records: bool = opt(False, "keep one safety_controller.StepRecord per step in agent.records "
+                             "(the safety mind map)",
                              flag="")
     keep_views: bool = opt(False, "also keep the model's camera views (uint8, for drawing) in agent.views",
                            flag="")

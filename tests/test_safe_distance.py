@@ -1,12 +1,18 @@
-"""Safe distances along the predicted path (safety.py) on crafted scenes."""
+"""Safe distances along the predicted path (safe_distance.py) on crafted scenes."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from interfuser_lite.decode import KIND_PEDESTRIAN, Detections
-from interfuser_lite.safety import apply_margin, boxes_overlap, free_distance, safe_distances, sample_path
-from interfuser_lite.tracker import Tracker
+from interfuser_lite.driving.decode import KIND_PEDESTRIAN, Detections
+from interfuser_lite.driving.safe_distance import (
+    apply_margin,
+    boxes_overlap,
+    free_distance,
+    safe_distances,
+    sample_path,
+)
+from interfuser_lite.driving.tracker import Tracker
 from interfuser_lite.world.geometry import box_corners, convex_overlap
 
 STRAIGHT = np.stack([np.arange(2.0, 21.0, 2.0), np.zeros(10)], axis=1)  # (10, 2) ego frame

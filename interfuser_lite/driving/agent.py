@@ -12,11 +12,11 @@
         perception when a learned driver fails (benchmarks/diagnose_driver.py).
 
 Control runs every world step (20 Hz): between perception steps the last outputs are
-reused (`control.SafetyController.act`). How it drives - the checkpoint, the speed rule
-(`controller`: "lp" the paper's, "reference", "none"; control.py), the safety factor, the
+reused (`safety_controller.SafetyController.act`). How it drives - the checkpoint, the speed rule
+(`controller`: "lp" the paper's, "reference", "none"; safety_controller.py), the safety factor, the
 LP's form and solver, the deadlock timeouts, the curve limit, the records - is one
-`driving_config.DrivingConfig`. With `keep_records` every step appends a
-`control.StepRecord` to `self.records` (detections, forecasts, safe distances, v_d) for the
+`driving.config.DrivingConfig`. With `keep_records` every step appends a
+`safety_controller.StepRecord` to `self.records` (detections, forecasts, safe distances, v_d) for the
 safety mind map (`viz.draw_mind_map`).
 """
 from __future__ import annotations
@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 
 from interfuser_lite import labels
-from interfuser_lite.control import SafetyController, StepRecord
-from interfuser_lite.driving_config import DrivingConfig
+from interfuser_lite.driving.config import DrivingConfig
+from interfuser_lite.driving.safety_controller import SafetyController, StepRecord
 from interfuser_lite.world.agent_api import BOTH, PRIVILEGED, SENSORS, Control, Observation
 from interfuser_lite.world.geometry import world_to_ego
 from interfuser_lite.world.vehicle import DT_S, EGO_LENGTH_M, EGO_WIDTH_M

@@ -12,9 +12,9 @@ v2 = v_d^2 at 1 s as the variables:
 
 T = 0.5 s, a_max = 1.0, v_max = 6.5 m/s (Table 6 prints 1.0 m/s and 6.5 m/s^2: we read v_max in
 m/s and a_max as the bare bound of the paper form, docs/DESIGN.md section 9); s1, s2 [m] are the
-safe distances after the margin s_bar = 2 m (`safety.apply_margin`, applied by the caller: the LP
+safe distances after the margin s_bar = 2 m (`safe_distance.apply_margin`, applied by the caller: the LP
 never sees it). The safety factor f of the appendix makes v_max = 6.5 / f and s_bar = 2 f
-(`driving_config.DrivingConfig`).
+(`driving.config.DrivingConfig`).
 
 What the units imply. (v0 + v1) T is twice the distance covered in one step at a speed
 ramping from v0 to v1 (the trapezoid is (v0 + v1) T / 2), so the paper's distance

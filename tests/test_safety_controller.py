@@ -1,4 +1,4 @@
-"""The safety controller (control.py) driving the world's bicycle model (world/vehicle.py)."""
+"""The safety controller (safety_controller.py) driving the world's bicycle model (world/vehicle.py)."""
 from __future__ import annotations
 
 from types import SimpleNamespace
@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from interfuser_lite.control import (
+from interfuser_lite.driving.safety_controller import (
     FORCE_FORWARD_S,
     LIGHT_TIMEOUT_S,
     PID,
@@ -89,7 +89,7 @@ def test_stop_sign_stop_at_the_line_then_go_once(x_start, v_start):
 def test_stop_sign_emergency_mode_brakes_at_once():
     from dataclasses import replace
 
-    from interfuser_lite.control import ControllerConfig
+    from interfuser_lite.driving.safety_controller import ControllerConfig
 
     ctl = SafetyController("lp", config=replace(ControllerConfig(), stop_mode="emergency"))
 
@@ -187,7 +187,7 @@ def test_the_force_forward_lasts_its_time_and_driving_winds_the_count_back():
 def test_one_speed_limit_and_the_margin_from_the_config():
     """v_route on a free straight road is the LP's v_max (one speed limit, 6.5 / f with a safety factor),
     and the margin s = max(s' - s_bar, 0) is the config's s_bar_m."""
-    from interfuser_lite.safety_lp import LPParams
+    from interfuser_lite.driving.safety_lp import LPParams
 
     parked = ActorState(7, "car", 20.0, 0.0, 0.0, 0.0, 4.5, 1.9, 1.5)
     ego = ActorState(0, "car", 0.0, 0.0, 0.0, 6.0, 4.5, 1.9, 1.5)

@@ -5,7 +5,7 @@ the DS table cannot say by what. This module drives an agent with the safety con
 (`agent.InterFuserAgent`: the model, a diagnosis mix, or the oracle) and, at every 20 Hz
 control step, compares what held the car with the ground truth of the world at that step:
 
-    pushed             the deadlock timeout pushes the car forward (control.DeadlockTimeouts)
+    pushed             the deadlock timeout pushes the car forward (safety_controller.DeadlockTimeouts)
     light: red         the light rule brakes, and the light ahead is red or yellow
     light: misread     the light rule brakes, and the light ahead is green (or there is none); and
                        the red that follows until the car drives again (the wait for the next
@@ -41,7 +41,7 @@ Each collision is also given a cause, from what the car could see in the seconds
     seen               it was in the tracks REACT_S before: the forecast, the speed rule or the
                        waypoints did not keep clear of an object the controller knew of
 
-REACT_S is the safety controller's longest horizon (1 s, safety.SAFE_HORIZONS_S): an object
+REACT_S is the safety controller's longest horizon (1 s, safe_distance.SAFE_HORIZONS_S): an object
 first known later than that falls inside its own horizon.
 
 `TimeMeter(agent).on_step` measures any drive (lesson 10 passes it to its own);
@@ -54,10 +54,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from interfuser_lite.control import StepRecord
-from interfuser_lite.decode import KIND_NAMES
+from interfuser_lite.driving.decode import KIND_NAMES
+from interfuser_lite.driving.safe_distance import SAFE_HORIZONS_S, free_distances
+from interfuser_lite.driving.safety_controller import StepRecord
 from interfuser_lite.labels import CELL_M, GRID_AHEAD_M, GRID_HALF_WIDTH_M, GRID_SIZE
-from interfuser_lite.safety import SAFE_HORIZONS_S, free_distances
 from interfuser_lite.world.geometry import world_to_ego
 from interfuser_lite.world.scene import RED, YELLOW, Scene
 from interfuser_lite.world.vehicle import DT_S, EGO_LENGTH_M, EGO_WIDTH_M
@@ -332,5 +332,5 @@ def markdown(report: dict) -> str:
         lines += [f"Collisions by cause: {causes or 'none'}.", ""]
     options = f" {report['agent_options']}" if report["agent_options"] else ""
     lines.append(f"Agent {report['agent']}{options}, {report['town']}, weather {report['weather']}. "
-                 "Categories: interfuser_lite/time_budget.py.")
+                 "Categories: interfuser_lite/driving/time_budget.py.")
     return "\n".join(lines) + "\n"

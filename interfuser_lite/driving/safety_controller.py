@@ -26,7 +26,7 @@ FORCE_FORWARD_S whatever the objects say, and a light output that says "not gree
 LIGHT_TIMEOUT_S - longer than any red phase - is ignored for LIGHT_IGNORE_S. A phantom
 object or a light misread then costs a minute, not the route. On by default; off with
 `ControllerConfig(deadlock_timeouts=False)` (`evaluate --no-deadlock-timeouts`).
-The agents build their `ControllerConfig` and `LPParams` from a `driving_config.DrivingConfig`
+The agents build their `ControllerConfig` and `LPParams` from a `driving.config.DrivingConfig`
 (the safety factor's margin s_bar = 2 f and speed limit v_max = 6.5 / f among them).
 
 v_route ("the speed from the waypoints"): our waypoints are spaced by arc length (2 m),
@@ -46,11 +46,11 @@ from typing import Literal
 
 import numpy as np
 
-from interfuser_lite.decode import MERGE_RADIUS_M, THRESHOLD1, THRESHOLD2, Detections, decode_density
+from interfuser_lite.driving.decode import MERGE_RADIUS_M, THRESHOLD1, THRESHOLD2, Detections, decode_density
+from interfuser_lite.driving.safe_distance import S_BAR_M, apply_margin, free_distance, safe_distances
+from interfuser_lite.driving.safety_lp import LPParams, LPResult, desired_speed
+from interfuser_lite.driving.tracker import Forecast, Tracker
 from interfuser_lite.labels import STOP_SIGN_LABEL_RANGE_M
-from interfuser_lite.safety import S_BAR_M, apply_margin, free_distance, safe_distances
-from interfuser_lite.safety_lp import LPParams, LPResult, desired_speed
-from interfuser_lite.tracker import Forecast, Tracker
 from interfuser_lite.world.vehicle import EGO_LENGTH_M, EGO_WIDTH_M, Control
 
 SpeedRule = Literal["lp", "reference", "none"]
@@ -114,7 +114,7 @@ class ControllerConfig:
     brake_gain: float = 0.5        # brake per m/s of overspeed
     throttle_max: float = 0.8
     stop_speed_mps: float = 0.3    # v_d below this and speed below 0.5 m/s: hold the brake
-    s_bar_m: float = S_BAR_M       # [m] margin: s = max(s' - s_bar, 0) (safety.apply_margin); 2 f with a safety factor
+    s_bar_m: float = S_BAR_M       # [m] s = max(s' - s_bar, 0) (safe_distance.apply_margin); 2 f with factor f
     curve_lat_acc_mps2: float | None = None  # [m/s^2] optional curve limit of v_route
     curve_limit_lp: bool = False   # also cap the LP's v_d by the curve speed
     stop_mode: str = "line"        # stop signs: "line" (brake to the expected line) | "emergency"

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from interfuser_lite.decode import Detections
+from interfuser_lite.driving.decode import Detections
 from interfuser_lite.world.geometry import ego_to_world, world_to_ego, wrap_angle
 
 GATE_M = 2.0                   # [m] association gate
