@@ -11,7 +11,7 @@ import json
 import os
 import time
 
-from interfuser_lite.evaluate import evaluate, parse_seeds
+from interfuser_lite.evaluate import evaluate_routes, parse_seeds
 
 
 def main() -> None:
@@ -21,7 +21,7 @@ def main() -> None:
     ap.add_argument("--seeds", default="0,1,2")
     args = ap.parse_args()
     t0 = time.perf_counter()
-    rep = evaluate("expert", "town05", args.routes, parse_seeds(args.seeds), None, workers=args.workers,
+    rep = evaluate_routes("expert", "town05", args.routes, parse_seeds(args.seeds), None, workers=args.workers,
                    progress=False)
     wall = time.perf_counter() - t0
     sim_s = sum(r["duration_s"] for r in rep["results"])

@@ -11,7 +11,7 @@ from __future__ import annotations
 import collections
 
 from interfuser_lite.driving.config import DrivingConfig
-from interfuser_lite.evaluate import evaluate, results_table
+from interfuser_lite.evaluate import evaluate_routes, results_table
 
 MIXES = (("model", "interfuser"), ("model waypoints + true objects", "interfuser-waypoints"),
          ("true waypoints + model objects", "interfuser-objects"), ("oracle (all true)", "oracle"))
@@ -31,7 +31,7 @@ def diagnose(checkpoint: str | None, routes: str = "short", seeds: list[int] | N
         if agents is not None and agent not in agents:
             continue
         driving = DrivingConfig(checkpoint=checkpoint, controller=controller)   # (the oracle reads no checkpoint)
-        rep = evaluate(agent, "town05", routes, seeds, None, weather=weather, driving=driving,
+        rep = evaluate_routes(agent, "town05", routes, seeds, None, weather=weather, driving=driving,
                        progress=progress, workers=workers, max_routes=max_routes, max_steps=max_steps)
         rep["label"] = label
         ends = collections.Counter(r["end_reason"] for r in rep["results"])

@@ -211,7 +211,7 @@ def drive(town: str, route: str, agent_name: str, seed: int = 0, out: str | Path
     return result
 
 
-def evaluate(agent_name: str, town: str = "town05", routes: str = "short", seeds: list[int] | None = None,
+def evaluate_routes(agent_name: str, town: str = "town05", routes: str = "short", seeds: list[int] | None = None,
              out: str | Path | None = None, weather: str = "clear_noon", events: bool = True,
              max_routes: int | None = None, driving: DrivingConfig = DrivingConfig(), progress: bool = True,
              max_steps: int | None = None, workers: int = 1, time_budget: bool = False) -> dict:
@@ -359,7 +359,7 @@ def _cmd_drive(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    rep = evaluate(args.agent, args.town, args.routes, parse_seeds(args.seeds), args.out, args.weather,
+    rep = evaluate_routes(args.agent, args.town, args.routes, parse_seeds(args.seeds), args.out, args.weather,
                    not args.no_events, args.max_routes, driving=driving_from_args(args),
                    max_steps=args.max_steps, workers=args.workers, time_budget=args.time_budget)
     print(results_table([rep]))

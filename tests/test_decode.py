@@ -9,10 +9,10 @@ from interfuser_lite.driving.decode import (
     KIND_PEDESTRIAN,
     KIND_VEHICLE,
     SMALL_ENLARGE,
-    cell_centres,
     decode_density,
     local_maxima,
 )
+from interfuser_lite.labels import cell_centres
 
 
 def empty_map() -> np.ndarray:
@@ -76,8 +76,7 @@ def test_object_at_the_map_edge_and_corner():
     put(m, 10, 19, 0.95)  # right edge, criterion 1
     det = decode_density(m)
     assert sorted(zip(det.row.tolist(), det.col.tolist())) == [(0, 7), (10, 19), (19, 0)]
-    cx, cy = cell_centres()
-    assert (cx[19, 0], cy[19, 0]) == (-1.5, 9.5)
+    assert tuple(cell_centres()[19, 0]) == (-1.5, 9.5)
 
 
 def test_criterion1_keeps_both_confident_cells_unless_merged():

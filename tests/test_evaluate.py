@@ -20,7 +20,7 @@ def test_drive_writes_metrics_gif_and_png(tmp_path):
 
 
 def test_evaluate_writes_results_table(tmp_path):
-    rep = ev.evaluate("naive", "town05", "short-00,short-01", [0, 1], tmp_path, max_steps=80, progress=False)
+    rep = ev.evaluate_routes("naive", "town05", "short-00,short-01", [0, 1], tmp_path, max_steps=80, progress=False)
     assert len(rep["results"]) == 4 and set(rep["aggregate"]["per_seed"]) == {0, 1}
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved["aggregate"]["mean"]["DS"] == pytest.approx(rep["aggregate"]["mean"]["DS"])
@@ -68,7 +68,7 @@ def test_registry_accepts_new_agents():
 def test_parallel_evaluate_matches_serial():
     kw = dict(agent_name="expert", town="town01", routes="short-00,short-01", seeds=[0], max_steps=60,
               progress=False)
-    assert ev.evaluate(**kw, workers=2)["results"] == ev.evaluate(**kw, workers=1)["results"]
+    assert ev.evaluate_routes(**kw, workers=2)["results"] == ev.evaluate_routes(**kw, workers=1)["results"]
 
 
 def test_no_deadlock_timeouts_reaches_the_controller_and_names_the_row(tmp_path, monkeypatch, capsys):

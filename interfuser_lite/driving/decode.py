@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from interfuser_lite.labels import CELL_M, GRID_AHEAD_M, GRID_HALF_WIDTH_M, GRID_SIZE
+from interfuser_lite.labels import CELL_M, GRID_AHEAD_M, GRID_HALF_WIDTH_M, GRID_SIZE, cell_centres
 
 # The density grid is the labels' (labels.py owns it); named here as decoding reads it.
 GRID_R = GRID_SIZE                          # cells per side
@@ -47,14 +47,6 @@ KIND_VEHICLE, KIND_BICYCLE, KIND_PEDESTRIAN = 0, 1, 2
 KIND_NAMES = ("vehicle", "bicycle", "pedestrian")
 MERGE_RADIUS_M = 1.0        # [m] detections this near a likelier one are one object (`decode_density(merge_m=...)`:
                             # what the safety controller and the "_merged" validation metrics use)
-
-
-def cell_centres() -> tuple[np.ndarray, np.ndarray]:
-    """Cell centres of the grid, each (R, R) [m], ego frame: (x forward, y left)."""
-    i = np.arange(GRID_R, dtype=np.float64)
-    x = ROW0_X_M - i * CELL_M
-    y = COL0_Y_M - i * CELL_M
-    return np.broadcast_to(x[:, None], (GRID_R, GRID_R)), np.broadcast_to(y[None, :], (GRID_R, GRID_R))
 
 
 @dataclass
@@ -152,10 +144,10 @@ def decode_density(
     rows, cols = np.nonzero(hit)  # raster order
     if rows.size == 0:
         return Detections.empty()
-    cx, cy = cell_centres()
+    centre = cell_centres()[rows, cols]  # (N, 2) [m] ego frame: the cells' centres (labels owns the grid)
     cells = m[rows, cols]  # (N, 7)
-    x = cx[rows, cols] + cells[:, 1]
-    y = cy[rows, cols] + cells[:, 2]
+    x = centre[:, 0] + cells[:, 1]
+    y = centre[:, 1] + cells[:, 2]
     raw_hl = np.abs(cells[:, 4])
     raw_hw = np.abs(cells[:, 5])
     kind = classify(raw_hl, raw_hw)

@@ -45,7 +45,7 @@ REACT_S is the safety controller's longest horizon (1 s, safe_distance.SAFE_HORI
 first known later than that falls inside its own horizon.
 
 `TimeMeter(agent).on_step` measures any drive (lesson 10 passes it to its own);
-`evaluate.evaluate(..., time_budget=True)` carries one on every route, and `report` sums them.
+`evaluate.evaluate_routes(..., time_budget=True)` carries one on every route, and `report` sums them.
 
 CLI: python -m interfuser_lite evaluate --agent interfuser --routes short --seeds 0 --weather dusk \
         --time-budget --out DIR   -> also DIR/time_budget.json, DIR/time_budget.md, DIR/time_budget.png

@@ -17,7 +17,7 @@ VERSION = 1
 
 # ----------------------------------------------------------------------------- tables and figure
 def _report(jobs: list[Job], recipe: Recipe, label: str, extra: dict) -> dict:
-    """The evaluate-report layout (evaluate.evaluate), so lesson 10/11 readers take it as is."""
+    """The evaluate-report layout (evaluate.evaluate_routes), so lesson 10/11 readers take it as is."""
     from interfuser_lite.world.metrics import aggregate
 
     results = [j.result for j in jobs]
