@@ -485,11 +485,11 @@ def test_committed_sample_was_made_by_this_code():
 def test_the_course_data_and_model_share_one_goal_rule():
     """The sample, `make data` (generate's default), the lite preset and the shipped checkpoint feed the
     goal the same way (labels.select_goal), so the lessons' model runs on the sample mean what they say."""
-    from interfuser_lite.model import PRESETS, load_pretrained
+    from interfuser_lite.model import PRESETS, load_checkpoint
 
     rule = data.load_manifest(SAMPLE)["config"]["goal_lookahead_m"]
     assert data.GenerateConfig(towns=["town01"], weathers=["clear_noon"], frames=1).goal_lookahead_m == rule
-    assert PRESETS["lite"].goal_lookahead_m == load_pretrained().cfg.goal_lookahead_m == rule
+    assert PRESETS["lite"].goal_lookahead_m == load_checkpoint().cfg.goal_lookahead_m == rule
 
 
 def test_committed_sample_first_shard_regenerates(tmp_path):

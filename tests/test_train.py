@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from interfuser_lite.labels import cell_centres
-from interfuser_lite.model import CHECKPOINT_FORMAT, PRESETS, PRETRAINED_PATH, InterFuserLite, load_pretrained
+from interfuser_lite.model import CHECKPOINT_FORMAT, PRESETS, PRETRAINED_PATH, InterFuserLite, load_checkpoint
 from interfuser_lite.training import cli, fine_tune, recipe, sampling
 from interfuser_lite.training import trainer as T
 from interfuser_lite.training.config import TrainConfig
@@ -214,7 +214,7 @@ def test_train_writes_run_dir_and_checkpoint_round_trip(tmp_path):
     assert metrics[0]["step"] == 4 and "detection_f1" in metrics[0]
     assert (out / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # round trip: the loaded model predicts what the saved metrics say
-    model = load_pretrained(out / "model.pt")
+    model = load_checkpoint(out / "model.pt")
     assert not model.training and model.cfg == PRESETS["lite"].replace(**TINY_OVERRIDES)
     loader = torch.utils.data.DataLoader(SyntheticDataset(4, seed=1), batch_size=4)
     again = validation_metrics(model, loader, torch.device("cpu"), progress=False)
@@ -384,13 +384,13 @@ def test_init_from_starts_from_a_checkpoints_weights(tmp_path):
         T.train(tiny_config(tmp_path / "b", max_steps=1, init_from=str(ckpt), seed=5), SyntheticDataset(8))
     finally:
         T.train_step = real_step
-    start = load_pretrained(ckpt).state_dict()
+    start = load_checkpoint(ckpt).state_dict()
     assert all(torch.equal(seen["weights"][k], v) for k, v in start.items())
     # a new goal rule changes what the goal input means, not a weight: fine-tuning may change it
     regoaled = dict(TINY_OVERRIDES, goal_lookahead_m=TINY.goal_lookahead_m + 10.0)
     T.train(tiny_config(tmp_path / "d", max_steps=1, init_from=str(ckpt), model_overrides=regoaled),
             SyntheticDataset(8))
-    assert load_pretrained(tmp_path / "d" / "run" / "model.pt").cfg.goal_lookahead_m == TINY.goal_lookahead_m + 10
+    assert load_checkpoint(tmp_path / "d" / "run" / "model.pt").cfg.goal_lookahead_m == TINY.goal_lookahead_m + 10
     other = dict(TINY_OVERRIDES, d_model=TINY_OVERRIDES.get("d_model", 32) * 2)
     with pytest.raises(ValueError, match="init-from"):
         T.train(tiny_config(tmp_path / "c", max_steps=1, init_from=str(ckpt), model_overrides=other),
@@ -401,7 +401,7 @@ def test_init_from_a_one_goal_checkpoint_adds_the_next_goal_at_zero_weight(tmp_p
     """goal_points 1 -> 2: the goal embedding gains zero columns, so the run starts from the checkpoint's
     exact waypoints whatever the goal after the target; 2 -> 1 would drop an input and is refused."""
     ckpt = Path(T.train(tiny_config(tmp_path / "a", max_steps=1), SyntheticDataset(8))["out"]) / "model.pt"
-    one = load_pretrained(ckpt)
+    one = load_checkpoint(ckpt)
     two = InterFuserLite(TINY.replace(goal_points=2))
     fine_tune.init_weights(two, tiny_config(tmp_path / "b", init_from=str(ckpt)), torch.device("cpu"))
     two.eval()
@@ -423,8 +423,8 @@ def test_train_only_the_waypoint_head_keeps_every_other_weight_and_statistic(tmp
     ckpt = Path(T.train(tiny_config(tmp_path / "a", max_steps=2), SyntheticDataset(8))["out"]) / "model.pt"
     T.train(tiny_config(tmp_path / "b", max_steps=3, init_from=str(ckpt), train_only="waypoint_head", seed=4),
             SyntheticDataset(8))
-    start = load_pretrained(ckpt).state_dict()
-    after = load_pretrained(tmp_path / "b" / "run" / "model.pt").state_dict()
+    start = load_checkpoint(ckpt).state_dict()
+    after = load_checkpoint(tmp_path / "b" / "run" / "model.pt").state_dict()
     kept = [k for k in start if not k.startswith("waypoint_head.")]
     assert any("running_mean" in k for k in kept)
     assert all(torch.equal(start[k], after[k]) for k in kept)
@@ -452,17 +452,17 @@ def test_resume_without_checkpoint_and_bad_inputs_are_clear(tmp_path):
         T.train(tiny_config(tmp_path, batch_size=32), SyntheticDataset(8))
 
 
-def test_load_pretrained_missing_file_names_path_and_command(tmp_path):
+def test_load_checkpoint_missing_file_names_path_and_command(tmp_path):
     with pytest.raises(FileNotFoundError, match=r"nope\.pt.*interfuser_lite train"):
-        load_pretrained(tmp_path / "nope.pt")
+        load_checkpoint(tmp_path / "nope.pt")
     torch.save({"model": {}}, tmp_path / "bad.pt")
     with pytest.raises(ValueError, match="config"):
-        load_pretrained(tmp_path / "bad.pt")
+        load_checkpoint(tmp_path / "bad.pt")
     # a config that does not fit the weights
     state = InterFuserLite(TINY).state_dict()
     torch.save({"config": PRESETS["lite"].to_dict(), "model": state}, tmp_path / "mismatch.pt")
     with pytest.raises(ValueError, match="do not match"):
-        load_pretrained(tmp_path / "mismatch.pt")
+        load_checkpoint(tmp_path / "mismatch.pt")
 
 
 def test_every_bad_checkpoint_file_is_named_with_its_problem_and_a_fix(tmp_path):
@@ -498,13 +498,13 @@ def test_every_bad_checkpoint_file_is_named_with_its_problem_and_a_fix(tmp_path)
     cases["future.pt"] = "another version"
     for name, what in cases.items():
         with pytest.raises(ValueError) as err:
-            load_pretrained(tmp_path / name)
+            load_checkpoint(tmp_path / name)
         msg = str(err.value)
         assert str(tmp_path / name) in msg and what in msg, msg
         assert "interfuser_lite train" in msg and "weights_only=False" not in msg, msg
         assert "\n" not in msg
     assert not (tmp_path / "pwned.txt").exists()
-    load_pretrained(good)   # and the good one still loads
+    load_checkpoint(good)   # and the good one still loads
 
 
 def test_a_bad_checkpoint_on_the_cli_is_one_line(tmp_path, capsys):
@@ -597,7 +597,7 @@ def test_cli_trains_on_the_real_sample_data_set(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics[-1]["step"] == 2 and metrics[-1]["frames"] > 0 and metrics[-1]["objects"] > 0
-    load_pretrained(out / "model.pt")
+    load_checkpoint(out / "model.pt")
 
 
 @pytest.mark.skipif(not (SAMPLE / "manifest.json").exists(), reason="the committed sample data set is not there")
@@ -629,7 +629,7 @@ def test_committed_pretrained_checkpoint_loads():
     """datasets/pretrained/interfuser_lite.pt: small, weights_only, the lite preset (its waypoint head also
     reading the goal after the target), with its metrics."""
     assert PRETRAINED_PATH.stat().st_size <= 20 * 2**20
-    model = load_pretrained()
+    model = load_checkpoint()
     assert not model.training and model.cfg == PRESETS["lite"].replace(goal_points=2)
     assert model.metrics["frames"] == 2000 and 0 < model.metrics["waypoint_l1_m"] < 2
     batch = {k: v[None] for k, v in SyntheticDataset(1)[0].items()}
@@ -638,7 +638,7 @@ def test_committed_pretrained_checkpoint_loads():
     assert out["waypoints"].shape == (1, 10, 2) and torch.isfinite(out["density"]).all()
     assert out["waypoints"][0, -1, 0] > 5  # a trained model drives forward (20 m along the path)
     # the goal-20-m experiment beside it: the same weights' shapes, its goal rule in its config
-    experiment = load_pretrained(PRETRAINED_PATH.parent / "v3-goal20" / "interfuser_lite.pt")
+    experiment = load_checkpoint(PRETRAINED_PATH.parent / "v3-goal20" / "interfuser_lite.pt")
     assert experiment.cfg == PRESETS["lite"].replace(goal_lookahead_m=20.0)
 
 

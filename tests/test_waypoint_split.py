@@ -34,12 +34,12 @@ def test_split_shares_add_up_to_the_overall_l1():
 
 def test_matches_the_validation_metric_on_the_committed_sample():
     from interfuser_lite.data import MinitownDataset
-    from interfuser_lite.model import load_pretrained
+    from interfuser_lite.model import load_checkpoint
     from interfuser_lite.training.validation import validation_metrics
 
     sample = str(REPO / "datasets" / "sample")
     frames = ws.per_frame_l1(None, sample, batch_size=25)
     assert frames["l1"].shape == (100,) and frames["goal"].shape == (100, 2)
     loader = torch.utils.data.DataLoader(MinitownDataset(sample, split="val"), batch_size=100)
-    metrics = validation_metrics(load_pretrained(), loader, torch.device("cpu"))
+    metrics = validation_metrics(load_checkpoint(), loader, torch.device("cpu"))
     assert frames["l1"].mean() == pytest.approx(metrics["waypoint_l1_m"], rel=1e-4)

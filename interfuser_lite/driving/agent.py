@@ -45,7 +45,7 @@ class InterFuserAgent:
     perception: "model", "oracle", "model-waypoints" or "model-objects" (module docstring).
     driving: how it drives (`DrivingConfig`; its checkpoint is the model's, unless `model` is given).
     model: an `InterFuserLite` module to drive with instead of a checkpoint file (lessons, tests);
-        with neither, the committed pretrained file (`interfuser_lite.load_pretrained()`). The
+        with neither, the committed pretrained file (`interfuser_lite.model.load_checkpoint()`). The
         oracle reads no model.
     """
 
@@ -68,13 +68,13 @@ class InterFuserAgent:
     def _load_model(self, checkpoint: Any):
         import torch
 
-        from interfuser_lite.model import InterFuserLite, load_pretrained
+        from interfuser_lite.model import InterFuserLite, load_checkpoint
 
         device = self.driving.device
         if isinstance(checkpoint, InterFuserLite):
             model = checkpoint
         else:
-            model = load_pretrained(None if checkpoint is None else Path(checkpoint), map_location=device)
+            model = load_checkpoint(None if checkpoint is None else Path(checkpoint), map_location=device)
         self._torch = torch
         return model.to(device).eval()
 

@@ -3,11 +3,11 @@
 config.py (sizes, presets, ablation switches) -> backbone.py (ResNets) -> fusion.py
 (position encoding, attention, encoder, decoder) -> heads.py (GRU waypoints, density MLP,
 traffic) -> interfuser.py (the whole model); checkpoint.py reads a saved one
-(`load_pretrained`, `read_checkpoint`).
+(`load_checkpoint`, `read_checkpoint`).
 """
 from __future__ import annotations
 
-from .checkpoint import CHECKPOINT_FORMAT, PRETRAINED_PATH, load_pretrained, read_checkpoint
+from .checkpoint import CHECKPOINT_FORMAT, PRETRAINED_PATH, load_checkpoint, read_checkpoint
 from .config import ALL_SENSORS, CAMERA_VIEWS, INPUT_KEYS, PRESETS, SENSOR_SUBSETS, ModelConfig
 from .interfuser import InterFuserLite, count_parameters
 
@@ -25,6 +25,6 @@ __all__ = [
     "InterFuserLite",
     "ModelConfig",
     "count_parameters",
-    "load_pretrained",
+    "load_checkpoint",
     "read_checkpoint",
 ]

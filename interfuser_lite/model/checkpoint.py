@@ -86,7 +86,7 @@ def read_checkpoint(path: Path, map_location: str = "cpu") -> dict:
     return ckpt
 
 
-def load_pretrained(path: str | os.PathLike | None = None, map_location: str = "cpu") -> InterFuserLite:
+def load_checkpoint(path: str | os.PathLike | None = None, map_location: str = "cpu") -> InterFuserLite:
     """Load an InterFuserLite checkpoint (default: datasets/pretrained/interfuser_lite.pt), in eval mode.
 
     Accepts the committed pretrained file or any run's model.pt / best.pt / last.pt; reads

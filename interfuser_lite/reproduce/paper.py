@@ -71,7 +71,7 @@ ROWS: tuple[Row, ...] = (
     Row("No attn btw views", "design", "view-mask"), Row("No safety contrl", "design", "full", "none"),
     Row("InterFuser", "design", "full"),
 )
-SWEEP_PERCEPTIONS = ("oracle", "model")   # ground truth; the shipped checkpoint (load_pretrained)
+SWEEP_PERCEPTIONS = ("oracle", "model")   # ground truth; the shipped checkpoint (load_checkpoint)
 
 # The paper's claims, as comparisons of our rows: (claim, better row, worse row, column, higher is better).
 CLAIMS: tuple[tuple[str, str, str, str, bool], ...] = (

@@ -11,7 +11,7 @@ from pathlib import Path
 import torch
 
 from interfuser_lite import atomic, fast_mode
-from interfuser_lite.model.checkpoint import load_pretrained
+from interfuser_lite.model.checkpoint import load_checkpoint
 from interfuser_lite.options import add_options, cli_values
 from interfuser_lite.training import trainer
 from interfuser_lite.training.config import ABLATIONS, MODEL_FLAGS, RECIPE, TrainConfig
@@ -58,7 +58,7 @@ examples:
 
 def validate_checkpoint(checkpoint: str | None, data: str, batch_size: int = 50) -> dict[str, float]:
     """`validation.validation_metrics` of a checkpoint (None: the pretrained file) on a data set, on the CPU."""
-    model = load_pretrained(None if checkpoint is None else Path(checkpoint))
+    model = load_checkpoint(None if checkpoint is None else Path(checkpoint))
     dataset = trainer.open_dataset(data, augment=False)
     trainer.check_goal_rule(data, dataset, model.cfg)
     verify_shards("--data", dataset)

@@ -24,7 +24,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from interfuser_lite.data import MinitownDataset
-from interfuser_lite.model import INPUT_KEYS, load_pretrained
+from interfuser_lite.model import INPUT_KEYS, load_checkpoint
 
 # Looser than the trainer's TURN_LATERAL_M (4 m, sampling.py): this counts gentle turns as turning too.
 TURN_M = 2.0             # [m] the 20 m waypoint further aside than this: the plan turns
@@ -42,7 +42,7 @@ def frame_kinds(waypoints: np.ndarray, goal: np.ndarray) -> np.ndarray:
 
 def per_frame_l1(checkpoint: str | None, root: str, batch_size: int = 50) -> dict[str, np.ndarray]:
     """{"l1": (N,) [m] per frame, "waypoints": (N, L, 2), "goal": (N, 2)} over the whole data set."""
-    model = load_pretrained(checkpoint).eval()
+    model = load_checkpoint(checkpoint).eval()
     data = MinitownDataset(root, split="val")
     l1, wps, goals = [], [], []
     with torch.no_grad():
@@ -86,7 +86,7 @@ def balanced_accuracy(said: np.ndarray, truth: np.ndarray) -> float:
 
 def traffic_logits(checkpoint: str | None, root: str, batch_size: int = 50) -> dict[str, np.ndarray]:
     """{"logits": (N, 3), "truth": (N, 3) bool, "weather": (N,) str} over the whole data set, in order."""
-    model = load_pretrained(checkpoint).eval()
+    model = load_checkpoint(checkpoint).eval()
     data = MinitownDataset(root, split="val")
     weather = np.array([data.shards[data.locate(i)[0]]["weather"] for i in range(len(data))])
     logits, truth = [], []

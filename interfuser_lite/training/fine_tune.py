@@ -7,7 +7,7 @@ import torch
 import torch.nn as nn
 
 from interfuser_lite.model import InterFuserLite
-from interfuser_lite.model.checkpoint import load_pretrained
+from interfuser_lite.model.checkpoint import load_checkpoint
 from interfuser_lite.training.config import TrainConfig
 
 
@@ -15,7 +15,7 @@ def init_weights(model: InterFuserLite, cfg: TrainConfig, device: torch.device) 
     """--init-from: the checkpoint's weights; its config may differ from the run's only in the goal input
     (goal_lookahead_m, and goal_points 1 -> 2: the goal embedding gains zero columns for the goal after
     the target, so the run starts from the checkpoint's outputs exactly)."""
-    init = load_pretrained(cfg.init_from, map_location=str(device))
+    init = load_checkpoint(cfg.init_from, map_location=str(device))
     # the goal rule changes what the goal input means, not a weight: fine-tuning may change it
     goal_input = dict(goal_lookahead_m=model.cfg.goal_lookahead_m, goal_points=model.cfg.goal_points)
     if init.cfg.replace(**goal_input) != model.cfg or init.cfg.goal_points > model.cfg.goal_points:

@@ -4,7 +4,7 @@ fixed setup (`Run`: what the loop reads), for `interfuser_lite.training.trainer`
 `TrainState.save` writes the full checkpoint (`last.pt`, `best.pt`: weights, optimizer,
 epoch, step within it, best entry, history, torch's RNG state) and `load` continues from
 it; `save_weights` writes `model.pt`, the weights, config and metrics that
-`model.load_pretrained` reads.
+`model.load_checkpoint` reads.
 
 How a run stops early: Ctrl-C (`StopFlag`, installed by `stop_on_interrupt`) lets the step in
 progress finish, saves last.pt at that step and raises `TrainingStopped`; a loss or gradient
@@ -60,7 +60,7 @@ class TrainState:
             atomic.save_torch(p, ckpt)
 
     def save_weights(self, path: Path, metrics: dict) -> None:
-        """The weights, config and validation metrics only: what `load_pretrained` reads (model.pt)."""
+        """The weights, config and validation metrics only: what `load_checkpoint` reads (model.pt)."""
         atomic.save_torch(path, {"format": CHECKPOINT_FORMAT, "config": self.model.cfg.to_dict(),
                                  "model": self.model.state_dict(), "metrics": metrics})
 

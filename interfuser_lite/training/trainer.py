@@ -26,7 +26,7 @@ the steps or the --stop-after-min limit run out. The CLI (`training.cli`) is bui
 
 A run directory holds: `last.pt`, `best.pt` (lowest validation loss; full checkpoints;
 `--resume` continues from last.pt, mid-epoch too, with the same data order), `model.pt`
-(the best weights and config only, what `load_pretrained` reads), `metrics.json` (one
+(the best weights and config only, what `load_checkpoint` reads), `metrics.json` (one
 entry per validation), `log.txt`, `curves.png`, `config.json`. `train` holds it for the whole run
 (`training.run_folder`: the folder lock; a run there is never replaced without --resume or --force) and
 checks every shard of both sets before the first step. Ctrl-C ends the step in progress, saves
