@@ -30,7 +30,7 @@ from interfuser_lite.world.expert import ExpertAgent, NaiveAgent
 from interfuser_lite.world.metrics import aggregate
 from interfuser_lite.world.routes import make_route, route_names
 from interfuser_lite.world.runner import RouteResult, run_route
-from interfuser_lite.world.towns import load_town
+from interfuser_lite.world.town_builder import load_town
 from interfuser_lite.world.weather import get_weather
 
 GIF_EVERY_STEPS = 10      # one animation frame per 0.5 s of simulated time

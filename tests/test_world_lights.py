@@ -5,7 +5,7 @@ import numpy as np
 
 from interfuser_lite.world.lights import ALL_RED_S, GREEN_S, PHASE_S, YELLOW_S, LightSystem, approach_state
 from interfuser_lite.world.scene import GREEN, RED, YELLOW
-from interfuser_lite.world.towns import load_town
+from interfuser_lite.world.town_builder import load_town
 
 
 def test_phase_sequence_of_one_approach():

@@ -7,7 +7,8 @@ import pytest
 
 from interfuser_lite.world.road import CONNECTOR, LEFT, RIGHT, ROAD, STRAIGHT, Lane
 from interfuser_lite.world.routes import EVENT_KINDS, GOAL_SPACING_M, LENGTH_RANGE_M, make_route, route_names
-from interfuser_lite.world.towns import LIGHTS, NONE, STOP, TOWNS, load_town
+from interfuser_lite.world.town_builder import load_town
+from interfuser_lite.world.towns import LIGHTS, NONE, STOP, TOWNS
 
 
 def test_lane_local_frame_round_trip():

@@ -11,7 +11,8 @@ from interfuser_lite.world.geometry import box_corners, convex_overlap
 from interfuser_lite.world.lights import LightSystem
 from interfuser_lite.world.road import ROAD
 from interfuser_lite.world.scene import RED
-from interfuser_lite.world.towns import LIGHTS, STOP, _rng, load_town
+from interfuser_lite.world.town_builder import load_town
+from interfuser_lite.world.towns import LIGHTS, STOP, _rng
 from interfuser_lite.world.traffic import Fleet
 from interfuser_lite.world.vehicle import DT_S
 

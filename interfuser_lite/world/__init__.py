@@ -27,7 +27,8 @@ from interfuser_lite.world.scene import (
                                          TrafficLightHead,
 )
 from interfuser_lite.world.simulation import World
-from interfuser_lite.world.towns import TEST_TOWNS, TOWNS, TRAIN_TOWNS, load_town
+from interfuser_lite.world.town_builder import load_town
+from interfuser_lite.world.towns import TEST_TOWNS, TOWNS, TRAIN_TOWNS
 from interfuser_lite.world.vehicle import DT_S, Control
 from interfuser_lite.world.weather import TEST_WEATHERS, TRAIN_WEATHERS, WEATHERS, Weather, get_weather
 

@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from interfuser_lite.world.road import CONNECTOR, ROAD
-from interfuser_lite.world.towns import LIGHTS, NONE, STOP, TEST_TOWNS, _rng, load_town
+from interfuser_lite.world.town_builder import load_town
+from interfuser_lite.world.towns import LIGHTS, NONE, STOP, TEST_TOWNS, _rng
 
 GOAL_SPACING_M = 50.0          # [m] the longest gap between two goal points
 ROUTE_KINDS = ("short", "long")

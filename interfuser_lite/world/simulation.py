@@ -24,7 +24,8 @@ from interfuser_lite.world.road import CONNECTOR
 from interfuser_lite.world.routes import Route, make_route
 from interfuser_lite.world.scenarios import make_events
 from interfuser_lite.world.scene import CAR, PEDESTRIAN, ActorState, EgoTraffic, Scene, StopSign, TrafficLightHead
-from interfuser_lite.world.towns import LIGHTS, STOP, Town, _rng, load_town
+from interfuser_lite.world.town_builder import load_town
+from interfuser_lite.world.towns import LIGHTS, STOP, Town, _rng
 from interfuser_lite.world.traffic import CLAIM_TIME_S, Obstacle, spawn_fleet
 from interfuser_lite.world.vehicle import (
     DT_S,
