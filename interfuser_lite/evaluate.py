@@ -106,9 +106,11 @@ def sensor_rig_for(agent: Agent):
     that call `run_route` themselves."""
     if getattr(agent, "observation_kind", None) not in (SENSORS, BOTH):
         return None
+    from interfuser_lite.preprocess import get_preset
     from interfuser_lite.sensors import SensorRig
 
-    rig = SensorRig()
+    height, width = get_preset(getattr(agent, "preset", "lite")).camera_hw   # the cameras its checkpoint saw
+    rig = SensorRig(width=width, height=height)
     wants = getattr(agent, "wants_sensors", None)  # agents that perceive below 20 Hz say when
     return rig if wants is None else _OnDemandRig(rig, wants)
 

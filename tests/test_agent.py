@@ -206,3 +206,29 @@ def test_driving_with_the_pretrained_model_never_imports_the_trainer():
     code = ("import sys\nimport interfuser_lite.evaluate\nfrom interfuser_lite.driving.agent import InterFuserAgent\n"
             "InterFuserAgent()\nassert 'interfuser_lite.training' not in sys.modules, 'training imported'\n")
     subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+
+
+def test_a_paper_preset_checkpoint_drives_on_the_papers_cameras():
+    """`--preset paper` end to end in the closed loop: the agent takes its input geometry from its
+    model (224 px front crop), and the rig evaluate builds for it renders 800x600 cameras."""
+    torch = pytest.importorskip("torch")
+    from interfuser_lite.evaluate import sensor_rig_for
+    from interfuser_lite.model import PRESETS, InterFuserLite
+    from interfuser_lite.world.runner import run_route
+
+    torch.manual_seed(0)
+    torch.set_num_threads(1)
+    agent = InterFuserAgent(perception="model", driving=DrivingConfig(keep_records=True, keep_views=True),
+                            model=InterFuserLite(PRESETS["paper"]))
+    lite = InterFuserAgent(perception="model", model=InterFuserLite(PRESETS["lite"]))
+    assert (agent.preset, lite.preset) == ("paper", "lite")
+    rig = sensor_rig_for(agent)
+    front = rig.rig.cameras["front"]
+    assert (front.width, front.height) == (800, 600)
+    lite_front = sensor_rig_for(lite).rig.cameras["front"]
+    assert (lite_front.width, lite_front.height) == (400, 300)
+    result = run_route("town05", "short-00", agent, seed=0, max_steps=3, sensor_rig=rig)
+    assert result is not None and len(agent.records) == 3
+    assert agent.views[0]["front"].shape == (3, 224, 224) and agent.views[0]["focus"].shape == (3, 128, 128)
+    with pytest.raises(ValueError, match="no preprocessing preset gives this model's input sizes"):
+        InterFuserAgent(perception="model", model=InterFuserLite(PRESETS["lite"].replace(front_size=96)))

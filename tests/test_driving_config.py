@@ -42,7 +42,6 @@ def test_the_safety_factor_scales_the_margin_and_the_speed_limit(f):
     ({"deadlock_timeouts": "no"}, "deadlock_timeouts must be True or False"),
     ({"keep_records": 1}, "keep_records must be True or False"),
     ({"checkpoint": ""}, "--checkpoint must be a path string or None"),
-    ({"preset": "huge"}, "preset must be one of lite, paper"),
 ])
 def test_a_bad_value_is_one_error_naming_the_option_and_its_range(options, message):
     with pytest.raises(ValueError) as err:

@@ -39,6 +39,20 @@ PERCEPTIONS = ("model", "oracle", "model-waypoints", "model-objects")
 _OBSERVATION_KIND = {"model": SENSORS, "oracle": PRIVILEGED, "model-waypoints": BOTH, "model-objects": BOTH}
 
 
+def input_preset(cfg: Any) -> str:
+    """The preprocessing preset (`preprocess.PRESETS`) whose crops and BEV grid are a model's input
+    sizes: a `--preset paper` checkpoint drives on 800x600 cameras, a lite one on 400x300."""
+    from interfuser_lite.preprocess import PRESETS
+
+    for name, p in PRESETS.items():
+        if (p.front_crop, p.side_crop, p.focus_crop, p.bev_grid.height) == \
+                (cfg.front_size, cfg.side_size, cfg.focus_size, cfg.lidar_size):
+            return name
+    raise ValueError(f"no preprocessing preset gives this model's input sizes (front {cfg.front_size}, side "
+                     f"{cfg.side_size}, focus {cfg.focus_size}, LiDAR {cfg.lidar_size} px); the presets are "
+                     f"{', '.join(PRESETS)}: train the checkpoint with one of them (train --preset)")
+
+
 class InterFuserAgent:
     """The driving agent. See the module docstring.
 
@@ -61,8 +75,10 @@ class InterFuserAgent:
                                            EGO_LENGTH_M, EGO_WIDTH_M)
         self.period_s = 1.0 / PERCEPTION_HZ
         self.model = None
+        self.preset = "lite"   # the inputs' geometry (preprocess.PRESETS): the checkpoint's, below
         if perception != "oracle":
             self.model = self._load_model(driving.checkpoint if model is None else model)
+            self.preset = input_preset(self.model.cfg)
         self.reset(None)
 
     def _load_model(self, checkpoint: Any):
@@ -103,7 +119,7 @@ class InterFuserAgent:
         """The model's batch (B = 1) from a sensor observation, and the uint8 views."""
         from interfuser_lite.preprocess import crop_views, lidar_bev, to_model_input
 
-        torch, preset, device = self._torch, self.driving.preset, self.driving.device
+        torch, preset, device = self._torch, self.preset, self.driving.device
         if obs.sensors is None:
             raise ValueError("the model agent needs sensor observations (obs.sensors); pass a SensorRig "
                              "to runner.run_route(..., sensor_rig=SensorRig(seed))")

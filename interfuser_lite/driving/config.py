@@ -23,7 +23,6 @@ from interfuser_lite.driving.safe_distance import S_BAR_M
 from interfuser_lite.driving.safety_controller import SPEED_RULES, ControllerConfig
 from interfuser_lite.driving.safety_lp import V_MAX_MPS, Form, LPParams, Solver
 from interfuser_lite.options import check_names, flag_of, opt
-from interfuser_lite.preprocess import PRESETS
 
 DRIVING = "driving (DrivingConfig): how interfuser, oracle and the diagnosis mixes drive"
 
@@ -63,8 +62,6 @@ class DrivingConfig:
     keep_views: bool = opt(False, "also keep the model's camera views (uint8, for drawing) in agent.views",
                            flag="")
     views_every: int = opt(1, "keep the views of every N-th record only (None in between: memory)", flag="")
-    preset: str = opt("lite", "preprocessing preset of the model's inputs (camera crops, LiDAR grid)",
-                      choices=tuple(PRESETS), flag="")
     device: str = opt("cpu", "torch device of the model", flag="")
 
     def __post_init__(self) -> None:

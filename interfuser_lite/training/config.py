@@ -24,7 +24,8 @@ class TrainConfig:
 
     data: str | None = opt(None, "training set directory (with manifest.json)", required=True)
     val: str | None = opt(None, "validation set directory (held-out town and weathers)")
-    preset: str = opt("lite", "model size: lite (trains on a CPU) or paper (d 256, 6 layers, ResNet-50/18)",
+    preset: str = opt("lite", "model size: lite (trains on a CPU) or paper (d 256, 6 layers, ResNet-50/18; its data: "
+                      "generate --preset paper; it drives on the paper's 800x600 cameras)",
                       choices=sorted(PRESETS))
     epochs: int = opt(4, "passes over the training set")
     out: str = opt("runs/lite", "run directory")
