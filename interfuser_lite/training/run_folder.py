@@ -24,7 +24,7 @@ from pathlib import Path
 
 from interfuser_lite import atomic
 
-# Any of these in a folder: it holds a run (`train.py`'s module docstring lists what a run writes).
+# Any of these in a folder: it holds a run (`training/trainer.py`'s module docstring lists what a run writes).
 RUN_FILES = ("last.pt", "best.pt", "model.pt", "metrics.json", "config.json", "log.txt")
 
 
