@@ -232,3 +232,62 @@ def test_a_paper_preset_checkpoint_drives_on_the_papers_cameras():
     assert agent.views[0]["front"].shape == (3, 224, 224) and agent.views[0]["focus"].shape == (3, 128, 128)
     with pytest.raises(ValueError, match="no preprocessing preset gives this model's input sizes"):
         InterFuserAgent(perception="model", model=InterFuserLite(PRESETS["lite"].replace(front_size=96)))
+
+
+def scripted_drive(driving: DrivingConfig, outputs: list[tuple[np.ndarray, np.ndarray]], routes: int = 1):
+    """Drive 2 control steps per scripted (density, traffic) output (perception at 10 Hz, control at
+    20 Hz), `routes` times with a reset in between; returns, per perception step, the density the
+    controller planned with and the traffic it acted on."""
+    agent = InterFuserAgent(perception="oracle", driving=driving)
+    wp = np.column_stack([np.arange(1.0, 11.0), np.zeros(10)])
+    script = iter(outputs * routes)
+    agent.perceive = lambda obs: (wp, *next(script))
+    planned = []
+    original = agent.controller.plan_speed
+    agent.controller.plan_speed = lambda dens, *a: planned.append(dens.copy()) or original(dens, *a)
+    acted = []
+    for _ in range(routes):
+        agent.reset(None)
+        for k in range(2 * len(outputs)):
+            agent.run_step(Observation(0.05 * k, 0.0, 0.0, np.zeros(2), np.array([[50.0, 0.0]]), None, None))
+            if k % 2 == 0:
+                acted.append(agent._traffic.copy())
+    return planned, acted
+
+
+def three_outputs() -> list[tuple[np.ndarray, np.ndarray]]:
+    rng = np.random.default_rng(3)
+    return [(rng.uniform(0, 1, (20, 20, 7)).astype(np.float32), rng.uniform(0, 1, 3)) for _ in range(3)]
+
+
+def test_without_momentum_the_controller_decodes_each_perception_step_itself():
+    outputs = three_outputs()
+    planned, acted = scripted_drive(DrivingConfig(), outputs)
+    assert len(planned) == 3
+    for (dens, traffic), p, a in zip(outputs, planned, acted):
+        assert np.array_equal(p, dens) and p.dtype == dens.dtype and np.array_equal(a, traffic)
+
+
+@pytest.mark.parametrize("m_dens, m_traffic", [(0.5, 0.0), (0.0, 0.7), (0.3, 0.6)])
+def test_momentum_averages_the_outputs_over_the_perception_steps(m_dens, m_traffic):
+    outputs = three_outputs()
+    planned, acted = scripted_drive(DrivingConfig(density_momentum=m_dens, traffic_momentum=m_traffic), outputs)
+    (d0, t0), (d1, t1), (d2, t2) = outputs
+
+    def average(m, x0, x1, x2):   # avg = M avg + (1 - M) new, from the first step
+        return [x0, m * x0 + (1 - m) * x1, m * (m * x0 + (1 - m) * x1) + (1 - m) * x2]
+
+    for p, want in zip(planned, average(m_dens, d0, d1, d2)):
+        assert np.allclose(p, want, atol=1e-6)
+    for a, want in zip(acted, average(m_traffic, t0, t1, t2)):
+        assert np.allclose(a, want, atol=1e-12)
+    if m_dens > 0:
+        assert not np.allclose(planned[2], d2)
+
+
+def test_the_moving_average_restarts_at_each_route():
+    outputs = three_outputs()
+    planned, acted = scripted_drive(DrivingConfig(density_momentum=0.5, traffic_momentum=0.5), outputs, routes=2)
+    assert len(planned) == 6
+    assert np.array_equal(planned[3], outputs[0][0]) and np.array_equal(acted[3], outputs[0][1])   # not the old avg
+    assert all(np.allclose(planned[k], planned[k + 3]) and np.allclose(acted[k], acted[k + 3]) for k in range(3))

@@ -16,6 +16,7 @@ def test_defaults_are_the_papers_controller():
     assert d.controller == "lp" and d.lp_form == "paper" and d.lp_solver == "closed" and d.deadlock_timeouts
     assert d.lp_params().v_max == V_MAX_MPS and d.controller_config().s_bar_m == S_BAR_M
     assert not d.controller_config().curve_limit_lp and d.controller_config().curve_lat_acc_mps2 is None
+    assert d.density_momentum == 0 and d.traffic_momentum == 0          # no temporal filters
 
 
 @pytest.mark.parametrize("f", [0.5, 1.5, 2.0])
@@ -42,6 +43,11 @@ def test_the_safety_factor_scales_the_margin_and_the_speed_limit(f):
     ({"deadlock_timeouts": "no"}, "deadlock_timeouts must be True or False"),
     ({"keep_records": 1}, "keep_records must be True or False"),
     ({"checkpoint": ""}, "--checkpoint must be a path string or None"),
+    ({"density_momentum": 1.0}, "--density-momentum must be a number in [0, 1)"),
+    ({"density_momentum": -0.1}, "--density-momentum must be a number in [0, 1)"),
+    ({"density_momentum": math.nan}, "--density-momentum must be a number in [0, 1)"),
+    ({"traffic_momentum": 1.5}, "--traffic-momentum must be a number in [0, 1)"),
+    ({"traffic_momentum": "0.5"}, "--traffic-momentum must be a number in [0, 1)"),
 ])
 def test_a_bad_value_is_one_error_naming_the_option_and_its_range(options, message):
     with pytest.raises(ValueError) as err:

@@ -18,6 +18,16 @@ LP's form and solver, the deadlock timeouts, the curve limit, the records - is o
 `driving.config.DrivingConfig`. With `keep_records` every step appends a
 `safety_controller.StepRecord` to `self.records` (detections, forecasts, safe distances, v_d) for the
 safety mind map (`viz.draw_mind_map`).
+
+Temporal filters (not in the paper; off by default): with `density_momentum` M > 0 the controller
+decodes avg = M avg + (1 - M) new of the density maps, and with `traffic_momentum` the same of the
+three traffic probabilities, as the reference agent keeps a moving average of its traffic outputs.
+The average starts from the route's first perception step (not from zeros) and restarts at every
+`reset`. The density map is ego-frame (20 x 20 cells of 1 m, x in [-2, 18] m) and all seven channels
+are averaged cell by cell, as the reference agent does, without compensating the ego's motion between
+perception steps (about 0.6 m at 6 m/s and 10 Hz) and without wrapping the heading: an object in the
+average lags and smears along the motion, so M stays small (the map forgets to a tenth in
+log(0.1) / log(M) steps: 3.3 at M = 0.5).
 """
 from __future__ import annotations
 
@@ -100,6 +110,8 @@ class InterFuserAgent:
         self.views: list[dict[str, np.ndarray] | None] = []
         self._record: StepRecord | None = None
         self._traffic = np.zeros(3)
+        self._density_avg: np.ndarray | None = None    # the moving averages (None: no step yet)
+        self._traffic_avg: np.ndarray | None = None
         self._last_views: dict[str, np.ndarray] | None = None
         self._next_perception_t: float | None = None
         self._last_t: float | None = None
@@ -157,6 +169,20 @@ class InterFuserAgent:
             return model_out[0], true_out[1], true_out[2]
         return true_out[0], model_out[1], model_out[2]           # model-objects
 
+    def filter_outputs(self, density: np.ndarray, traffic: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The (density (20, 20, 7) SI, traffic (3,)) the controller decodes: each output itself where
+        its momentum is 0 (the paper's), else its moving average avg = M avg + (1 - M) new since the
+        route's first perception step (module docstring: ego-frame, no motion compensation)."""
+        m = self.driving.density_momentum
+        if m > 0:
+            self._density_avg = density if self._density_avg is None else m * self._density_avg + (1 - m) * density
+            density = self._density_avg
+        m = self.driving.traffic_momentum
+        if m > 0:
+            self._traffic_avg = traffic if self._traffic_avg is None else m * self._traffic_avg + (1 - m) * traffic
+            traffic = self._traffic_avg
+        return density, traffic
+
     # ------------------------------------------------------------------ the seam
     def wants_sensors(self, t_s: float) -> bool:
         """True when run_step at time t_s will run perception (so a caller can skip rendering)."""
@@ -173,6 +199,7 @@ class InterFuserAgent:
         speed = float(obs.speed_mps)
         if self.wants_sensors(t):
             wp, dens, traffic = self.perceive(obs)
+            dens, traffic = self.filter_outputs(dens, traffic)
             self._record = self.controller.plan_speed(dens, wp, ego_xy, ego_yaw, speed, t)
             self._traffic = traffic
             self._next_perception_t = t + self.period_s if self._next_perception_t is None \

@@ -11,6 +11,8 @@ limit v_max = 6.5 / f (`lp_params`) and the margin s_bar = 2 f [m] subtracted fr
 distances (`controller_config`, with the LP's form and solver, the deadlock timeouts and the curve
 limit). Which perception an agent drives with is its name's (`evaluate.AGENTS`: interfuser, oracle,
 and the diagnosis mixes), not an option, so that no config can contradict the agent it is given to.
+The two momenta (density, traffic) are temporal filters of the perception outputs that the paper does
+not have; their default 0 drives on each perception step alone, as the paper does.
 """
 from __future__ import annotations
 
@@ -52,6 +54,13 @@ class DrivingConfig:
     curve_lat_acc: float | None = opt(None, "cap the desired speed on curves of the predicted path so that the "
                                             "lateral acceleration stays below A m/s^2 (not in the paper; the expert "
                                             "drives curves at 2; None: no cap)", metavar="A", group=DRIVING)
+    density_momentum: float = opt(0.0, "drive on a moving average of the object density maps, avg = M avg + (1 - M) "
+                                       "new, reset at each route start (not in the paper, whose agent drives on each "
+                                       "map alone: 0; the maps are ego-frame and averaged without motion "
+                                       "compensation, so keep M small; agent.py)", metavar="M", group=DRIVING)
+    traffic_momentum: float = opt(0.0, "the same moving average for the three traffic probabilities (light not "
+                                       "green, stop sign, junction); 0: each step's own, the paper's", metavar="M",
+                                  group=DRIVING)
     # (None, from Python only: torch's default)
     threads: int | None = opt(1, "torch threads per process of the learned agents (1: a batch-1 forward gains "
                                  "little from more, and threads that spin on a core another process holds slow it "
@@ -76,6 +85,10 @@ class DrivingConfig:
                                                    and self.curve_lat_acc > 0):
             raise ValueError(f"{_name('curve_lat_acc')} must be a finite number > 0 [m/s^2] (leave it out for no "
                              f"curve limit), got {self.curve_lat_acc!r}")
+        for name in ("density_momentum", "traffic_momentum"):
+            m = getattr(self, name)
+            if not (_real(m) and 0 <= m < 1):
+                raise ValueError(f"{_name(name)} must be a number in [0, 1) (0: no filter, the paper's), got {m!r}")
         if self.threads is not None and not (_whole(self.threads) and self.threads >= 1):
             raise ValueError(f"{_name('threads')} must be a whole number >= 1 (1: batch-1 inference), "
                              f"got {self.threads!r}")
