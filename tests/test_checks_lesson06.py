@@ -12,6 +12,7 @@ import math
 
 import pytest
 import torch
+from check_diagnosis import assert_diagnosed as _likely  # the shared diagnosis assertion
 
 from interfuser_lite.checks import lesson06
 from interfuser_lite.model import INPUT_KEYS
@@ -166,13 +167,6 @@ def test_the_train_step_check_is_fast_and_leaves_torch_settings_alone():
     assert lesson06.check.train_step(recipe.train_step).passed
     assert time.perf_counter() - start < 20.0
     assert torch.get_num_threads() == 2
-
-
-def _likely(result, outcome, phrase):
-    """The check failed with `outcome`, and its "Likely mistake" line names the mistake (contains `phrase`)."""
-    assert result.outcome == outcome, str(result)
-    assert "Likely mistake: " in result.message, str(result)
-    assert phrase in result.message.split("Likely mistake: ", 1)[1], str(result)
 
 
 # ---------------------------------------------------------------- lr_factor: each diagnosed mistake

@@ -9,6 +9,7 @@ wrong answer and asserts the outcome and the mistake its "Likely mistake" line n
 from __future__ import annotations
 
 import numpy as np
+from check_diagnosis import assert_diagnosed as _likely  # the shared diagnosis assertion
 
 from interfuser_lite.checks import lesson07
 from interfuser_lite.driving import decode
@@ -140,13 +141,6 @@ def test_library_decoder_agrees_with_the_exercises():
     r, c = np.nonzero(hit)
     det = decode.decode_density(m)
     np.testing.assert_allclose(det.boxes(), _cell_boxes_reference(m, r, c), atol=1e-9)
-
-
-def _likely(result, outcome, phrase):
-    """The check failed with `outcome`, and its "Likely mistake" line names the mistake (contains `phrase`)."""
-    assert result.outcome == outcome, str(result)
-    assert "Likely mistake: " in result.message, str(result)
-    assert phrase in result.message.split("Likely mistake: ", 1)[1], str(result)
 
 
 # ---------------------------------------------------------------- local_maxima: each diagnosed mistake

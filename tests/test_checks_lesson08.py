@@ -9,6 +9,7 @@ wrong answer and asserts the outcome and the mistake its "Likely mistake" line n
 from __future__ import annotations
 
 import numpy as np
+from check_diagnosis import assert_diagnosed as _likely  # the shared diagnosis assertion
 
 from interfuser_lite.checks import lesson08
 from interfuser_lite.driving import tracker
@@ -217,13 +218,6 @@ def test_track_velocity_is_the_moving_average_written_out():
     trk = Track(0, list(t), list(p), 0.0, 4.0, 2.0, 0, 0.0, window=4)
     np.testing.assert_allclose(trk.velocity(), v, atol=1e-12)
     np.testing.assert_allclose(trk.predict(t[-1] + 2.0), future[-1], atol=1e-12)
-
-
-def _likely(result, outcome, phrase):
-    """The check failed with `outcome`, and its "Likely mistake" line names the mistake (contains `phrase`)."""
-    assert result.outcome == outcome, str(result)
-    assert "Likely mistake: " in result.message, str(result)
-    assert phrase in result.message.split("Likely mistake: ", 1)[1], str(result)
 
 
 # ---------------------------------------------------------------- to_world: each diagnosed mistake

@@ -8,6 +8,7 @@ wrong answer and asserts the outcome and the mistake its "Likely mistake" line n
 from __future__ import annotations
 
 import numpy as np
+from check_diagnosis import assert_diagnosed as _likely  # the shared diagnosis assertion
 
 from interfuser_lite.checks import lesson09
 from interfuser_lite.driving import safe_distance, safety_lp
@@ -93,13 +94,6 @@ def _cf(kind):
 def _cf_reference(v0, s1, s2, T=0.5, a_max=1.0, v_max=6.5):
     r = desired_speed(v0, s1, s2, LPParams(T=T, a_max=a_max, v_max=v_max))
     return r.v1, r.feasible
-
-
-def _likely(result, outcome, phrase):
-    """The check failed with `outcome`, and its "Likely mistake" line names the mistake (contains `phrase`)."""
-    assert result.outcome == outcome, str(result)
-    assert "Likely mistake: " in result.message, str(result)
-    assert phrase in result.message.split("Likely mistake: ", 1)[1], str(result)
 
 
 CASES = {

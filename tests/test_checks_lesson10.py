@@ -8,6 +8,7 @@ wrong answer and asserts the outcome and the mistake its "Likely mistake" line n
 from __future__ import annotations
 
 import numpy as np
+from check_diagnosis import assert_diagnosed as _likely  # the shared diagnosis assertion
 
 from interfuser_lite.checks import lesson10
 from interfuser_lite.world import metrics
@@ -79,13 +80,6 @@ def test_the_cases_make_mean_ds_differ_from_mean_rc_times_mean_is():
     results = lesson10._results(11, 10)
     row = metrics.aggregate(results)["per_seed"][0]
     assert abs(row["DS"] - row["RC"] * row["IS"]) > 1.0
-
-
-def _likely(result, outcome, phrase):
-    """The check failed with `outcome`, and its "Likely mistake" line names the mistake (contains `phrase`)."""
-    assert result.outcome == outcome, str(result)
-    assert "Likely mistake: " in result.message, str(result)
-    assert phrase in result.message.split("Likely mistake: ", 1)[1], str(result)
 
 
 # ---------------------------------------------------------------- route_scores: each diagnosed mistake

@@ -8,6 +8,7 @@ wrong answer and asserts the outcome and the mistake its "Likely mistake" line n
 from __future__ import annotations
 
 import numpy as np
+from check_diagnosis import assert_diagnosed as _likely  # the shared diagnosis assertion
 
 from interfuser_lite import viz
 from interfuser_lite.checks import lesson11
@@ -78,13 +79,6 @@ CASES = {
         (_va("shifted"), "wrong_values", "shifted by one token"),
     ]),
 }
-
-
-def _likely(result, outcome, phrase):
-    """The check failed with `outcome`, and its "Likely mistake" line names the mistake (contains `phrase`)."""
-    assert result.outcome == outcome, str(result)
-    assert "Likely mistake: " in result.message, str(result)
-    assert phrase in result.message.split("Likely mistake: ", 1)[1], str(result)
 
 
 # ---------------------------------------------------------------- table_row: each diagnosed mistake
