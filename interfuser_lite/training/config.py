@@ -75,6 +75,10 @@ class TrainConfig:
                                     "held-out night); 0 is the paper's", group=RECIPE)
     init_from: str | None = opt(None, "start from this checkpoint's weights (a fresh optimizer and schedule; not "
                                       "with --resume); default: random init", group=RECIPE)
+    init_partial: str | None = opt(None, "start from this checkpoint's weights where the model has them (an "
+                                         "ablation variant of its model): a tensor of another shape keeps its "
+                                         "initialisation, one the model lacks is dropped; not with --init-from",
+                                   group=RECIPE)
     train_only: str | None = opt(None, "train only these modules of the model (comma-separated top-level names, "
                                        "e.g. waypoint_head) from --init-from's weights: the rest keeps them exactly, "
                                        "its BatchNorm statistics and dropout in eval mode; default: the whole model",
@@ -82,6 +86,9 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         check_numbers(self)
+        if self.init_from and self.init_partial:
+            raise ValueError("--init-from and --init-partial both name a starting checkpoint: give one (--init-from "
+                             "for the same model config, --init-partial for an ablation variant of it)")
 
 
 # Numeric fields and the values they allow (a NaN or an infinity never): refused when the config is made,

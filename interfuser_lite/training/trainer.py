@@ -22,7 +22,7 @@ the model and a `TrainState` (`training.state`: what the loop changes, saved and
 step counts), then alternates `run_epoch` and `validate_and_checkpoint` until the epochs,
 the steps or the --stop-after-min limit run out. The CLI (`training.cli`) is built from
 `TrainConfig`'s fields (`training.config`); the optimizer, its schedule and one step are
-`training.recipe`; --init-from and --train-only are `training.fine_tune`.
+`training.recipe`; --init-from, --init-partial and --train-only are `training.fine_tune`.
 
 A run directory holds: `last.pt`, `best.pt` (lowest validation loss; full checkpoints;
 `--resume` continues from last.pt, mid-epoch too, with the same data order), `model.pt`
@@ -51,7 +51,7 @@ from interfuser_lite import atomic
 from interfuser_lite.model import InterFuserLite, ModelConfig, count_parameters
 from interfuser_lite.training.config import TrainConfig, model_config_for
 from interfuser_lite.training.distributed import all_agree, is_distributed, setup_distributed
-from interfuser_lite.training.fine_tune import freeze_all_but, init_weights, keep_frozen_in_eval
+from interfuser_lite.training.fine_tune import freeze_all_but, init_partial, init_weights, keep_frozen_in_eval
 from interfuser_lite.training.recipe import (
     WARMUP_FRACTION,
     lr_factor,
@@ -146,7 +146,10 @@ def run_training(cfg: TrainConfig, train_set, val_set, mcfg: ModelConfig, out: P
         state.load(out / "last.pt", device)
     elif cfg.init_from:
         init_weights(model, cfg, device)
+    partial = init_partial(model, cfg.init_partial, str(device)) if cfg.init_partial and not cfg.resume else None
     run = start_run(cfg, state, train_set, val_set, out, rank, world, local_rank, device)
+    if partial is not None and run.main_process:
+        log(out, f"--init-partial {cfg.init_partial}: {partial.line()}")
     if backup is not None:
         log(out, f"--force: the run that was in {out} is now in {backup}")
     last_entry = None
