@@ -36,9 +36,27 @@ class Recipe:
     max_eval_steps: int | None = None
     factors: tuple[float, ...] = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
     generate: bool = True      # False: the data sets are committed (the fast plan's sample)
+    init: str | None = None    # the checkpoint (relative to the repository) every variant starts from
+                               # (training.fine_tune.init_partial); None: from initialisation
+    model: dict = field(default_factory=dict)   # ModelConfig fields every variant shares
+
+    @property
+    def protocol(self) -> str:
+        return "fine-tuned" if self.init else "from scratch"
 
 
-FULL = Recipe(
+PRETRAINED = "datasets/pretrained/interfuser_lite.pt"   # interfuser_lite.model.PRETRAINED_PATH, in the keys
+# The fine-tuned protocol's budget. PROVISIONAL until measured: issue 31 asks for the smallest budget
+# after which the full model's fine-tune drives as well as the shipped checkpoint (and the variants
+# stop changing much); 300 steps (about 10 one-core minutes a variant) at 0.3x the from-scratch
+# learning rate, so that the shipped weights are adapted, not overwritten.
+FINE_TUNE_STEPS = 300
+FINE_TUNE_LR = 3e-4
+# The shipped checkpoint reads the goal after the target too (goal_points 2; datasets/pretrained/README.md,
+# v18): every fine-tuned variant keeps that input, so the full model loads every tensor of the checkpoint.
+SHIPPED_MODEL = {"goal_points": 2}
+
+FULL_SCRATCH = Recipe(
     # The shipped checkpoint's last data, the lapse recovery set (`make data`'s config, so that an existing
     # set is reused): the offset set's drives never leave the lane far enough to teach the way back
     # (datasets/pretrained/README.md, "Route following").
@@ -52,16 +70,38 @@ FULL = Recipe(
                val_every=1000, seed=0, balance_traffic=True, turn_weight=2.0, map_object_power=0.5,
                map_negative_weight=3.0, night_augment=0.3, log_every=50),
 )
+# The default: the same data and recipe, every variant (the full model, the control, included) fine-tuned
+# from the shipped checkpoint.
+FULL = replace(FULL_SCRATCH, train=dict(FULL_SCRATCH.train, max_steps=FINE_TUNE_STEPS, lr=FINE_TUNE_LR),
+               init=PRETRAINED, model=SHIPPED_MODEL)
 FAST = Recipe(
     train_data={}, val_data={}, train_root="datasets/sample", val_root="datasets/sample", generate=False,
-    train=dict(preset="lite", epochs=1, batch_size=4, lr=1e-3, max_steps=2, workers=0, threads=1, seed=0,
+    train=dict(preset="lite", epochs=1, batch_size=4, lr=FINE_TUNE_LR, max_steps=2, workers=0, threads=1, seed=0,
                log_every=1),
-    seeds=(0, 1), max_routes=1, max_eval_steps=40, factors=(0.5, 1.0, 2.0),
+    seeds=(0, 1), max_routes=1, max_eval_steps=40, factors=(0.5, 1.0, 2.0), init=PRETRAINED, model=SHIPPED_MODEL,
 )
+FAST_SCRATCH = replace(FAST, train=dict(FAST.train, lr=1e-3), init=None, model={})
 
 
-def recipe_for(fast: bool) -> Recipe:
-    return FAST if fast else FULL
+def recipe_for(fast: bool, from_scratch: bool = False) -> Recipe:
+    """The plan's recipe: the fine-tuned protocol (the default) or the paper's, from scratch."""
+    if fast:
+        return FAST_SCRATCH if from_scratch else FAST
+    return FULL_SCRATCH if from_scratch else FULL
+
+
+def protocol_text(recipe: Recipe) -> str:
+    """The protocol in words: how every variant is trained."""
+    steps, lr = recipe.train["max_steps"], recipe.train["lr"]
+    if recipe.init:
+        return f"fine-tuned: every variant {steps} steps at lr {lr:g} from {recipe.init}"
+    return f"from scratch: every variant {steps} steps at lr {lr:g} from initialisation"
+
+
+def other_protocol(recipe: Recipe) -> Recipe:
+    """The same plan under the other protocol (what `--plan` prices beside the chosen one)."""
+    fast = recipe in (FAST, FAST_SCRATCH)
+    return recipe_for(fast, from_scratch=recipe.init is not None)
 
 
 # ----------------------------------------------------------------------------- versions and keys
@@ -98,9 +138,6 @@ def code_version(stage: str = "eval") -> str:
     return h.hexdigest()[:16]
 
 
-PRETRAINED = "datasets/pretrained/interfuser_lite.pt"
-
-
 def job_key(spec: dict) -> str:
     return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -111,8 +148,10 @@ def _write_json(path: Path, obj) -> None:
     atomic.write_text(path, json.dumps(obj, indent=1))
 
 
-def read_cached(path: Path, spec: dict) -> dict | None:
+def read_cached(path: Path | None, spec: dict) -> dict | None:
     """A cached job's result if it was made by exactly this spec (code version included), else None."""
+    if path is None:
+        return None
     try:
         entry = json.loads(path.read_text())
     except FileNotFoundError:
@@ -134,6 +173,33 @@ class Job:
     needs: str | None = None   # the train job (variant) an eval job waits for
     result: dict | None = None
     future: object = None
+    committed: Path | None = None   # its file in the committed results (None: the plan has none)
+    source: str | None = None       # where its result came from: "cache", "committed" or None (to run)
+    previous: dict | None = None    # a train job that runs again for its checkpoint: its committed result
+
+    def load(self) -> Job:
+        """Its result from the cache, else from the committed results (a second, read-only level)."""
+        for source, path in (("cache", self.path), ("committed", self.committed)):
+            self.result = read_cached(path, self.spec)
+            if self.result is not None:
+                self.source = source
+                break
+        return self
+
+    def commit(self) -> None:
+        """Its finished result into the committed results too (atomic: whole or not at all)."""
+        if self.committed is not None and self.result is not None:
+            _write_json(self.committed, {"spec": self.spec, "result": self.result})
+
+
+def train_dir(cache: str | Path, spec: dict) -> Path:
+    """A train job's folder in the cache: its run (run/model.pt, the checkpoint its drives load) and job.json."""
+    return Path(cache) / "train" / f"{spec['variant']}-{job_key(spec)}"
+
+
+def trained_checkpoint(cache: str | Path, spec: dict) -> Path:
+    """The model a train job (`spec`) leaves in the cache: what its variant's drives load."""
+    return train_dir(cache, spec) / "run" / "model.pt"
 
 
 @dataclass
@@ -141,6 +207,7 @@ class Plan:
     recipe: Recipe
     code: str
     cache: Path
+    committed: Path | None = None   # the committed job results (COMMITTED), read after the cache
     trains: dict[str, Job] = field(default_factory=dict)                  # variant -> job
     ablations: dict[str, list[Job]] = field(default_factory=dict)         # row name -> eval jobs
     sweep: dict[tuple[str, float], list[Job]] = field(default_factory=dict)   # (perception, factor) -> jobs
@@ -149,6 +216,16 @@ class Plan:
         evals = [j for js in self.ablations.values() for j in js] + [j for js in self.sweep.values() for j in js]
         unique = {id(j): j for j in [*self.trains.values(), *evals]}
         return list(unique.values())
+
+    def progress(self) -> list[tuple[str, int, int]]:
+        """(row or sweep perception, its jobs, how many are done: cached or committed), in table order;
+        a row's jobs are its variant's training and its drives."""
+        out = [(name, 1 + len(jobs), (self.trains[jobs[0].needs].result is not None)
+                + sum(j.result is not None for j in jobs)) for name, jobs in self.ablations.items()]
+        for perception in dict.fromkeys(p for p, _f in self.sweep):
+            jobs = [j for (p, _f), js in self.sweep.items() if p == perception for j in js]
+            out.append((f"sweep, {perception}", len(jobs), sum(j.result is not None for j in jobs)))
+        return out
 
 
 def _route_names(recipe: Recipe) -> list[str]:
@@ -176,11 +253,15 @@ def _generate_config(fields: dict):
     return GenerateConfig(**dict(fields, weathers=parse_weathers(",".join(fields["weathers"]))))
 
 
-def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: bool = True) -> Plan:
-    """Every job of the recipe, each with its cache path and any result already there."""
+def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: bool = True,
+              committed: Path | None = None) -> Plan:
+    """Every job of the recipe, each with its cache path and any result already there (in the cache or
+    in the committed results). Checkpoints are never committed: a variant whose training is done but
+    whose checkpoint is not in this cache trains again when any of its drives is still to run."""
+    from interfuser_lite.data import sha256_file
     from interfuser_lite.driving.config import DrivingConfig
 
-    plan = Plan(recipe, code_version("eval"), cache)
+    plan = Plan(recipe, code_version("eval"), cache, committed)
     train_code = code_version("train")
     data = {"train": _data_fingerprint(REPO / recipe.train_root, recipe.train_data, recipe.generate),
             "val": _data_fingerprint(REPO / recipe.val_root, recipe.val_data, recipe.generate)}
@@ -194,23 +275,31 @@ def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: 
                 "seed": seed, "weather": recipe.weather, "max_steps": recipe.max_eval_steps}
         key = job_key(spec)
         if key not in evals:
-            path = cache / "eval" / f"{key}.json"
-            evals[key] = Job("eval", spec, path, needs, read_cached(path, spec))
+            evals[key] = Job("eval", spec, cache / "eval" / f"{key}.json", needs,
+                             committed=committed / "eval" / f"{key}.json" if committed else None).load()
         return evals[key]
+
+    # the starting checkpoint by content: new shipped weights are new models, never the cached ones
+    init = {"checkpoint": recipe.init, "sha256": sha256_file(REPO / recipe.init)} if recipe.init else None
 
     for row in rows:
         if row.variant not in plan.trains:
-            overrides = dict(VARIANTS[row.variant], goal_lookahead_m=goal_rule)
+            overrides = dict(recipe.model, **VARIANTS[row.variant], goal_lookahead_m=goal_rule)
             spec = {"stage": "train", "code": train_code, "variant": row.variant, "overrides": overrides,
-                    "train": recipe.train, "train_root": recipe.train_root, "val_root": recipe.val_root, "data": data}
-            path = cache / "train" / f"{row.variant}-{job_key(spec)}" / "job.json"
-            plan.trains[row.variant] = Job("train", spec, path, None, read_cached(path, spec))
+                    "train": recipe.train, "init": init, "train_root": recipe.train_root,
+                    "val_root": recipe.val_root, "data": data}
+            name = train_dir(cache, spec).name
+            plan.trains[row.variant] = Job("train", spec, train_dir(cache, spec) / "job.json",
+                                           committed=committed / "train" / f"{name}.json" if committed else None
+                                           ).load()
         options = asdict(DrivingConfig(controller=row.controller))
         plan.ablations[row.name] = [eval_job("interfuser", options, s, r, row.variant)
                                     for s in recipe.seeds for r in routes]
+    for variant, job in plan.trains.items():
+        waiting = any(j.result is None for js in plan.ablations.values() for j in js if j.needs == variant)
+        if job.result is not None and waiting and not trained_checkpoint(cache, job.spec).exists():
+            job.previous, job.result, job.source = job.result, None, None
     if sweep:
-        from interfuser_lite.data import sha256_file
-
         shipped = sha256_file(REPO / PRETRAINED)   # the shipped weights are part of the model sweep's key
         for perception in SWEEP_PERCEPTIONS:
             agent = "oracle" if perception == "oracle" else "interfuser"
@@ -242,7 +331,7 @@ class CostModel:
     """Seconds each pending job will take: the mean of finished jobs of its kind, else the prior."""
 
     def __init__(self, recipe: Recipe):
-        steps = recipe.train.get("max_steps") or 3000
+        steps = recipe.train["max_steps"]
         self.prior = {"train": steps * PRIOR_S["train_step"], "eval_model": PRIOR_S["eval_model"],
                       "eval_oracle": PRIOR_S["eval_oracle"]}
         self.seen: dict[str, list[float]] = {}

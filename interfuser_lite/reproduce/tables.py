@@ -9,7 +9,7 @@ from pathlib import Path
 
 from interfuser_lite import atomic
 from interfuser_lite.reproduce.paper import CLAIMS, PAPER, ROWS
-from interfuser_lite.reproduce.plan import REPO, Job, Plan, Recipe, _write_json
+from interfuser_lite.reproduce.plan import REPO, Job, Plan, Recipe, _write_json, protocol_text
 
 FORMAT = "interfuser_lite.reproduce"
 VERSION = 1
@@ -59,7 +59,7 @@ def ablations_md(doc: dict) -> str:
              f"(code version {doc['code']}). Each cell: ours, mean ± std over seeds {doc['recipe']['seeds']}, "
              f"and in brackets the paper's mean (CARLA Town05 Long). {doc['recipe']['town']}, "
              f"{doc['recipe']['routes']} routes, weather {doc['recipe']['weather']}; DS, RC in %, IS in [0, 1], "
-             "infractions per km.\n"]
+             "infractions per km.\n", _protocol_paragraph(doc)]
     for table, title in (("sensors", "Table 2: sensor inputs"), ("design", "Table 3: embeddings, fusion, safety")):
         lines = [f"## {title}\n", head]
         for row in ROWS:
@@ -78,13 +78,34 @@ def ablations_md(doc: dict) -> str:
                      + "\n".join(f"| {c} | {v} | {f} |" for c, v, f in claims) + "\n")
     trained = doc.get("trained", {})
     if trained:
-        parts.append("## Trained variants\n\n| variant | steps | train wall [min] | val waypoint L1 [m] | "
-                     "val detection F1 |\n| --- | ---: | ---: | ---: | ---: |\n"
-                     + "\n".join(f"| {v} | {t['steps']} | {t['wall_s'] / 60:.1f} | "
+        parts.append("## Trained variants\n\n| variant | start | steps | train wall [min] | val waypoint L1 [m] | "
+                     "val detection F1 |\n| --- | --- | ---: | ---: | ---: | ---: |\n"
+                     + "\n".join(f"| {v} | {_start(t.get('init'))} | {t['steps']} | {t['wall_s'] / 60:.1f} | "
                                  f"{(t['best'] or {}).get('waypoint_l1_m', float('nan')):.3f} | "
                                  f"{(t['best'] or {}).get('detection_f1', float('nan')):.3f} |"
                                  for v, t in trained.items()) + "\n")
     return "\n".join(parts)
+
+
+def _start(init: dict | None) -> str:
+    """A trained variant's start: from initialisation, or what it took from the checkpoint."""
+    if init is None:
+        return "initialisation"
+    kept = f", {', '.join(init['kept_initialised'])} initialised" if init["kept_initialised"] else ""
+    dropped = f", {'/'.join(init['dropped_modules'])} dropped" if init["dropped"] else ""
+    return f"checkpoint: {init['loaded']} tensors{kept}{dropped}"
+
+
+def _protocol_paragraph(doc: dict) -> str:
+    """How the rows' models were trained, and what that makes the comparison measure."""
+    text = f"Protocol, {doc['protocol']}"
+    if doc["recipe"]["init"]:
+        return (text + " (the full model too: its rows are the control, trained as much as every other). A module "
+                "a variant removes is dropped, a weight whose shape it changes starts from its initialisation "
+                "(training/fine_tune.py, `init_partial`). The rows measure what each input or design choice is "
+                "worth to a model adapted with the same budget, not to one trained from scratch as in the paper "
+                "(`reproduce --from-scratch`).\n")
+    return text + ", the same data and recipe for every row, as in the paper.\n"
 
 
 def time_budget_table(rows: dict[str, dict]) -> str:
@@ -148,6 +169,7 @@ def write_results(plan: Plan, out: Path, command: str) -> dict[str, Path]:
     """results/ablations.json|md and results/safety_factor.json|png from the finished plan."""
     recipe = plan.recipe
     meta = {"format": FORMAT, "version": VERSION, "code": plan.code, "commit": _commit(), "command": command,
+            "protocol": protocol_text(recipe),
             "recipe": json.loads(json.dumps(asdict(recipe)))}
     written = {}
     if plan.ablations:
