@@ -71,6 +71,7 @@ from interfuser_lite.reproduce.plan import (
     make_plan,
     other_protocol,
     protocol_text,
+    read_cached,
     recipe_for,
     stage_modules,
 )
@@ -148,7 +149,7 @@ def _reproduce_locked(recipe: Recipe, out: Path, cache: Path, committed: Path, c
     if plan_only:
         return {"plan": summary, "written": {}}
     for job in jobs:   # finished before the committed results existed, or in another checkout's cache
-        if job.source == "cache" and job.committed is not None and not job.committed.exists():
+        if job.source == "cache" and read_cached(job.committed, job.spec) is None:
             job.commit()
     if summary["done"] < summary["jobs"]:   # everything done: no engine to start
         client = open_client(scheduler, workers, dashboard)
