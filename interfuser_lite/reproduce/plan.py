@@ -317,8 +317,9 @@ def make_plan(recipe: Recipe, cache: Path, rows: tuple[Row, ...] = ROWS, sweep: 
 # Prior cost of a job on one core [s] before any has finished here, measured on this project's
 # 2-core machines: a lite training step of batch 32 on one thread, end to end (2.1 s on the AMD
 # EPYC one, benchmarks/model.py), a town05 short route with the shipped model, which completes
-# its routes (v10: 30 routes in 26 to 34 min on 2 workers) and with ground truth (30 in 83 s).
-PRIOR_S = {"train_step": 2.1, "eval_model": 120.0, "eval_oracle": 3.0}
+# its routes (v19: 30 routes in about 15 min on 2 workers; benchmarks/closed_loop.py, ten whole
+# routes: 619 CPU s) and with ground truth (30 in 83 s).
+PRIOR_S = {"train_step": 2.1, "eval_model": 60.0, "eval_oracle": 3.0}
 
 
 def _cost_kind(job: Job) -> str:
