@@ -8,10 +8,12 @@
   pixels do not depend on the count.
 - `compute_split.ComputeSplit` splits a drive's time into its categories and puts the timed
   functions back afterwards; benchmarks/closed_loop.py reports it per simulated second.
+- benchmarks/inference_paths.py times the model's other inference paths and their output differences.
 """
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -167,3 +169,18 @@ def test_closed_loop_benchmark_refuses_bad_arguments():
     out = subprocess.run([sys.executable, str(REPO / "benchmarks" / "closed_loop.py"), "--against", "no-such-rev"],
                          capture_output=True, text=True, cwd=REPO, timeout=120)
     assert out.returncode == 2 and "not a git revision" in out.stderr
+
+
+def test_inference_paths_benchmark_reports_each_path_and_its_agreement():
+    """benchmarks/inference_paths.py (why a faster path through this model cannot give 2.5x): every
+    path timed; the paths that keep float32 agree with eager to 1e-4, bf16 visibly does not."""
+    out = subprocess.run([sys.executable, str(REPO / "benchmarks" / "inference_paths.py"), "--frames", "3",
+                          "--repeats", "4"], capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert out.returncode == 0, out.stderr[-2000:]
+    paths = json.loads(out.stdout)["paths"]
+    assert set(paths) == {"eager", "frozen", "bf16", "batch8"}
+    assert all(p["ms_per_frame"] > 0 for p in paths.values())
+    for name in ("frozen", "batch8"):
+        assert max(paths[name]["max_abs_diff"].values()) < 1e-4, (name, paths[name])
+    assert max(paths["bf16"]["max_abs_diff"].values()) > 1e-3, paths["bf16"]
