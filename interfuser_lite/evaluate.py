@@ -24,6 +24,7 @@ from tqdm.auto import tqdm
 from interfuser_lite import atomic, fast_mode
 from interfuser_lite.driving.agent import InterFuserAgent
 from interfuser_lite.driving.config import DrivingConfig
+from interfuser_lite.lockstep import run_routes_lockstep
 from interfuser_lite.options import add_options, cli_values
 from interfuser_lite.world.agent_api import BOTH, SENSORS, Agent
 from interfuser_lite.world.expert import ExpertAgent, NaiveAgent
@@ -38,8 +39,7 @@ TABLE_COLUMNS = [("DS", "DS"), ("RC", "RC"), ("IS", "IS"),
                  ("collision_static_per_km", "Coll. static"), ("collision_pedestrian_per_km", "Coll. pedestrian"),
                  ("collision_vehicle_per_km", "Coll. vehicle"), ("red_light_per_km", "Red light"),
                  ("agent_blocked_per_km", "Agent blocked")]   # the paper's Tables 2 and 3 (reproduce/paper.py)
-# evaluate's own tables add two more: stop signs, and the share of the route driven off its lanes
-# (which multiplies IS, so a driver that hugs the kerb loses as much as with a collision a route).
+# evaluate's tables add stop signs and the share of the route off its lanes (it multiplies IS).
 RESULTS_COLUMNS = TABLE_COLUMNS + [("stop_sign_per_km", "Stop sign"), ("outside_pct", "Outside lanes (%)")]
 
 
@@ -216,7 +216,7 @@ def drive(town: str, route: str, agent_name: str, seed: int = 0, out: str | Path
 def evaluate_routes(agent_name: str, town: str = "town05", routes: str = "short", seeds: list[int] | None = None,
              out: str | Path | None = None, weather: str = "clear_noon", events: bool = True,
              max_routes: int | None = None, driving: DrivingConfig = DrivingConfig(), progress: bool = True,
-             max_steps: int | None = None, workers: int = 1, time_budget: bool = False) -> dict:
+             max_steps: int | None = None, workers: int = 1, time_budget: bool = False, lockstep: int = 1) -> dict:
     """Every (route, seed): per-route metrics and the aggregate (see world/metrics.py).
 
     driving: how an agent with the safety controller drives (`DrivingConfig`).
@@ -224,7 +224,8 @@ def evaluate_routes(agent_name: str, town: str = "town05", routes: str = "short"
     route is deterministic on its own). time_budget: also measure where each route's time goes
     (`time_budget.TimeMeter`, agents with the safety controller): each result gets a
     "time_budget", the report its totals "time_budget_s" and "collision_causes", and `out` also
-    gets time_budget.json, .md and .png.
+    gets time_budget.json, .md and .png. lockstep > 1 (learned agents): that many routes of a process
+    driven together, their perception in one batch (lockstep.py; 1: each alone, batch 1).
 
     Returns {"agent", "town", "routes", "seeds", "weather", "aggregate", "results"} and, with
     `out`, writes results.json and results.md there.
@@ -236,18 +237,23 @@ def evaluate_routes(agent_name: str, town: str = "town05", routes: str = "short"
         names = names[:max_routes]
     seeds = [0, 1, 2] if seeds is None else list(seeds)
     get_weather(weather)
-    make_agent(agent_name, driving)   # validate before the long loop
+    agent = make_agent(agent_name, driving)   # validate before the long loop
+    if not (isinstance(lockstep, int) and lockstep >= 1) or lockstep > 1 and getattr(agent, "model", None) is None:
+        raise ValueError(f"--lockstep must be a whole number >= 1, and > 1 only for an agent with a model "
+                         f"(interfuser, interfuser-waypoints, interfuser-objects); got {lockstep!r} for {agent_name}")
     jobs = [(agent_name, driving, town, name, seed, weather, events, max_steps, time_budget)
             for seed in seeds for name in names]
-    bar = dict(total=len(jobs), desc=f"evaluate {agent_name}", disable=not progress)
-    if workers > 1 and len(jobs) > 1:
+    groups = [jobs[i : i + lockstep] for i in range(0, len(jobs), lockstep)]
+    bar = dict(total=len(groups), desc=f"evaluate {agent_name}" + (f" ({lockstep} routes a batch)" if lockstep > 1
+                                                                     else ""), disable=not progress)
+    if workers > 1 and len(groups) > 1:
         import multiprocessing as mp
 
         # fork: workers inherit the registry (and any agents registered at run time)
-        with mp.get_context("fork").Pool(min(workers, len(jobs))) as pool:
-            results = list(tqdm(pool.imap(_run_job, jobs), **bar))
+        with mp.get_context("fork").Pool(min(workers, len(groups))) as pool:
+            results = [m for group in tqdm(pool.imap(_run_group, groups), **bar) for m in group]
     else:
-        results = [_run_job(job) for job in tqdm(jobs, **bar)]
+        results = [m for group in tqdm(groups, **bar) for m in _run_group(group)]
     label = row_label(agent_name, driving)
     report = {"agent": agent_name, "label": label, "town": town, "routes": names, "seeds": seeds, "weather": weather,
               "events": events, "aggregate": aggregate(results), "results": results}
@@ -311,9 +317,19 @@ def run_one(agent_name: str, driving: DrivingConfig, town: str, route: str, seed
     return r.metrics if meter is None else {**r.metrics, "time_budget": meter.summary()}
 
 
-def _run_job(job: tuple) -> dict:
-    """`run_one` of one job tuple (Pool.imap passes one argument)."""
-    return run_one(*job)
+def _run_group(jobs: list[tuple]) -> list[dict]:
+    """The metrics of a group of run_one job tuples (one argument, for Pool.imap): one job alone
+    (`run_one`, batch 1), several in lockstep, perception batched (lockstep.py)."""
+    if len(jobs) == 1:
+        return [run_one(*jobs[0])]
+    from interfuser_lite.driving.time_budget import TimeMeter
+
+    agent_name, driving, town, _, _, weather, events, max_steps, time_budget = jobs[0]
+    agents = [make_agent(agent_name, driving) for _ in jobs]
+    meters = [TimeMeter(a) if time_budget else None for a in agents]
+    results = run_routes_lockstep(town, [(job[3], job[4]) for job in jobs], agents, [sensor_rig_for(a) for a in agents],
+                                  weather, events, max_steps, [m and m.on_step for m in meters])
+    return [r.metrics if m is None else {**r.metrics, "time_budget": m.summary()} for r, m in zip(results, meters)]
 
 
 def results_table(reports: list[dict]) -> str:
@@ -363,7 +379,8 @@ def _cmd_drive(args: argparse.Namespace) -> int:
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     rep = evaluate_routes(args.agent, args.town, args.routes, parse_seeds(args.seeds), args.out, args.weather,
                    not args.no_events, args.max_routes, driving=driving_from_args(args),
-                   max_steps=args.max_steps, workers=args.workers, time_budget=args.time_budget)
+                   max_steps=args.max_steps, workers=args.workers, time_budget=args.time_budget,
+                   lockstep=args.lockstep)
     print(results_table([rep]))
     if args.time_budget:
         whole = sum(rep["time_budget_s"].values()) or 1.0
@@ -422,6 +439,9 @@ def add_commands(subparsers) -> None:
     q.add_argument("--max-steps", type=int, default=None, help="stop each route after this many steps (None: "
                                                                "the whole route)")
     q.add_argument("--workers", type=int, default=1, help="routes run in parallel processes")
+    q.add_argument("--lockstep", type=int, default=1, help="learned agents: routes a process drives together, their "
+                   "perception in one batch (about 1.6x less model CPU a frame at 8; floating-point sums in another "
+                   "order; lockstep.py); 1: each route alone, batch 1")
     q.add_argument("--time-budget", action="store_true",
                    help="also measure where each route's time goes (red lights, misread lights, stop signs, real, "
                         "misplaced or phantom objects, driving) against the world's truth: OUT/time_budget.json|md|png "

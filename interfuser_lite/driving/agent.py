@@ -146,25 +146,34 @@ class InterFuserAgent:
             batch["goal_next"] = torch.tensor(goals[1], dtype=torch.float32)[None].to(device)
         return batch, views
 
-    def perceive_model(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(waypoints (10, 2) ego [m], density (20, 20, 7) SI, traffic probs (3,)) from the model."""
+    def perceive_model(self, obs: Observation, model_output: tuple[dict, dict] | None = None
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(waypoints (10, 2) ego [m], density (20, 20, 7) SI, traffic probs (3,)) from the model.
+
+        model_output: (the model's outputs for this observation, batch 1; its views), computed by a
+        caller that ran several agents' inputs in one batch (lockstep.py); None: run the model here."""
         torch = self._torch
-        batch, views = self.model_inputs(obs)
+        if model_output is None:
+            batch, views = self.model_inputs(obs)
+            with torch.inference_mode():   # no autograd bookkeeping at all: the same numbers as no_grad, faster
+                out = self.model(batch)
+        else:
+            out, views = model_output
         self._last_views = views
-        with torch.inference_mode():   # no autograd bookkeeping at all: the same numbers as no_grad, faster
-            out = self.model(batch)
         wp = out["waypoints"][0].double().cpu().numpy()
         dens = labels.denormalize_density(out["density"][0].float().cpu().numpy())
         traffic = torch.sigmoid(out["traffic"][0]).double().cpu().numpy()
         return wp, dens, traffic
 
-    def perceive(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(waypoints, density SI, traffic probs) by self.perception (see the module docstring)."""
+    def perceive(self, obs: Observation, model_output: tuple[dict, dict] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(waypoints, density SI, traffic probs) by self.perception (see the module docstring);
+        model_output as in `perceive_model`."""
         if self.perception == "model":
-            return self.perceive_model(obs)
+            return self.perceive_model(obs, model_output)
         if self.perception == "oracle":
             return self.perceive_oracle(obs)
-        model_out, true_out = self.perceive_model(obs), self.perceive_oracle(obs)
+        model_out, true_out = self.perceive_model(obs, model_output), self.perceive_oracle(obs)
         if self.perception == "model-waypoints":
             return model_out[0], true_out[1], true_out[2]
         return true_out[0], model_out[1], model_out[2]           # model-objects
@@ -188,7 +197,9 @@ class InterFuserAgent:
         """True when run_step at time t_s will run perception (so a caller can skip rendering)."""
         return self._record is None or t_s >= self._next_perception_t - 1e-9
 
-    def run_step(self, obs: Observation) -> Control:
+    def run_step(self, obs: Observation, model_output: tuple[dict, dict] | None = None) -> Control:
+        """One 20 Hz step; perception at 10 Hz (`wants_sensors`). model_output: see `perceive_model`
+        (given only at a perception step)."""
         t = float(obs.t_s)
         dt = DT_S if self._last_t is None else max(t - self._last_t, 1e-6)
         self._last_t = t
@@ -197,8 +208,10 @@ class InterFuserAgent:
         else:
             ego_xy, ego_yaw = np.asarray(obs.gps_xy, dtype=np.float64), float(obs.compass_rad)
         speed = float(obs.speed_mps)
+        if model_output is not None and not self.wants_sensors(t):
+            raise ValueError(f"a model output was given at t = {t:.2f} s, between perception steps (wants_sensors)")
         if self.wants_sensors(t):
-            wp, dens, traffic = self.perceive(obs)
+            wp, dens, traffic = self.perceive(obs, model_output)
             dens, traffic = self.filter_outputs(dens, traffic)
             self._record = self.controller.plan_speed(dens, wp, ego_xy, ego_yaw, speed, t)
             self._traffic = traffic
