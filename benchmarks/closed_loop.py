@@ -3,7 +3,7 @@ core-hour of `evaluate --agent interfuser --controller lp`, split into sensors, 
 controller and the rest (the world, metrics, agent glue).
 
     python benchmarks/closed_loop.py [--routes short-03,short-05] [--seeds 0] [--max-steps 300]
-                                     [--weather dusk] [--runs 3] [--against REV]
+                                     [--weather dusk] [--runs 3] [--against REV] [--lockstep N]
 
 Every measurement is a fresh process (`OMP_NUM_THREADS=1`, `--threads 1`) that runs the stable
 entry point, `python -m interfuser_lite evaluate ... --workers 1`, on the fixed routes and seeds,
@@ -68,6 +68,8 @@ def worker(args: argparse.Namespace) -> dict:
                 "--workers", "1", "--out", out]
         if args.max_steps:
             argv += ["--max-steps", str(args.max_steps)]
+        if args.lockstep > 1:
+            argv += ["--lockstep", str(args.lockstep)]
         load = os.getloadavg()[0]
         real_stdout, sys.stdout = sys.stdout, io.StringIO()   # evaluate prints its table
         try:
@@ -87,10 +89,10 @@ def worker(args: argparse.Namespace) -> dict:
                         for r in results]}
 
 
-def measure(root: Path, args: argparse.Namespace) -> dict:
+def measure(root: Path, args: argparse.Namespace, lockstep: int = 1) -> dict:
     """`worker` in a fresh process on the tree at `root`."""
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--routes", args.routes, "--seeds", args.seeds,
-           "--weather", args.weather, "--max-steps", str(args.max_steps)]
+           "--weather", args.weather, "--max-steps", str(args.max_steps), "--lockstep", str(lockstep)]
     # PYTHONPATH puts that tree's package before the editable install of this one.
     env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
            "INTERFUSER_FAST": "0"}
@@ -127,6 +129,8 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=300, help="world steps per route (20 Hz); 0: whole routes")
     parser.add_argument("--runs", type=int, default=3, help="fresh processes per tree (medians over them)")
     parser.add_argument("--against", default=None, metavar="REV", help="also run git revision REV, alternating")
+    parser.add_argument("--lockstep", type=int, default=1, help="this tree's routes driven N at a time, perception "
+                        "batched (evaluate --lockstep; REV runs batch 1)")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.max_steps < 0 or args.runs < 1:
@@ -135,10 +139,10 @@ def main() -> None:
         print(json.dumps(worker(args)))
         return
     setup = {"routes": args.routes, "seeds": args.seeds, "weather": args.weather, "max_steps": args.max_steps,
-             "runs": args.runs, "threads": 1, "cpus": os.cpu_count()}
+             "runs": args.runs, "lockstep": args.lockstep, "threads": 1, "cpus": os.cpu_count()}
     if not args.against:
-        print(json.dumps({"setup": setup, "here": summary([measure(REPO, args) for _ in range(args.runs)])},
-                         indent=2))
+        here = summary([measure(REPO, args, args.lockstep) for _ in range(args.runs)])
+        print(json.dumps({"setup": setup, "here": here}, indent=2))
         return
     with tempfile.TemporaryDirectory(prefix="closed-loop-rev-") as tmp:
         tree = subprocess.run(["git", "-C", str(REPO), "archive", args.against], capture_output=True)
@@ -148,7 +152,7 @@ def main() -> None:
         runs: dict[str, list[dict]] = {"rev": [], "here": []}
         for i in range(args.runs):
             for name, root in (("rev", Path(tmp)), ("here", REPO)):
-                runs[name].append(measure(root, args))
+                runs[name].append(measure(root, args, args.lockstep if name == "here" else 1))
                 print(f"run {i + 1}/{args.runs} {name}: {runs[name][-1]['cpu_s']:.1f} CPU s", file=sys.stderr)
     rev, here = summary(runs["rev"]), summary(runs["here"])
     same = all(r["metrics"] == runs["rev"][0]["metrics"] for r in runs["rev"] + runs["here"])
