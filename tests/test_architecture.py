@@ -16,7 +16,8 @@ PKG = Path(__file__).resolve().parents[1] / "interfuser_lite"
 # driving/decode.py, and nothing else of the room.
 FLOW = ("world", "sensors", "bev", "preprocess", "labels", "data", "model", "driving.decode", "training",
         "driving.tracker", "driving.safe_distance", "driving.safety_lp", "driving.safety_controller",
-        "driving.config", "driving.agent", "driving.time_budget", "lockstep", "evaluate", "driver_diagnosis", "reproduce")
+        "driving.config", "driving.agent", "driving.time_budget", "lockstep", "evaluate", "driver_diagnosis",
+        "reproduce")
 ROOMS_IN_FLOW = ("driving",)   # packages whose modules are placed in FLOW one by one
 PART_OF = {"viz_lessons": "viz", "viz_frames": "viz"}   # the lessons' figures, a data set frame's sheet
 FREE = ("viz", "checks", "course", "__main__", "__init__", "atomic", "options")   # outside the chain
