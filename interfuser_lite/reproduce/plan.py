@@ -49,7 +49,10 @@ PRETRAINED = "datasets/pretrained/interfuser_lite.pt"   # interfuser_lite.model.
 # The fine-tuned protocol's budget. PROVISIONAL until measured: issue 31 asks for the smallest budget
 # after which the full model's fine-tune drives as well as the shipped checkpoint (and the variants
 # stop changing much); 300 steps (about 10 one-core minutes a variant) at 0.3x the from-scratch
-# learning rate, so that the shipped weights are adapted, not overwritten.
+# learning rate, so that the shipped weights are adapted, not overwritten. First measurement (the control
+# row's recipe, town05 short, dusk, seeds 0-2, `evaluate --lockstep 10`): 300 steps at 3e-4 drive DS
+# 80.5 +- 1.5, the shipped checkpoint 80.3 +- 5.1, 300 at 1e-4 73.8 +- 4.6 (datasets/pretrained/README.md,
+# "Issue 32, second step"); fewer steps are not yet measured.
 FINE_TUNE_STEPS = 300
 FINE_TUNE_LR = 3e-4
 # The shipped checkpoint reads the goal after the target too (goal_points 2; datasets/pretrained/README.md,
