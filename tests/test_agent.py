@@ -28,7 +28,7 @@ def test_model_agent_runs_perception_at_10hz_and_control_at_20hz():
     assert agent.observation_kind == SENSORS
     calls = []
     original = agent.perceive_model
-    agent.perceive_model = lambda obs: calls.append(obs.t_s) or original(obs)
+    agent.perceive_model = lambda obs, *given: calls.append(obs.t_s) or original(obs, *given)
     rng = np.random.default_rng(0)
     agent.reset(None)
     for k in range(6):
@@ -241,7 +241,7 @@ def scripted_drive(driving: DrivingConfig, outputs: list[tuple[np.ndarray, np.nd
     agent = InterFuserAgent(perception="oracle", driving=driving)
     wp = np.column_stack([np.arange(1.0, 11.0), np.zeros(10)])
     script = iter(outputs * routes)
-    agent.perceive = lambda obs: (wp, *next(script))
+    agent.perceive = lambda obs, model_output=None: (wp, *next(script))
     planned = []
     original = agent.controller.plan_speed
     agent.controller.plan_speed = lambda dens, *a: planned.append(dens.copy()) or original(dens, *a)
